@@ -1,0 +1,1 @@
+"""dfm2: Don't Fool Me Twice."""

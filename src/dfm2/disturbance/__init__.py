@@ -1,0 +1,20 @@
+"""Disturbance characterisation (§IV-D): voxel-centric anisotropic kernel field
+with a Bayesian intensity posterior and per-class shape priors."""
+
+from dfm2.disturbance.base import DisturbanceModel, FieldParams
+from dfm2.disturbance.kernel_field import (
+    KernelFieldConfig,
+    VoxelKernelField,
+    anisotropic_kernel_sum,
+)
+from dfm2.disturbance.shape_prior import ShapePrior, ShapePriorTable
+
+__all__ = [
+    "DisturbanceModel",
+    "FieldParams",
+    "KernelFieldConfig",
+    "ShapePrior",
+    "ShapePriorTable",
+    "VoxelKernelField",
+    "anisotropic_kernel_sum",
+]

@@ -1,0 +1,435 @@
+"""Voxel-centric anisotropic kernel field with a Bayesian intensity posterior (§IV-D).
+
+The disturbance a robot feels at world position x [m, world frame ENU] is modelled as
+
+    f(x) = A · φ_ker(x) + b,    φ_ker(x) = Σ_j exp(−½ Q_ℓ(x − c_j)),
+    Q_ℓ(δ) = (δx² + δy²) / ℓxy² + δz² / ℓz²,
+
+with c_j the centres of the hazard's cause voxels (paper Eqs. 3–5). One kernel shape
+is shared by every voxel, so what is learned on one instance transfers to another
+instance of the same class with different voxels (:meth:`VoxelKernelField.transfer`).
+
+Fitting (:meth:`VoxelKernelField.fit`)
+    For fixed ℓ the model is linear in w = [A, b], so the shape is found by variable
+    projection: ``scipy.optimize.minimize`` (L-BFGS-B, bounded) over log ℓ of the
+    residual of the linear solve, with the exact VarPro gradient, started from the
+    best point of a small log-spaced grid. Bounds keep ℓ physical with few samples.
+
+Uncertainty (:attr:`VoxelKernelField.weight_cov_`)
+    With the shape fixed, w has the conjugate Gaussian posterior of Bayesian linear
+    regression on φ(x) = [φ_ker(x), 1]:
+
+        P   = ΦᵀΦ + Λ0,        m = P⁻¹ (Φᵀd + Λ0 m0),       Σ_w = σ_n² P⁻¹,
+        σ_n² = (ν0 s0² + ‖d − Φm‖² + (m − m0)ᵀ Λ0 (m − m0)) / (ν0 + max(N − 2, 0)),
+        σ²(x*) = σ_n² + φ(x*)ᵀ Σ_w φ(x*).
+
+    The prior w ~ N(m0, σ_n² Λ0⁻¹) with a small diagonal Λ0 (default 0.01, i.e. one
+    hundredth of an observation at φ = 1) is what few samples need: when every
+    sample sees nearly the same φ_ker (all inside the plume, or none near it) A and
+    b are not separately identifiable, ΦᵀΦ is singular and the paper's Σ_w =
+    σ_n²(ΦᵀΦ)⁻¹ does not exist. The weak prior keeps P invertible, shrinks nothing
+    measurably once data exist, and leaves the uncertainty of A large (≈ 10 σ_n per
+    unit φ) where the template predicts disturbance but no data were taken — the
+    behaviour §IV-D asks for. ν0, s0² form a weak scaled-inverse-χ² prior on σ_n²
+    so that it is defined from the first sample on.
+
+    All of this depends on the data only through (ΦᵀΦ, Φᵀd, Σd², N), so
+    :meth:`VoxelKernelField.partial_fit` is an exact recursive update: it adds one
+    batch's statistics, and streaming samples gives the batch posterior.
+
+Cut-off
+    Kernel contributions with Q_ℓ > cutoff_sigmas² are dropped everywhere (fit and
+    predict alike, so both see the same model). Prediction finds the voxels within
+    the cut-off through a ``scipy.spatial.cKDTree`` built in the anisotropically
+    scaled space where Q_ℓ is a Euclidean distance, so queries far from a hazard
+    cost almost nothing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import minimize
+from scipy.spatial import cKDTree
+
+from dfm2._checks import as_float_array, as_points, check_same_length
+from dfm2.disturbance.base import FieldParams
+
+FloatArray = NDArray[np.float64]
+
+# Below this many (query point × voxel) pairs the kernel sum is evaluated directly;
+# above it through the dual-tree search. Both give identical values.
+_DIRECT_PAIRS_MAX = 20_000
+
+
+@dataclass(frozen=True)
+class KernelFieldConfig:
+    """Settings of :class:`VoxelKernelField`.
+
+    Attributes
+    ----------
+    length_scale_bounds_m: (min, max) allowed for both ℓxy and ℓz [m].
+    cutoff_sigmas: kernel contributions with Q_ℓ > cutoff_sigmas² are dropped
+        (4 → each dropped term is below 3.4e-4 of a voxel's peak).
+    prior_precision: diagonal of Λ0 for [A, b], in observations-at-φ=1 (see module doc).
+    prior_mean: m0 for [A, b] (signal units).
+    prior_noise_var: s0², prior guess of σ_n² (signal units²).
+    prior_noise_dof: ν0, weight of that guess in pseudo-observations.
+    init_grid: log-spaced starting values per length scale for the shape search.
+    """
+
+    length_scale_bounds_m: tuple[float, float] = (0.05, 5.0)
+    cutoff_sigmas: float = 4.0
+    prior_precision: tuple[float, float] = (1e-2, 1e-2)
+    prior_mean: tuple[float, float] = (0.0, 0.0)
+    prior_noise_var: float = 1e-4
+    prior_noise_dof: float = 1.0
+    init_grid: int = 3
+
+    def __post_init__(self) -> None:
+        lo, hi = self.length_scale_bounds_m
+        if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo < hi):
+            raise ValueError(
+                f"length_scale_bounds_m: need 0 < min < max, got {self.length_scale_bounds_m}"
+            )
+        if not (np.isfinite(self.cutoff_sigmas) and self.cutoff_sigmas > 0):
+            raise ValueError(f"cutoff_sigmas: must be > 0, got {self.cutoff_sigmas}")
+        if len(self.prior_precision) != 2 or min(self.prior_precision) <= 0:
+            raise ValueError(f"prior_precision: need two values > 0, got {self.prior_precision}")
+        if self.prior_noise_var <= 0 or self.prior_noise_dof < 0:
+            raise ValueError("prior_noise_var must be > 0 and prior_noise_dof >= 0")
+        if self.init_grid < 1:
+            raise ValueError(f"init_grid: must be >= 1, got {self.init_grid}")
+
+
+@dataclass
+class _Posterior:
+    """Sufficient statistics of the intensity posterior (data part only, no prior)."""
+
+    gram: FloatArray = field(default_factory=lambda: np.zeros((2, 2)))  # ΦᵀΦ
+    moment: FloatArray = field(default_factory=lambda: np.zeros(2))  # Φᵀd
+    sum_sq: float = 0.0  # Σ d²
+    n: int = 0
+
+    def add(self, phi_ker: FloatArray, d: FloatArray) -> None:
+        s1, s2 = float(phi_ker.sum()), float(phi_ker @ phi_ker)
+        self.gram += np.array([[s2, s1], [s1, float(len(d))]])
+        self.moment += np.array([float(phi_ker @ d), float(d.sum())])
+        self.sum_sq += float(d @ d)
+        self.n += len(d)
+
+    def copy(self) -> _Posterior:
+        return _Posterior(self.gram.copy(), self.moment.copy(), self.sum_sq, self.n)
+
+    def solve(self, cfg: KernelFieldConfig) -> tuple[FloatArray, FloatArray, float]:
+        """Posterior mean m (2,), covariance Σ_w (2, 2) and noise variance σ_n²."""
+        lam = np.diag(cfg.prior_precision)
+        m0 = np.asarray(cfg.prior_mean, dtype=float)
+        precision = self.gram + lam
+        mean = np.linalg.solve(precision, self.moment + lam @ m0)
+        rss = self.sum_sq + m0 @ lam @ m0 - mean @ precision @ mean
+        dof = cfg.prior_noise_dof + max(self.n - 2, 0)
+        noise_var = (cfg.prior_noise_dof * cfg.prior_noise_var + max(rss, 0.0)) / max(dof, 1e-12)
+        noise_var = max(noise_var, 1e-12)
+        return mean, noise_var * np.linalg.inv(precision), noise_var
+
+
+class VoxelKernelField:
+    """Disturbance field f(x) = A Σ_j exp(−½ Q_ℓ(x − c_j)) + b with Bayesian [A, b].
+
+    Parameters
+    ----------
+    config: fitting and prior settings.
+    fixed_length_scales_m: (ℓxy, ℓz) to use instead of fitting the shape — the
+        per-class shape prior of §IV-D-2 (see :class:`ShapePriorTable`).
+
+    Learned attributes (after ``fit``)
+    ----------------------------------
+    centers_: (V, 3) voxel centres [m, world].
+    length_scale_xy_, length_scale_z_: ℓxy, ℓz [m].
+    intensity_, offset_: posterior means of A and b.
+    weight_mean_: (2,) [A, b]; weight_cov_: (2, 2) Σ_w; noise_var_: σ_n²; n_samples_.
+    """
+
+    def __init__(
+        self,
+        config: KernelFieldConfig | None = None,
+        *,
+        fixed_length_scales_m: tuple[float, float] | None = None,
+    ) -> None:
+        self.config = config or KernelFieldConfig()
+        if fixed_length_scales_m is not None:
+            ls = as_float_array(fixed_length_scales_m, "fixed_length_scales_m", ndim=1)
+            if ls.shape != (2,) or np.any(ls <= 0):
+                raise ValueError(
+                    f"fixed_length_scales_m: need (ℓxy, ℓz) > 0, got {fixed_length_scales_m}"
+                )
+            fixed_length_scales_m = (float(ls[0]), float(ls[1]))
+        self.fixed_length_scales_m = fixed_length_scales_m
+        self._post: _Posterior | None = None
+        self._tree: cKDTree | None = None
+
+    # ------------------------------------------------------------------ fitting
+    def fit(self, centers: ArrayLike, X: ArrayLike, d: ArrayLike) -> VoxelKernelField:
+        """Fit shape (unless fixed) and intensity posterior.
+
+        centers: (V, 3) cause-voxel centres [m, world]; X: (N, 3) sample positions
+        [m, world]; d: (N,) observed signal at X. Returns ``self``.
+        """
+        C = as_points(centers, "centers")
+        X = as_points(X, "X")
+        d = as_float_array(d, "d", ndim=1)
+        check_same_length(X, "X", d, "d")
+        if self.fixed_length_scales_m is None:
+            if len(d) < 4:
+                raise ValueError(f"d: fitting the shape needs at least 4 samples, got {len(d)}")
+            if np.ptp(d) == 0:
+                raise ValueError(
+                    "d: is constant, so the disturbance shape cannot be identified "
+                    "(give fixed_length_scales_m or collect more varied samples)"
+                )
+            ls = self._fit_shape(C, X, d)
+        else:
+            ls = self.fixed_length_scales_m
+        self._set_shape(C, ls)
+        self._post = _Posterior()
+        self._post.add(self._phi(X), d)
+        self._refresh()
+        return self
+
+    def partial_fit(
+        self, X: ArrayLike, d: ArrayLike, centers: ArrayLike | None = None
+    ) -> VoxelKernelField:
+        """Add observations to the intensity posterior with the shape held fixed.
+
+        An exact recursive update of the sufficient statistics (no refit). On an
+        unfitted field ``centers`` and ``fixed_length_scales_m`` are required.
+        """
+        if self._post is None:
+            if centers is None or self.fixed_length_scales_m is None:
+                raise ValueError(
+                    "centers: partial_fit on an unfitted field needs centers and "
+                    "fixed_length_scales_m (or call fit first)"
+                )
+            self._set_shape(as_points(centers, "centers"), self.fixed_length_scales_m)
+            self._post = _Posterior()
+        elif centers is not None:
+            raise ValueError("centers: only accepted on the first partial_fit of an unfitted field")
+        X = as_points(X, "X")
+        d = as_float_array(d, "d", ndim=1)
+        check_same_length(X, "X", d, "d")
+        self._post.add(self._phi(X), d)
+        self._refresh()
+        return self
+
+    def _fit_shape(self, C: FloatArray, X: FloatArray, d: FloatArray) -> tuple[float, float]:
+        cfg = self.config
+        delta = X[:, None, :] - C[None, :, :]  # (N, V, 3)
+        dxy2 = delta[..., 0] ** 2 + delta[..., 1] ** 2
+        dz2 = delta[..., 2] ** 2
+        cut2 = cfg.cutoff_sigmas**2
+        lam = np.diag(cfg.prior_precision)
+        m0 = np.asarray(cfg.prior_mean, dtype=float)
+        n, sd = float(len(d)), float(d.sum())
+
+        def objective(log_ls: FloatArray) -> tuple[float, FloatArray]:
+            inv_xy2, inv_z2 = np.exp(-2.0 * log_ls)
+            q = dxy2 * inv_xy2 + dz2 * inv_z2
+            k = np.exp(-0.5 * q)
+            k[q > cut2] = 0.0
+            phi = k.sum(axis=1)
+            gram = np.array([[phi @ phi, phi.sum()], [phi.sum(), n]]) + lam
+            w = np.linalg.solve(gram, np.array([phi @ d, sd]) + lam @ m0)
+            r = d - w[0] * phi - w[1]
+            # VarPro: at the optimal w the gradient is the partial derivative in ℓ alone.
+            dphi_xy = (k * dxy2).sum(axis=1) * inv_xy2
+            dphi_z = (k * dz2).sum(axis=1) * inv_z2
+            grad = -2.0 * w[0] * np.array([r @ dphi_xy, r @ dphi_z])
+            dw = w - m0
+            return float(r @ r + dw @ lam @ dw), grad
+
+        lo, hi = np.log(cfg.length_scale_bounds_m)
+        grid = np.linspace(lo + 0.15 * (hi - lo), hi - 0.15 * (hi - lo), cfg.init_grid)
+        starts = np.array([(a, b) for a in grid for b in grid])
+        start = starts[np.argmin([objective(s)[0] for s in starts])]
+        res = minimize(objective, start, jac=True, method="L-BFGS-B", bounds=[(lo, hi)] * 2)
+        best = res.x if np.all(np.isfinite(res.x)) else start
+        return float(np.exp(best[0])), float(np.exp(best[1]))
+
+    # --------------------------------------------------------------- prediction
+    def predict(
+        self, X: ArrayLike, return_std: bool = False
+    ) -> FloatArray | tuple[FloatArray, FloatArray]:
+        """Posterior mean (N,) of the signal at X (N, 3) [m, world]; and std (N,)."""
+        self._check_fitted()
+        X = as_points(X, "X", min_rows=0)
+        phi = self._phi(X)
+        mean = self.weight_mean_[0] * phi + self.weight_mean_[1]
+        if not return_std:
+            return mean
+        s = self.weight_cov_
+        var = self.noise_var_ + s[0, 0] * phi**2 + 2.0 * s[0, 1] * phi + s[1, 1]
+        return mean, np.sqrt(var)
+
+    def kernel_features(self, X: ArrayLike) -> FloatArray:
+        """φ_ker(X) (N,): the shape template's value at X (N, 3) [m, world]."""
+        self._check_fitted()
+        return self._phi(as_points(X, "X", min_rows=0))
+
+    def score(self, X: ArrayLike, d: ArrayLike) -> float:
+        """Coefficient of determination R² of the mean prediction on (X, d)."""
+        d = as_float_array(d, "d", ndim=1)
+        pred = self.predict(X)
+        check_same_length(pred, "X", d, "d")
+        ss_tot = float(((d - d.mean()) ** 2).sum())
+        return 1.0 - float(((d - pred) ** 2).sum()) / ss_tot if ss_tot > 0 else 0.0
+
+    # ----------------------------------------------------------- transfer / io
+    def transfer(self, new_centers: ArrayLike) -> VoxelKernelField:
+        """A fitted field for another instance of the same class: same shape and
+        intensity posterior, new voxel centres (V', 3) [m, world]."""
+        self._check_fitted()
+        assert self._post is not None
+        out = VoxelKernelField(self.config, fixed_length_scales_m=self.length_scales_m)
+        out._set_shape(as_points(new_centers, "new_centers"), self.length_scales_m)
+        out._post = self._post.copy()
+        out._refresh()
+        return out
+
+    def to_params(self) -> FieldParams:
+        """The plain-data form stored in the danger library (centres kept separately)."""
+        self._check_fitted()
+        assert self._post is not None
+        m, s, post = self.weight_mean_, self.weight_cov_, self._post
+        return FieldParams(
+            length_scale_xy_m=self.length_scale_xy_,
+            length_scale_z_m=self.length_scale_z_,
+            weight_mean=(float(m[0]), float(m[1])),
+            weight_cov=((float(s[0, 0]), float(s[0, 1])), (float(s[1, 0]), float(s[1, 1]))),
+            noise_var=float(self.noise_var_),
+            n_samples=int(post.n),
+            gram=tuple(tuple(float(v) for v in row) for row in post.gram),  # type: ignore[arg-type]
+            moment=(float(post.moment[0]), float(post.moment[1])),
+            sum_sq=float(post.sum_sq),
+            config=_config_to_dict(self.config),
+        )
+
+    @classmethod
+    def from_params(cls, params: FieldParams, centers: ArrayLike) -> VoxelKernelField:
+        """Rebuild a fitted field from library parameters and voxel centres (V, 3)."""
+        cfg = KernelFieldConfig(**_config_from_dict(params.config))
+        ls = (params.length_scale_xy_m, params.length_scale_z_m)
+        out = cls(cfg, fixed_length_scales_m=ls)
+        out._set_shape(as_points(centers, "centers"), ls)
+        out._post = _Posterior(
+            np.array(params.gram, dtype=float),
+            np.array(params.moment, dtype=float),
+            float(params.sum_sq),
+            int(params.n_samples),
+        )
+        out._refresh()
+        return out
+
+    # ----------------------------------------------------------------- helpers
+    @property
+    def length_scales_m(self) -> tuple[float, float]:
+        """(ℓxy, ℓz) [m] of the fitted field."""
+        self._check_fitted()
+        return (self.length_scale_xy_, self.length_scale_z_)
+
+    @property
+    def is_fitted(self) -> bool:
+        """Whether the field has a shape and a posterior."""
+        return self._post is not None
+
+    def _check_fitted(self) -> None:
+        if self._post is None:
+            raise ValueError(
+                "VoxelKernelField is not fitted: call fit(centers, X, d) or partial_fit first"
+            )
+
+    def _set_shape(self, C: FloatArray, ls: tuple[float, float]) -> None:
+        self.centers_ = C.copy()
+        self.length_scale_xy_, self.length_scale_z_ = float(ls[0]), float(ls[1])
+        # Scaled space: z stretched by ℓxy/ℓz so that Q_ℓ = ‖scaled δ‖² / ℓxy².
+        self._scale = np.array([1.0, 1.0, self.length_scale_xy_ / self.length_scale_z_])
+        self._scaled_centers = C * self._scale
+        self._radius = self.config.cutoff_sigmas * self.length_scale_xy_
+        self._lo = self._scaled_centers.min(axis=0) - self._radius
+        self._hi = self._scaled_centers.max(axis=0) + self._radius
+        self._tree = None
+
+    def _refresh(self) -> None:
+        assert self._post is not None
+        self.weight_mean_, self.weight_cov_, self.noise_var_ = self._post.solve(self.config)
+        self.intensity_, self.offset_ = float(self.weight_mean_[0]), float(self.weight_mean_[1])
+        self.n_samples_ = self._post.n
+
+    def _phi(self, X: FloatArray) -> FloatArray:
+        """φ_ker at X (N, 3), with contributions beyond the cut-off dropped."""
+        phi = np.zeros(len(X))
+        Xs = X * self._scale
+        near = np.all((Xs >= self._lo) & (Xs <= self._hi), axis=1)
+        idx = np.flatnonzero(near)
+        if idx.size == 0:
+            return phi
+        inv_l2 = 1.0 / self.length_scale_xy_**2
+        cut2 = self.config.cutoff_sigmas**2
+        if idx.size * len(self._scaled_centers) <= _DIRECT_PAIRS_MAX:
+            diff = Xs[idx, None, :] - self._scaled_centers[None, :, :]
+            q = np.einsum("nvk,nvk->nv", diff, diff) * inv_l2
+            phi[idx] = np.where(q <= cut2, np.exp(-0.5 * q), 0.0).sum(axis=1)
+            return phi
+        if self._tree is None:
+            self._tree = cKDTree(self._scaled_centers)
+        pairs = cKDTree(Xs[idx]).sparse_distance_matrix(
+            self._tree, self._radius, output_type="ndarray"
+        )
+        q = pairs["v"] ** 2 * inv_l2
+        contrib = np.where(q <= cut2, np.exp(-0.5 * q), 0.0)
+        phi[idx] = np.bincount(pairs["i"], weights=contrib, minlength=idx.size)
+        return phi
+
+    def __repr__(self) -> str:
+        if not self.is_fitted:
+            return "VoxelKernelField(unfitted)"
+        return (
+            f"VoxelKernelField(V={len(self.centers_)}, ℓxy={self.length_scale_xy_:.3g} m, "
+            f"ℓz={self.length_scale_z_:.3g} m, A={self.intensity_:.3g}, b={self.offset_:.3g}, "
+            f"σn={np.sqrt(self.noise_var_):.3g}, N={self.n_samples_})"
+        )
+
+
+def anisotropic_kernel_sum(
+    X: ArrayLike,
+    centers: ArrayLike,
+    length_scales_m: tuple[float, float],
+    cutoff_sigmas: float = KernelFieldConfig.cutoff_sigmas,
+) -> FloatArray:
+    """Reference φ_ker(X) (N,) evaluated densely over all (point, voxel) pairs.
+
+    X: (N, 3) query positions, centers: (V, 3) voxel centres [m, world],
+    length_scales_m: (ℓxy, ℓz). Same cut-off rule as :class:`VoxelKernelField`;
+    O(N·V) memory, meant for ground truth and checks rather than hot paths.
+    """
+    X = as_points(X, "X", min_rows=0)
+    C = as_points(centers, "centers")
+    lxy, lz = (float(v) for v in length_scales_m)
+    delta = X[:, None, :] - C[None, :, :]
+    q = (delta[..., 0] ** 2 + delta[..., 1] ** 2) / lxy**2 + delta[..., 2] ** 2 / lz**2
+    return np.where(q <= cutoff_sigmas**2, np.exp(-0.5 * q), 0.0).sum(axis=1)
+
+
+def _config_to_dict(cfg: KernelFieldConfig) -> dict[str, Any]:
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(cfg).items()}
+
+
+def _config_from_dict(data: dict[str, Any]) -> dict[str, Any]:
+    known = KernelFieldConfig.__dataclass_fields__
+    unknown = set(data) - set(known)
+    if unknown:
+        raise ValueError(f"field params config: unknown key(s) {sorted(unknown)}")
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}

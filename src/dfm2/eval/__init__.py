@@ -1,0 +1,1 @@
+"""Evaluation: synthetic characterisation, benchmarks, metrics and reports."""

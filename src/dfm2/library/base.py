@@ -1,0 +1,93 @@
+"""Interface of a persistent danger-library store, and the errors stores raise.
+
+A store holds the entries of one library, all in one encoder's feature space
+(``encoder_id``) with one embedding length (``embedding_dim``). Mixing feature
+spaces would make cosine similarities meaningless, so stores refuse it.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from types import TracebackType
+
+from dfm2.library.entry import DangerEntry
+
+
+class LibraryMismatchError(ValueError):
+    """A library or entry is in another feature space (encoder id or embedding dim)."""
+
+
+class LibraryCorruptError(ValueError):
+    """A library file is not a readable danger library (not SQLite, damaged, or foreign)."""
+
+
+class LibrarySchemaError(ValueError):
+    """A library file was written with a schema version this code does not know."""
+
+
+class LibraryStore(ABC):
+    """Persistent storage of :class:`DangerEntry` objects.
+
+    Implementations must make :meth:`upsert` atomic for the whole batch: after a
+    crash either every entry of the batch is stored or none is.
+    """
+
+    @property
+    @abstractmethod
+    def encoder_id(self) -> str:
+        """The feature space every stored embedding lives in."""
+
+    @property
+    @abstractmethod
+    def embedding_dim(self) -> int:
+        """D, the length of every stored embedding."""
+
+    @abstractmethod
+    def load_all(self) -> list[DangerEntry]:
+        """Every stored entry, in first-insertion order."""
+
+    @abstractmethod
+    def upsert(self, entries: Sequence[DangerEntry]) -> None:
+        """Insert or replace (by ``entry_id``) a batch of entries, atomically."""
+
+    @abstractmethod
+    def delete(self, entry_id: str) -> bool:
+        """Remove one entry; returns whether it existed."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release the store's resources; calling it twice is harmless."""
+
+    def check_entry(self, entry: DangerEntry, name: str = "entry") -> None:
+        """Raise :class:`LibraryMismatchError` if ``entry`` is in another feature space."""
+        check_feature_space(entry, self.encoder_id, self.embedding_dim, name)
+
+    def __enter__(self) -> LibraryStore:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+def check_feature_space(
+    entry: DangerEntry, encoder_id: str, embedding_dim: int, name: str = "entry"
+) -> None:
+    """Raise :class:`LibraryMismatchError` naming ``name`` if ``entry`` does not fit."""
+    if not isinstance(entry, DangerEntry):
+        raise ValueError(f"{name}: expected a DangerEntry, got {type(entry).__name__}")
+    if entry.encoder_id != encoder_id:
+        raise LibraryMismatchError(
+            f"{name}.encoder_id: entry is in feature space {entry.encoder_id!r} "
+            f"but the library uses {encoder_id!r}"
+        )
+    if entry.embedding_dim != embedding_dim:
+        raise LibraryMismatchError(
+            f"{name}.embedding: entry has dimension {entry.embedding_dim} "
+            f"but the library uses embedding_dim={embedding_dim}"
+        )

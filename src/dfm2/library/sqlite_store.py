@@ -1,0 +1,359 @@
+"""Danger library stored in one SQLite file (stdlib ``sqlite3``).
+
+Layout (schema version 1):
+
+- ``meta(key TEXT PRIMARY KEY, value TEXT)``: ``schema_version``, ``encoder_id``,
+  ``embedding_dim``. A file is bound to one feature space for life.
+- ``entries``: one row per :class:`DangerEntry`. The embedding is a little-endian
+  float32 BLOB (4·D bytes), the cause centres a little-endian float64 BLOB with
+  their row count ``n_centers`` (24·V bytes), field params and metadata JSON text.
+  Float columns are SQLite REALs (IEEE doubles), so a round trip is bit-exact.
+
+Durability: ``journal_mode=WAL`` with ``synchronous=FULL`` — the WAL is fsynced
+at every commit, so a committed batch survives even power loss; library writes
+happen once per anomaly event, so the cost is irrelevant. Every write runs in one
+explicit ``BEGIN IMMEDIATE … COMMIT`` transaction (rolled back on any error), so a
+batch is atomic and a crash mid-batch leaves the previous state intact.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from os import PathLike
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dfm2.disturbance.base import FieldParams
+from dfm2.library.base import (
+    LibraryCorruptError,
+    LibraryMismatchError,
+    LibrarySchemaError,
+    LibraryStore,
+)
+from dfm2.library.entry import DangerEntry
+
+SCHEMA_VERSION = 1
+
+_COLUMNS = (
+    "entry_id",
+    "description",
+    "label",
+    "encoder_id",
+    "signal_kind",
+    "embedding",
+    "n_centers",
+    "centers",
+    "field_json",
+    "created_at_s",
+    "updated_at_s",
+    "encounter_count",
+    "metadata_json",
+)
+
+_CREATE_SQL = (
+    "CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)",
+    """CREATE TABLE entries (
+        entry_id TEXT PRIMARY KEY,
+        description TEXT NOT NULL,
+        label TEXT,
+        encoder_id TEXT NOT NULL,
+        signal_kind TEXT NOT NULL,
+        embedding BLOB NOT NULL,
+        n_centers INTEGER NOT NULL,
+        centers BLOB NOT NULL,
+        field_json TEXT,
+        created_at_s REAL NOT NULL,
+        updated_at_s REAL NOT NULL,
+        encounter_count INTEGER NOT NULL,
+        metadata_json TEXT NOT NULL
+    )""",
+)
+
+_UPSERT_SQL = (
+    f"INSERT INTO entries ({', '.join(_COLUMNS)}) VALUES ({', '.join('?' * len(_COLUMNS))}) "
+    "ON CONFLICT(entry_id) DO UPDATE SET "
+    + ", ".join(f"{c} = excluded.{c}" for c in _COLUMNS[1:])
+)
+
+
+def _entry_to_row(entry: DangerEntry) -> tuple[Any, ...]:
+    """One ``entries`` row (in ``_COLUMNS`` order) for ``entry``."""
+    return (
+        entry.entry_id,
+        entry.description,
+        entry.label,
+        entry.encoder_id,
+        entry.signal_kind,
+        np.ascontiguousarray(entry.embedding, dtype="<f4").tobytes(),
+        entry.n_voxels,
+        np.ascontiguousarray(entry.cause_centers_m, dtype="<f8").tobytes(),
+        None if entry.field is None else json.dumps(entry.field.to_dict()),
+        float(entry.created_at_s),
+        float(entry.updated_at_s),  # type: ignore[arg-type]
+        int(entry.encounter_count),
+        json.dumps(entry.metadata),
+    )
+
+
+def _row_to_entry(row: sqlite3.Row, embedding_dim: int) -> DangerEntry:
+    """Inverse of :func:`_entry_to_row`; raises ``ValueError`` on a damaged row."""
+    emb_blob, n_centers, centers_blob = row["embedding"], row["n_centers"], row["centers"]
+    if len(emb_blob) != 4 * embedding_dim:
+        raise ValueError(f"embedding: blob has {len(emb_blob)} bytes, expected {4 * embedding_dim}")
+    if n_centers < 0 or len(centers_blob) != 24 * n_centers:
+        raise ValueError(f"centers: blob has {len(centers_blob)} bytes for {n_centers} centres")
+    field_json = row["field_json"]
+    return DangerEntry(
+        entry_id=row["entry_id"],
+        description=row["description"],
+        label=row["label"],
+        encoder_id=row["encoder_id"],
+        signal_kind=row["signal_kind"],
+        embedding=np.frombuffer(emb_blob, dtype="<f4").astype(np.float32),
+        cause_centers_m=np.frombuffer(centers_blob, dtype="<f8").reshape(n_centers, 3),
+        field=None if field_json is None else FieldParams.from_dict(json.loads(field_json)),
+        created_at_s=row["created_at_s"],
+        updated_at_s=row["updated_at_s"],
+        encounter_count=row["encounter_count"],
+        metadata=json.loads(row["metadata_json"]),
+    )
+
+
+class SqliteLibraryStore(LibraryStore):
+    """A :class:`LibraryStore` in one SQLite file, bound to one feature space.
+
+    Opening a new (or empty) file creates the schema for ``encoder_id`` /
+    ``embedding_dim``; opening an existing one checks them against what it stores.
+
+    Raises
+    ------
+    LibraryMismatchError: the file stores another encoder id or embedding dim.
+    LibrarySchemaError: the file has a schema version this code does not know.
+    LibraryCorruptError: the file is not SQLite, is damaged, or is another app's DB.
+    ValueError: bad arguments, or the file cannot be accessed (locked, permissions).
+
+    The connection may be used from several threads (calls are serialised by a lock).
+    """
+
+    def __init__(
+        self,
+        path: str | PathLike[str],
+        encoder_id: str,
+        embedding_dim: int,
+        *,
+        timeout_s: float = 5.0,
+    ) -> None:
+        if not isinstance(encoder_id, str) or not encoder_id.strip():
+            raise ValueError(f"encoder_id: must be a non-empty string, got {encoder_id!r}")
+        if isinstance(embedding_dim, bool) or not isinstance(embedding_dim, int | np.integer):
+            raise ValueError(f"embedding_dim: must be an int, got {embedding_dim!r}")
+        if embedding_dim < 1:
+            raise ValueError(f"embedding_dim: must be >= 1, got {embedding_dim}")
+        self._open(Path(path), encoder_id, int(embedding_dim), timeout_s)
+
+    @classmethod
+    def open_existing(
+        cls, path: str | PathLike[str], *, timeout_s: float = 5.0
+    ) -> SqliteLibraryStore:
+        """Open an existing library, reading its encoder id and dimension from the file."""
+        p = Path(path)
+        if not p.is_file():
+            raise FileNotFoundError(f"library database not found: {p}")
+        store = cls.__new__(cls)
+        store._open(p, None, None, timeout_s)
+        return store
+
+    # -- opening -------------------------------------------------------------------------
+
+    def _open(
+        self, path: Path, encoder_id: str | None, dim: int | None, timeout_s: float
+    ) -> None:
+        self._path = path
+        self._lock = threading.Lock()
+        self._conn: sqlite3.Connection | None = None
+        if path.is_dir():
+            raise ValueError(f"path: {path} is a directory, expected a library file")
+        if not path.parent.is_dir():
+            raise ValueError(f"path: directory {path.parent} does not exist")
+        try:
+            conn = sqlite3.connect(
+                str(path), timeout=timeout_s, isolation_level=None, check_same_thread=False
+            )
+        except sqlite3.Error as exc:
+            raise ValueError(f"path: cannot open library database {path} ({exc})") from None
+        conn.row_factory = sqlite3.Row
+        try:
+            conn.execute("PRAGMA journal_mode=WAL")
+            conn.execute("PRAGMA synchronous=FULL")
+            status = conn.execute("PRAGMA quick_check").fetchone()[0]
+            if status != "ok":
+                raise LibraryCorruptError(f"path: {path} failed integrity check ({status})")
+            meta = self._read_meta(conn)
+            if meta is None:
+                meta = self._create_schema(conn, encoder_id, dim)
+            self._encoder_id, self._dim = self._check_meta(meta, encoder_id, dim)
+        except sqlite3.OperationalError as exc:
+            conn.close()
+            raise ValueError(f"path: cannot access library database {path} ({exc})") from None
+        except sqlite3.DatabaseError as exc:
+            conn.close()
+            raise LibraryCorruptError(
+                f"path: {path} is not a readable danger library database ({exc})"
+            ) from None
+        except BaseException:
+            conn.close()
+            raise
+        self._conn = conn
+
+    @staticmethod
+    def _read_meta(conn: sqlite3.Connection) -> dict[str, str] | None:
+        tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        if "meta" not in tables:
+            return None
+        return {r[0]: r[1] for r in conn.execute("SELECT key, value FROM meta")}
+
+    def _create_schema(
+        self, conn: sqlite3.Connection, encoder_id: str | None, dim: int | None
+    ) -> dict[str, str]:
+        if encoder_id is None or dim is None:
+            raise LibraryCorruptError(f"path: {self._path} is not a danger library (no meta table)")
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            meta = self._read_meta(conn)  # another process may have created it meanwhile
+            if meta is None:
+                if conn.execute("SELECT count(*) FROM sqlite_master").fetchone()[0]:
+                    raise LibraryCorruptError(
+                        f"path: {self._path} is an SQLite database of something else "
+                        "(it has tables but no danger-library meta table)"
+                    )
+                for sql in _CREATE_SQL:
+                    conn.execute(sql)
+                meta = {
+                    "schema_version": str(SCHEMA_VERSION),
+                    "encoder_id": encoder_id,
+                    "embedding_dim": str(dim),
+                }
+                conn.executemany("INSERT INTO meta (key, value) VALUES (?, ?)", meta.items())
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+        conn.execute("COMMIT")
+        return meta
+
+    def _check_meta(
+        self, meta: dict[str, str], encoder_id: str | None, dim: int | None
+    ) -> tuple[str, int]:
+        try:
+            version = int(meta["schema_version"])
+            stored_enc = meta["encoder_id"]
+            stored_dim = int(meta["embedding_dim"])
+        except (KeyError, ValueError) as exc:
+            raise LibraryCorruptError(f"path: {self._path} has a damaged meta table ({exc})") from None
+        if version != SCHEMA_VERSION:
+            raise LibrarySchemaError(
+                f"path: {self._path} has library schema_version {version}; this dfm2 "
+                f"reads schema_version {SCHEMA_VERSION} only (newer files need a newer dfm2)"
+            )
+        if encoder_id is not None and stored_enc != encoder_id:
+            raise LibraryMismatchError(
+                f"encoder_id: library {self._path} stores encoder_id={stored_enc!r} "
+                f"(embedding_dim={stored_dim}) but encoder_id={encoder_id!r} was requested"
+            )
+        if dim is not None and stored_dim != dim:
+            raise LibraryMismatchError(
+                f"embedding_dim: library {self._path} stores embedding_dim={stored_dim} "
+                f"(encoder_id={stored_enc!r}) but embedding_dim={dim} was requested"
+            )
+        return stored_enc, stored_dim
+
+    # -- LibraryStore ---------------------------------------------------------------------
+
+    @property
+    def path(self) -> Path:
+        """The library file."""
+        return self._path
+
+    @property
+    def encoder_id(self) -> str:
+        return self._encoder_id
+
+    @property
+    def embedding_dim(self) -> int:
+        return self._dim
+
+    def _live_conn(self) -> sqlite3.Connection:
+        if self._conn is None:
+            raise ValueError(f"store: the library store at {self._path} is closed")
+        return self._conn
+
+    @contextmanager
+    def _transaction(self) -> Iterator[sqlite3.Connection]:
+        """``BEGIN IMMEDIATE … COMMIT``, rolled back on any exception; SQLite errors mapped."""
+        with self._lock:
+            conn = self._live_conn()
+            try:
+                conn.execute("BEGIN IMMEDIATE")
+                try:
+                    yield conn
+                except BaseException:
+                    conn.execute("ROLLBACK")
+                    raise
+                conn.execute("COMMIT")
+            except sqlite3.OperationalError as exc:
+                raise ValueError(f"path: cannot write library {self._path} ({exc})") from None
+            except sqlite3.DatabaseError as exc:
+                raise LibraryCorruptError(f"path: {self._path} is damaged ({exc})") from None
+
+    def load_all(self) -> list[DangerEntry]:
+        with self._lock:
+            conn = self._live_conn()
+            try:
+                rows = conn.execute(
+                    f"SELECT {', '.join(_COLUMNS)} FROM entries ORDER BY rowid"
+                ).fetchall()
+            except sqlite3.DatabaseError as exc:
+                raise LibraryCorruptError(f"path: {self._path} is damaged ({exc})") from None
+        entries = []
+        for row in rows:
+            try:
+                entries.append(_row_to_entry(row, self._dim))
+            except ValueError as exc:
+                raise LibraryCorruptError(
+                    f"path: {self._path}: entry {row['entry_id']!r} is damaged ({exc})"
+                ) from None
+        return entries
+
+    def upsert(self, entries: Sequence[DangerEntry]) -> None:
+        if isinstance(entries, DangerEntry) or not isinstance(entries, Sequence):
+            raise ValueError("entries: expected a sequence of DangerEntry")
+        for i, entry in enumerate(entries):
+            self.check_entry(entry, f"entries[{i}]")
+        with self._transaction() as conn:
+            for entry in entries:
+                conn.execute(_UPSERT_SQL, _entry_to_row(entry))
+
+    def delete(self, entry_id: str) -> bool:
+        with self._transaction() as conn:
+            cur = conn.execute("DELETE FROM entries WHERE entry_id = ?", (entry_id,))
+        return cur.rowcount > 0
+
+    def close(self) -> None:
+        with self._lock:
+            if self._conn is not None:
+                self._conn.close()
+                self._conn = None
+
+    def __enter__(self) -> SqliteLibraryStore:
+        return self
+
+    def __repr__(self) -> str:
+        return (
+            f"SqliteLibraryStore({str(self._path)!r}, encoder_id={self._encoder_id!r}, "
+            f"embedding_dim={self._dim})"
+        )
