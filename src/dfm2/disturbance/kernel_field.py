@@ -11,7 +11,7 @@ instance of the same class with different voxels (:meth:`VoxelKernelField.transf
 
 Fitting (:meth:`VoxelKernelField.fit`)
     For fixed ℓ the model is linear in w = [A, b], so the shape is found by variable
-    projection: ``scipy.optimize.minimize`` (L-BFGS-B, bounded) over log ℓ of the
+    projection: ``scipy.optimize.minimize`` (SLSQP, bounded) over log ℓ of the
     residual of the linear solve, with the exact VarPro gradient, started from the
     best point of a small log-spaced grid. Bounds keep ℓ physical with few samples.
 
@@ -63,6 +63,8 @@ FloatArray = NDArray[np.float64]
 # Below this many (query point × voxel) pairs the kernel sum is evaluated directly;
 # above it through the dual-tree search. Both give identical values.
 _DIRECT_PAIRS_MAX = 20_000
+# Largest (grid point × sample × voxel) block evaluated at once in the shape search.
+_GRID_BATCH_ELEMENTS = 2_000_000
 
 
 @dataclass(frozen=True)
@@ -87,7 +89,7 @@ class KernelFieldConfig:
     prior_mean: tuple[float, float] = (0.0, 0.0)
     prior_noise_var: float = 1e-4
     prior_noise_dof: float = 1.0
-    init_grid: int = 3
+    init_grid: int = 5
 
     def __post_init__(self) -> None:
         lo, hi = self.length_scale_bounds_m
@@ -115,9 +117,13 @@ class _Posterior:
     n: int = 0
 
     def add(self, phi_ker: FloatArray, d: FloatArray) -> None:
-        s1, s2 = float(phi_ker.sum()), float(phi_ker @ phi_ker)
-        self.gram += np.array([[s2, s1], [s1, float(len(d))]])
-        self.moment += np.array([float(phi_ker @ d), float(d.sum())])
+        s1 = float(phi_ker.sum())
+        self.gram[0, 0] += float(phi_ker @ phi_ker)
+        self.gram[0, 1] += s1
+        self.gram[1, 0] += s1
+        self.gram[1, 1] += len(d)
+        self.moment[0] += float(phi_ker @ d)
+        self.moment[1] += float(d.sum())
         self.sum_sq += float(d @ d)
         self.n += len(d)
 
@@ -129,12 +135,15 @@ class _Posterior:
         lam = np.diag(cfg.prior_precision)
         m0 = np.asarray(cfg.prior_mean, dtype=float)
         precision = self.gram + lam
-        mean = np.linalg.solve(precision, self.moment + lam @ m0)
+        (a, b), (_, c) = precision
+        det = a * c - b * b
+        precision_inv = np.array([[c, -b], [-b, a]]) / det
+        mean = precision_inv @ (self.moment + lam @ m0)
         rss = self.sum_sq + m0 @ lam @ m0 - mean @ precision @ mean
         dof = cfg.prior_noise_dof + max(self.n - 2, 0)
         noise_var = (cfg.prior_noise_dof * cfg.prior_noise_var + max(rss, 0.0)) / max(dof, 1e-12)
         noise_var = max(noise_var, 1e-12)
-        return mean, noise_var * np.linalg.inv(precision), noise_var
+        return mean, noise_var * precision_inv, noise_var
 
 
 class VoxelKernelField:
@@ -170,6 +179,7 @@ class VoxelKernelField:
             fixed_length_scales_m = (float(ls[0]), float(ls[1]))
         self.fixed_length_scales_m = fixed_length_scales_m
         self._post: _Posterior | None = None
+        self._solved: tuple[FloatArray, FloatArray, float] | None = None
         self._tree: cKDTree | None = None
 
     # ------------------------------------------------------------------ fitting
@@ -231,31 +241,44 @@ class VoxelKernelField:
         dxy2 = delta[..., 0] ** 2 + delta[..., 1] ** 2
         dz2 = delta[..., 2] ** 2
         cut2 = cfg.cutoff_sigmas**2
-        lam = np.diag(cfg.prior_precision)
-        m0 = np.asarray(cfg.prior_mean, dtype=float)
+        lam_a, lam_b = cfg.prior_precision
+        m0_a, m0_b = cfg.prior_mean
         n, sd = float(len(d)), float(d.sum())
 
-        def objective(log_ls: FloatArray) -> tuple[float, FloatArray]:
-            inv_xy2, inv_z2 = np.exp(-2.0 * log_ls)
-            q = dxy2 * inv_xy2 + dz2 * inv_z2
+        def profile(log_ls: FloatArray, grad: bool) -> tuple[FloatArray, FloatArray | None]:
+            """Penalised residual J (G,) of the optimal linear [A, b] for each of G
+            (log ℓxy, log ℓz) rows, and with ``grad`` its gradient (G, 2)."""
+            inv = np.exp(-2.0 * log_ls)  # (G, 2): 1/ℓxy², 1/ℓz²
+            q = dxy2 * inv[:, 0, None, None] + dz2 * inv[:, 1, None, None]  # (G, N, V)
             k = np.exp(-0.5 * q)
             k[q > cut2] = 0.0
-            phi = k.sum(axis=1)
-            gram = np.array([[phi @ phi, phi.sum()], [phi.sum(), n]]) + lam
-            w = np.linalg.solve(gram, np.array([phi @ d, sd]) + lam @ m0)
-            r = d - w[0] * phi - w[1]
-            # VarPro: at the optimal w the gradient is the partial derivative in ℓ alone.
-            dphi_xy = (k * dxy2).sum(axis=1) * inv_xy2
-            dphi_z = (k * dz2).sum(axis=1) * inv_z2
-            grad = -2.0 * w[0] * np.array([r @ dphi_xy, r @ dphi_z])
-            dw = w - m0
-            return float(r @ r + dw @ lam @ dw), grad
+            phi = k.sum(axis=2)  # (G, N)
+            s1, s2 = phi.sum(axis=1), (phi * phi).sum(axis=1)
+            a, b = _solve2(s2 + lam_a, s1, n + lam_b, phi @ d + lam_a * m0_a, sd + lam_b * m0_b)
+            r = d - a[:, None] * phi - b[:, None]
+            J = (r * r).sum(axis=1) + lam_a * (a - m0_a) ** 2 + lam_b * (b - m0_b) ** 2
+            if not grad:
+                return J, None
+            # VarPro: at the optimal [A, b] the gradient is the partial derivative in ℓ alone.
+            g_xy = ((k * dxy2).sum(axis=2) * r).sum(axis=1) * inv[:, 0]
+            g_z = ((k * dz2).sum(axis=2) * r).sum(axis=1) * inv[:, 1]
+            return J, -2.0 * a[:, None] * np.stack([g_xy, g_z], axis=1)
 
+        def objective(log_ls: FloatArray) -> tuple[float, FloatArray]:
+            J, g = profile(log_ls[None, :], grad=True)
+            assert g is not None
+            return float(J[0]), g[0]
+
+        # Start from the best point of a log-spaced grid, evaluated in batches.
         lo, hi = np.log(cfg.length_scale_bounds_m)
-        grid = np.linspace(lo + 0.15 * (hi - lo), hi - 0.15 * (hi - lo), cfg.init_grid)
-        starts = np.array([(a, b) for a in grid for b in grid])
-        start = starts[np.argmin([objective(s)[0] for s in starts])]
-        res = minimize(objective, start, jac=True, method="L-BFGS-B", bounds=[(lo, hi)] * 2)
+        axis = np.linspace(lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo), cfg.init_grid)
+        starts = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1).reshape(-1, 2)
+        batch = max(1, _GRID_BATCH_ELEMENTS // dxy2.size)
+        J0 = np.concatenate(
+            [profile(starts[i : i + batch], grad=False)[0] for i in range(0, len(starts), batch)]
+        )
+        start = starts[np.argmin(J0)]
+        res = minimize(objective, start, jac=True, method="SLSQP", bounds=[(lo, hi)] * 2)
         best = res.x if np.all(np.isfinite(res.x)) else start
         return float(np.exp(best[0])), float(np.exp(best[1]))
 
@@ -363,10 +386,47 @@ class VoxelKernelField:
         self._tree = None
 
     def _refresh(self) -> None:
+        """Mark the posterior summary stale; it is recomputed on first use."""
+        self._solved = None
+
+    def _summary(self) -> tuple[FloatArray, FloatArray, float]:
+        self._check_fitted()
+        if self._solved is None:
+            assert self._post is not None
+            self._solved = self._post.solve(self.config)
+        return self._solved
+
+    @property
+    def weight_mean_(self) -> FloatArray:
+        """(2,) posterior mean of w = [A, b]."""
+        return self._summary()[0]
+
+    @property
+    def weight_cov_(self) -> FloatArray:
+        """(2, 2) posterior covariance Σ_w of w = [A, b]."""
+        return self._summary()[1]
+
+    @property
+    def noise_var_(self) -> float:
+        """Aleatoric noise variance σ_n² estimated from the residuals."""
+        return self._summary()[2]
+
+    @property
+    def intensity_(self) -> float:
+        """A, posterior mean amplitude per unit φ_ker."""
+        return float(self._summary()[0][0])
+
+    @property
+    def offset_(self) -> float:
+        """b, posterior mean baseline (the signal's noise floor away from the hazard)."""
+        return float(self._summary()[0][1])
+
+    @property
+    def n_samples_(self) -> int:
+        """Number of observations behind the posterior."""
+        self._check_fitted()
         assert self._post is not None
-        self.weight_mean_, self.weight_cov_, self.noise_var_ = self._post.solve(self.config)
-        self.intensity_, self.offset_ = float(self.weight_mean_[0]), float(self.weight_mean_[1])
-        self.n_samples_ = self._post.n
+        return self._post.n
 
     def _phi(self, X: FloatArray) -> FloatArray:
         """φ_ker at X (N, 3), with contributions beyond the cut-off dropped."""
@@ -401,6 +461,13 @@ class VoxelKernelField:
             f"ℓz={self.length_scale_z_:.3g} m, A={self.intensity_:.3g}, b={self.offset_:.3g}, "
             f"σn={np.sqrt(self.noise_var_):.3g}, N={self.n_samples_})"
         )
+
+
+def _solve2(a: Any, b: Any, c: Any, r0: Any, r1: Any) -> tuple[Any, Any]:
+    """Solve symmetric 2×2 systems [[a, b], [b, c]] w = [r0, r1] in closed form
+    (element-wise over arrays)."""
+    det = a * c - b * b
+    return (c * r0 - b * r1) / det, (a * r1 - b * r0) / det
 
 
 def anisotropic_kernel_sum(
