@@ -175,6 +175,14 @@ class DangerEntry:
             and self.cause_centers_m.tobytes() == other.cause_centers_m.tobytes()
         )
 
+    def __repr__(self) -> str:
+        return (
+            f"DangerEntry(entry_id={self.entry_id!r}, description={self.description!r}, "
+            f"signal_kind={self.signal_kind!r}, encoder_id={self.encoder_id!r}, "
+            f"D={self.embedding_dim}, V={self.n_voxels}, fitted={self.field is not None}, "
+            f"encounter_count={self.encounter_count})"
+        )
+
     __hash__ = None  # type: ignore[assignment]  # mutable dataclass with array fields
 
     def to_dict(self) -> dict[str, Any]:

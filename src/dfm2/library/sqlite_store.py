@@ -18,18 +18,15 @@ batch is atomic and a crash mid-batch leaves the previous state intact.
 
 from __future__ import annotations
 
-import json
 import sqlite3
 import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from os import PathLike
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from dfm2.disturbance.base import FieldParams
 from dfm2.library.base import (
     LibraryCorruptError,
     LibraryMismatchError,
@@ -37,92 +34,14 @@ from dfm2.library.base import (
     LibraryStore,
 )
 from dfm2.library.entry import DangerEntry
-
-SCHEMA_VERSION = 1
-
-_COLUMNS = (
-    "entry_id",
-    "description",
-    "label",
-    "encoder_id",
-    "signal_kind",
-    "embedding",
-    "n_centers",
-    "centers",
-    "field_json",
-    "created_at_s",
-    "updated_at_s",
-    "encounter_count",
-    "metadata_json",
+from dfm2.library.sqlite_schema import (
+    COLUMNS,
+    CREATE_SQL,
+    SCHEMA_VERSION,
+    UPSERT_SQL,
+    entry_to_row,
+    row_to_entry,
 )
-
-_CREATE_SQL = (
-    "CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)",
-    """CREATE TABLE entries (
-        entry_id TEXT PRIMARY KEY,
-        description TEXT NOT NULL,
-        label TEXT,
-        encoder_id TEXT NOT NULL,
-        signal_kind TEXT NOT NULL,
-        embedding BLOB NOT NULL,
-        n_centers INTEGER NOT NULL,
-        centers BLOB NOT NULL,
-        field_json TEXT,
-        created_at_s REAL NOT NULL,
-        updated_at_s REAL NOT NULL,
-        encounter_count INTEGER NOT NULL,
-        metadata_json TEXT NOT NULL
-    )""",
-)
-
-_UPSERT_SQL = (
-    f"INSERT INTO entries ({', '.join(_COLUMNS)}) VALUES ({', '.join('?' * len(_COLUMNS))}) "
-    "ON CONFLICT(entry_id) DO UPDATE SET "
-    + ", ".join(f"{c} = excluded.{c}" for c in _COLUMNS[1:])
-)
-
-
-def _entry_to_row(entry: DangerEntry) -> tuple[Any, ...]:
-    """One ``entries`` row (in ``_COLUMNS`` order) for ``entry``."""
-    return (
-        entry.entry_id,
-        entry.description,
-        entry.label,
-        entry.encoder_id,
-        entry.signal_kind,
-        np.ascontiguousarray(entry.embedding, dtype="<f4").tobytes(),
-        entry.n_voxels,
-        np.ascontiguousarray(entry.cause_centers_m, dtype="<f8").tobytes(),
-        None if entry.field is None else json.dumps(entry.field.to_dict()),
-        float(entry.created_at_s),
-        float(entry.updated_at_s),  # type: ignore[arg-type]
-        int(entry.encounter_count),
-        json.dumps(entry.metadata),
-    )
-
-
-def _row_to_entry(row: sqlite3.Row, embedding_dim: int) -> DangerEntry:
-    """Inverse of :func:`_entry_to_row`; raises ``ValueError`` on a damaged row."""
-    emb_blob, n_centers, centers_blob = row["embedding"], row["n_centers"], row["centers"]
-    if len(emb_blob) != 4 * embedding_dim:
-        raise ValueError(f"embedding: blob has {len(emb_blob)} bytes, expected {4 * embedding_dim}")
-    if n_centers < 0 or len(centers_blob) != 24 * n_centers:
-        raise ValueError(f"centers: blob has {len(centers_blob)} bytes for {n_centers} centres")
-    field_json = row["field_json"]
-    return DangerEntry(
-        entry_id=row["entry_id"],
-        description=row["description"],
-        label=row["label"],
-        encoder_id=row["encoder_id"],
-        signal_kind=row["signal_kind"],
-        embedding=np.frombuffer(emb_blob, dtype="<f4").astype(np.float32),
-        cause_centers_m=np.frombuffer(centers_blob, dtype="<f8").reshape(n_centers, 3),
-        field=None if field_json is None else FieldParams.from_dict(json.loads(field_json)),
-        created_at_s=row["created_at_s"],
-        updated_at_s=row["updated_at_s"],
-        encounter_count=row["encounter_count"],
-        metadata=json.loads(row["metadata_json"]),
-    )
 
 
 class SqliteLibraryStore(LibraryStore):
@@ -171,9 +90,7 @@ class SqliteLibraryStore(LibraryStore):
 
     # -- opening -------------------------------------------------------------------------
 
-    def _open(
-        self, path: Path, encoder_id: str | None, dim: int | None, timeout_s: float
-    ) -> None:
+    def _open(self, path: Path, encoder_id: str | None, dim: int | None, timeout_s: float) -> None:
         self._path = path
         self._lock = threading.Lock()
         self._conn: sqlite3.Connection | None = None
@@ -232,7 +149,7 @@ class SqliteLibraryStore(LibraryStore):
                         f"path: {self._path} is an SQLite database of something else "
                         "(it has tables but no danger-library meta table)"
                     )
-                for sql in _CREATE_SQL:
+                for sql in CREATE_SQL:
                     conn.execute(sql)
                 meta = {
                     "schema_version": str(SCHEMA_VERSION),
@@ -254,7 +171,9 @@ class SqliteLibraryStore(LibraryStore):
             stored_enc = meta["encoder_id"]
             stored_dim = int(meta["embedding_dim"])
         except (KeyError, ValueError) as exc:
-            raise LibraryCorruptError(f"path: {self._path} has a damaged meta table ({exc})") from None
+            raise LibraryCorruptError(
+                f"path: {self._path} has a damaged meta table ({exc})"
+            ) from None
         if version != SCHEMA_VERSION:
             raise LibrarySchemaError(
                 f"path: {self._path} has library schema_version {version}; this dfm2 "
@@ -315,14 +234,14 @@ class SqliteLibraryStore(LibraryStore):
             conn = self._live_conn()
             try:
                 rows = conn.execute(
-                    f"SELECT {', '.join(_COLUMNS)} FROM entries ORDER BY rowid"
+                    f"SELECT {', '.join(COLUMNS)} FROM entries ORDER BY rowid"
                 ).fetchall()
             except sqlite3.DatabaseError as exc:
                 raise LibraryCorruptError(f"path: {self._path} is damaged ({exc})") from None
         entries = []
         for row in rows:
             try:
-                entries.append(_row_to_entry(row, self._dim))
+                entries.append(row_to_entry(row, self._dim))
             except ValueError as exc:
                 raise LibraryCorruptError(
                     f"path: {self._path}: entry {row['entry_id']!r} is damaged ({exc})"
@@ -336,7 +255,7 @@ class SqliteLibraryStore(LibraryStore):
             self.check_entry(entry, f"entries[{i}]")
         with self._transaction() as conn:
             for entry in entries:
-                conn.execute(_UPSERT_SQL, _entry_to_row(entry))
+                conn.execute(UPSERT_SQL, entry_to_row(entry))
 
     def delete(self, entry_id: str) -> bool:
         with self._transaction() as conn:

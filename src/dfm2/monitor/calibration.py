@@ -133,8 +133,7 @@ def calibrate(nu_samples: ArrayLike, config: CalibrationConfig | None = None) ->
     nu = as_float_array(nu_samples, "nu_samples", ndim=1)
     if nu.shape[0] < cfg.min_samples:
         raise ValueError(
-            f"nu_samples: needs at least {cfg.min_samples} samples (min_samples), "
-            f"got {nu.shape[0]}"
+            f"nu_samples: needs at least {cfg.min_samples} samples (min_samples), got {nu.shape[0]}"
         )
     median = float(np.median(nu))
     mad_sigma = MAD_TO_SIGMA * float(np.median(np.abs(nu - median)))

@@ -1,0 +1,133 @@
+"""``dfm2 library list|show|export|import`` through ``dfm2.cli.main``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from library_factories import DIM, ENCODER_ID, make_entries, make_entry
+
+import dfm2.cli
+from dfm2.library import JSON_SCHEMA_VERSION, SqliteLibraryStore
+
+
+@pytest.fixture(autouse=True)
+def _only_library_commands(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Run the real ``main`` with only this package's command group registered, so
+    these tests do not depend on other packages' CLI modules."""
+    monkeypatch.setattr(dfm2.cli, "_COMMAND_GROUPS", (("dfm2.library.cli", "register"),))
+
+
+def _db_with(path: Path, n: int = 5, seed: int = 11) -> list:
+    entries = make_entries(n, seed=seed)
+    with SqliteLibraryStore(path, ENCODER_ID, DIM) as store:
+        store.upsert(entries)
+    return entries
+
+
+def test_export_import_round_trip_is_exact(tmp_path: Path) -> None:
+    entries = _db_with(tmp_path / "a.db")
+    out = tmp_path / "lib.json"
+    assert dfm2.cli.main(["library", "export", "--db", str(tmp_path / "a.db"), str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["schema_version"] == JSON_SCHEMA_VERSION
+    assert (data["encoder_id"], data["embedding_dim"]) == (ENCODER_ID, DIM)
+    assert len(data["entries"]) == len(entries)
+    new_db = tmp_path / "b.db"
+    assert dfm2.cli.main(["library", "import", "--db", str(new_db), str(out)]) == 0
+    with SqliteLibraryStore.open_existing(new_db) as store:
+        assert (store.encoder_id, store.embedding_dim) == (ENCODER_ID, DIM)
+        loaded = store.load_all()
+    assert loaded == entries
+    assert all(
+        a.embedding.tobytes() == b.embedding.tobytes() for a, b in zip(loaded, entries, strict=True)
+    )
+    # importing again replaces rather than duplicates
+    assert dfm2.cli.main(["library", "import", "--db", str(new_db), str(out)]) == 0
+    with SqliteLibraryStore.open_existing(new_db) as store:
+        assert store.load_all() == entries
+
+
+def test_list_and_show_print_the_entry(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    db = tmp_path / "a.db"
+    entries = _db_with(db, n=3)
+    assert dfm2.cli.main(["library", "list", "--db", str(db)]) == 0
+    out = capsys.readouterr().out
+    for entry in entries:
+        assert entry.entry_id[:8] in out
+        assert entry.description in out  # includes "[...]", which must not be eaten as markup
+    assert f"{entries[0].field.length_scale_xy_m:.3g}" in out
+    target = entries[1]
+    assert dfm2.cli.main(["library", "show", "--db", str(db), target.entry_id[:10]]) == 0
+    out = capsys.readouterr().out
+    assert target.entry_id in out and target.description in out
+    assert repr(target.field.noise_var) in out
+    assert target.signal_kind in out
+
+
+def test_show_unknown_and_ambiguous_ids(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    db = tmp_path / "a.db"
+    _db_with(db, n=3)
+    assert dfm2.cli.main(["library", "show", "--db", str(db), "zzz"]) == 2
+    assert "no entry id starts with 'zzz'" in capsys.readouterr().err
+    assert dfm2.cli.main(["library", "show", "--db", str(db), "0000"]) == 2  # all ids do
+    assert "matches 3 entries" in capsys.readouterr().err
+
+
+def test_import_malformed_json_names_the_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    bad = tmp_path / "broken.json"
+    bad.write_text('{"schema_version": 1, "entries": [')
+    db = tmp_path / "new.db"
+    assert dfm2.cli.main(["library", "import", "--db", str(db), str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "broken.json" in err and "malformed JSON" in err
+    assert "Traceback" not in err
+    assert not db.exists()  # nothing created from a bad file
+
+
+def test_import_bad_entry_names_file_and_index(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    doc = {
+        "schema_version": JSON_SCHEMA_VERSION,
+        "encoder_id": ENCODER_ID,
+        "embedding_dim": DIM,
+        "entries": [e.to_dict() for e in make_entries(2, seed=1)],
+    }
+    del doc["entries"][1]["signal_kind"]
+    src = tmp_path / "lib.json"
+    src.write_text(json.dumps(doc))
+    assert dfm2.cli.main(["library", "import", "--db", str(tmp_path / "x.db"), str(src)]) == 2
+    err = capsys.readouterr().err
+    assert "lib.json" in err and "entries[1]" in err and "signal_kind" in err
+
+
+def test_import_into_mismatched_db_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    db = tmp_path / "a.db"
+    original = _db_with(db, n=2)
+    other = make_entry(np.random.default_rng(0), 0, dim=DIM + 4)
+    doc = {
+        "schema_version": JSON_SCHEMA_VERSION,
+        "encoder_id": ENCODER_ID,
+        "embedding_dim": DIM + 4,
+        "entries": [other.to_dict()],
+    }
+    src = tmp_path / "wide.json"
+    src.write_text(json.dumps(doc))
+    assert dfm2.cli.main(["library", "import", "--db", str(db), str(src)]) == 2
+    err = capsys.readouterr().err
+    assert "wide.json" in err and f"embedding_dim={DIM}" in err and f"{DIM + 4}" in err
+    with SqliteLibraryStore.open_existing(db) as store:
+        assert store.load_all() == original
+
+
+def test_missing_db_is_a_clean_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    assert dfm2.cli.main(["library", "list", "--db", str(tmp_path / "none.db")]) == 2
+    assert "none.db" in capsys.readouterr().err
+    assert not (tmp_path / "none.db").exists()
