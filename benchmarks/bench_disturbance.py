@@ -99,8 +99,12 @@ def bench_partial_fit(repeats: int) -> dict[str, float]:
     return {"partial_fit_per_sample_us": float(np.median(per_call)) * 1e6}
 
 
-def bench_vs_gp(seeds: range) -> dict[str, float]:
-    """Few-shot accuracy and fit time vs an anisotropic GP on the same samples."""
+def bench_vs_gp(seeds: range, repeats: int = 5) -> dict[str, float]:
+    """Few-shot accuracy and fit time vs an anisotropic GP on the same samples.
+
+    The GP gets the same 40 samples but not the voxels (it has no semantic prior);
+    it is timed with scikit-learn's default single optimizer start and with 4
+    restarts. Each fit time is the median of ``repeats`` warm fits."""
     from sklearn.gaussian_process import GaussianProcessRegressor
     from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
@@ -111,28 +115,34 @@ def bench_vs_gp(seeds: range) -> dict[str, float]:
         data = sample_passes(cfg, rng)
         X_test = rng.uniform([0.2, -2.5, 1.0], [1.5, 2.5, 2.2], size=(1000, 3))
         y_test = truth_mean(cfg, X_test)
-
-        t0 = time.perf_counter()
-        field = VoxelKernelField().fit(fan_voxel_centers(cfg), data.X_m, data.d)
-        t_field = time.perf_counter() - t0
-        kernel = ConstantKernel(0.1) * RBF(length_scale=[1.0, 1.0, 1.0]) + WhiteKernel(1e-3)
-        gp = GaussianProcessRegressor(kernel, normalize_y=True, random_state=seed)
-        t0 = time.perf_counter()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # ConvergenceWarning on bounds is expected
-            gp.fit(data.X_m, data.d)
-        t_gp = time.perf_counter() - t0
-        rmse_field = np.sqrt(np.mean((field.predict(X_test) - y_test) ** 2))
-        rmse_gp = np.sqrt(np.mean((gp.predict(X_test) - y_test) ** 2))
-        rows.append((t_field, t_gp, rmse_field, rmse_gp))
-    t_field, t_gp, rmse_field, rmse_gp = np.median(np.array(rows), axis=0)
+        centers = fan_voxel_centers(cfg)
+        field = VoxelKernelField()
+        t_field = median_time_s(
+            lambda f=field, c=centers, X=data.X_m, d=data.d: f.fit(c, X, d), repeats
+        )
+        row = [t_field, np.sqrt(np.mean((field.predict(X_test) - y_test) ** 2))]
+        for restarts in (0, 4):
+            kernel = ConstantKernel(0.1) * RBF(length_scale=[1.0, 1.0, 1.0]) + WhiteKernel(1e-3)
+            gp = GaussianProcessRegressor(
+                kernel, normalize_y=True, n_restarts_optimizer=restarts, random_state=seed
+            )
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # ConvergenceWarning at bounds is expected
+                t_gp = median_time_s(lambda g=gp, X=data.X_m, d=data.d: g.fit(X, d), repeats)
+            row += [t_gp, np.sqrt(np.mean((gp.predict(X_test) - y_test) ** 2))]
+        rows.append(row)
+    t_field, rmse_field, t_gp, rmse_gp, t_gp4, rmse_gp4 = np.median(np.array(rows), axis=0)
     return {
         "fewshot_field_fit_ms": t_field * 1e3,
         "fewshot_gp_fit_ms": t_gp * 1e3,
+        "fewshot_gp_4restarts_fit_ms": t_gp4 * 1e3,
         "fit_time_ratio_field_over_gp": t_field / t_gp,
+        "fit_time_ratio_field_over_gp_4restarts": t_field / t_gp4,
         "fewshot_field_rmse": rmse_field,
         "fewshot_gp_rmse": rmse_gp,
+        "fewshot_gp_4restarts_rmse": rmse_gp4,
         "rmse_ratio_field_over_gp": rmse_field / rmse_gp,
+        "rmse_ratio_field_over_gp_4restarts": rmse_field / rmse_gp4,
     }
 
 
@@ -141,7 +151,9 @@ TARGETS = {
     "predict_10k_x_10fields_warehouse_ms": 20.0,
     "partial_fit_per_sample_us": 50.0,
     "fit_time_ratio_field_over_gp": 0.1,
+    "fit_time_ratio_field_over_gp_4restarts": 0.1,
     "rmse_ratio_field_over_gp": 1.0,
+    "rmse_ratio_field_over_gp_4restarts": 1.0,
 }
 
 

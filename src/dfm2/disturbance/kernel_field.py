@@ -63,8 +63,6 @@ FloatArray = NDArray[np.float64]
 # Below this many (query point × voxel) pairs the kernel sum is evaluated directly;
 # above it through the dual-tree search. Both give identical values.
 _DIRECT_PAIRS_MAX = 20_000
-# Largest (grid point × sample × voxel) block evaluated at once in the shape search.
-_GRID_BATCH_ELEMENTS = 2_000_000
 
 
 @dataclass(frozen=True)
@@ -89,7 +87,7 @@ class KernelFieldConfig:
     prior_mean: tuple[float, float] = (0.0, 0.0)
     prior_noise_var: float = 1e-4
     prior_noise_dof: float = 1.0
-    init_grid: int = 5
+    init_grid: int = 3
 
     def __post_init__(self) -> None:
         lo, hi = self.length_scale_bounds_m
@@ -244,41 +242,37 @@ class VoxelKernelField:
         lam_a, lam_b = cfg.prior_precision
         m0_a, m0_b = cfg.prior_mean
         n, sd = float(len(d)), float(d.sum())
-
-        def profile(log_ls: FloatArray, grad: bool) -> tuple[FloatArray, FloatArray | None]:
-            """Penalised residual J (G,) of the optimal linear [A, b] for each of G
-            (log ℓxy, log ℓz) rows, and with ``grad`` its gradient (G, 2)."""
-            inv = np.exp(-2.0 * log_ls)  # (G, 2): 1/ℓxy², 1/ℓz²
-            q = dxy2 * inv[:, 0, None, None] + dz2 * inv[:, 1, None, None]  # (G, N, V)
-            k = np.exp(-0.5 * q)
-            k[q > cut2] = 0.0
-            phi = k.sum(axis=2)  # (G, N)
-            s1, s2 = phi.sum(axis=1), (phi * phi).sum(axis=1)
-            a, b = _solve2(s2 + lam_a, s1, n + lam_b, phi @ d + lam_a * m0_a, sd + lam_b * m0_b)
-            r = d - a[:, None] * phi - b[:, None]
-            J = (r * r).sum(axis=1) + lam_a * (a - m0_a) ** 2 + lam_b * (b - m0_b) ** 2
-            if not grad:
-                return J, None
-            # VarPro: at the optimal [A, b] the gradient is the partial derivative in ℓ alone.
-            g_xy = ((k * dxy2).sum(axis=2) * r).sum(axis=1) * inv[:, 0]
-            g_z = ((k * dz2).sum(axis=2) * r).sum(axis=1) * inv[:, 1]
-            return J, -2.0 * a[:, None] * np.stack([g_xy, g_z], axis=1)
+        # Scale-free objective (1 = no better than a constant), so the optimizer's
+        # tolerances mean the same for metres, m² or any other signal unit.
+        scale = 1.0 / float(((d - d.mean()) ** 2).sum())
 
         def objective(log_ls: FloatArray) -> tuple[float, FloatArray]:
-            J, g = profile(log_ls[None, :], grad=True)
-            assert g is not None
-            return float(J[0]), g[0]
+            """Penalised residual of the optimal linear [A, b] at (log ℓxy, log ℓz),
+            and its gradient."""
+            inv_xy2, inv_z2 = np.exp(-2.0 * log_ls)
+            q = dxy2 * inv_xy2 + dz2 * inv_z2
+            k = np.exp(-0.5 * q)
+            k[q > cut2] = 0.0
+            phi = k.sum(axis=1)
+            a, b = _solve2(
+                phi @ phi + lam_a, phi.sum(), n + lam_b, phi @ d + lam_a * m0_a, sd + lam_b * m0_b
+            )
+            r = d - a * phi - b
+            # VarPro: at the optimal [A, b] the gradient is the partial derivative in ℓ alone.
+            g_xy = (k * dxy2).sum(axis=1) @ r * inv_xy2
+            g_z = (k * dz2).sum(axis=1) @ r * inv_z2
+            J = r @ r + lam_a * (a - m0_a) ** 2 + lam_b * (b - m0_b) ** 2
+            return float(J) * scale, np.array([-2.0 * a * g_xy, -2.0 * a * g_z]) * scale
 
-        # Start from the best point of a log-spaced grid, evaluated in batches.
+        # Start from the best point of a small log-spaced grid.
         lo, hi = np.log(cfg.length_scale_bounds_m)
         axis = np.linspace(lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo), cfg.init_grid)
         starts = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1).reshape(-1, 2)
-        batch = max(1, _GRID_BATCH_ELEMENTS // dxy2.size)
-        J0 = np.concatenate(
-            [profile(starts[i : i + batch], grad=False)[0] for i in range(0, len(starts), batch)]
-        )
-        start = starts[np.argmin(J0)]
-        res = minimize(objective, start, jac=True, method="SLSQP", bounds=[(lo, hi)] * 2)
+        start = starts[np.argmin([objective(s)[0] for s in starts])]
+        res = minimize(
+            objective, start, jac=True, method="SLSQP", bounds=[(lo, hi)] * 2,
+            options={"ftol": 1e-8},
+        )  # fmt: skip
         best = res.x if np.all(np.isfinite(res.x)) else start
         return float(np.exp(best[0])), float(np.exp(best[1]))
 
