@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dfm2.disturbance import FieldParams, KernelFieldConfig, VoxelKernelField
-from dfm2.disturbance.kernel_field import anisotropic_kernel_sum
+from dfm2.disturbance.kernel import anisotropic_kernel_sum
 from dfm2.eval.synthetic import SyntheticFanConfig, sample_passes, truth_mean
 
 ISSUE_CASE = SyntheticFanConfig(intensity=0.8, offset=0.05, noise_std=0.05)

@@ -2,17 +2,17 @@
 with a Bayesian intensity posterior and per-class shape priors."""
 
 from dfm2.disturbance.base import DisturbanceModel, FieldParams
-from dfm2.disturbance.kernel_field import (
-    KernelFieldConfig,
-    VoxelKernelField,
-    anisotropic_kernel_sum,
-)
+from dfm2.disturbance.kernel import KernelTemplate, anisotropic_kernel_sum
+from dfm2.disturbance.kernel_field import KernelFieldConfig, VoxelKernelField
+from dfm2.disturbance.posterior import IntensityPosterior
 from dfm2.disturbance.shape_prior import ShapePrior, ShapePriorTable
 
 __all__ = [
     "DisturbanceModel",
     "FieldParams",
+    "IntensityPosterior",
     "KernelFieldConfig",
+    "KernelTemplate",
     "ShapePrior",
     "ShapePriorTable",
     "VoxelKernelField",

@@ -47,22 +47,19 @@ Cut-off
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize
-from scipy.spatial import cKDTree
 
 from dfm2._checks import as_float_array, as_points, check_same_length
 from dfm2.disturbance.base import FieldParams
+from dfm2.disturbance.kernel import DEFAULT_CUTOFF_SIGMAS, KernelTemplate
+from dfm2.disturbance.posterior import IntensityPosterior, solve_sym2
 
 FloatArray = NDArray[np.float64]
-
-# Below this many (query point × voxel) pairs the kernel sum is evaluated directly;
-# above it through the dual-tree search. Both give identical values.
-_DIRECT_PAIRS_MAX = 20_000
 
 
 @dataclass(frozen=True)
@@ -82,7 +79,7 @@ class KernelFieldConfig:
     """
 
     length_scale_bounds_m: tuple[float, float] = (0.05, 5.0)
-    cutoff_sigmas: float = 4.0
+    cutoff_sigmas: float = DEFAULT_CUTOFF_SIGMAS
     prior_precision: tuple[float, float] = (1e-2, 1e-2)
     prior_mean: tuple[float, float] = (0.0, 0.0)
     prior_noise_var: float = 1e-4
@@ -103,45 +100,6 @@ class KernelFieldConfig:
             raise ValueError("prior_noise_var must be > 0 and prior_noise_dof >= 0")
         if self.init_grid < 1:
             raise ValueError(f"init_grid: must be >= 1, got {self.init_grid}")
-
-
-@dataclass
-class _Posterior:
-    """Sufficient statistics of the intensity posterior (data part only, no prior)."""
-
-    gram: FloatArray = field(default_factory=lambda: np.zeros((2, 2)))  # ΦᵀΦ
-    moment: FloatArray = field(default_factory=lambda: np.zeros(2))  # Φᵀd
-    sum_sq: float = 0.0  # Σ d²
-    n: int = 0
-
-    def add(self, phi_ker: FloatArray, d: FloatArray) -> None:
-        s1 = float(phi_ker.sum())
-        self.gram[0, 0] += float(phi_ker @ phi_ker)
-        self.gram[0, 1] += s1
-        self.gram[1, 0] += s1
-        self.gram[1, 1] += len(d)
-        self.moment[0] += float(phi_ker @ d)
-        self.moment[1] += float(d.sum())
-        self.sum_sq += float(d @ d)
-        self.n += len(d)
-
-    def copy(self) -> _Posterior:
-        return _Posterior(self.gram.copy(), self.moment.copy(), self.sum_sq, self.n)
-
-    def solve(self, cfg: KernelFieldConfig) -> tuple[FloatArray, FloatArray, float]:
-        """Posterior mean m (2,), covariance Σ_w (2, 2) and noise variance σ_n²."""
-        lam = np.diag(cfg.prior_precision)
-        m0 = np.asarray(cfg.prior_mean, dtype=float)
-        precision = self.gram + lam
-        (a, b), (_, c) = precision
-        det = a * c - b * b
-        precision_inv = np.array([[c, -b], [-b, a]]) / det
-        mean = precision_inv @ (self.moment + lam @ m0)
-        rss = self.sum_sq + m0 @ lam @ m0 - mean @ precision @ mean
-        dof = cfg.prior_noise_dof + max(self.n - 2, 0)
-        noise_var = (cfg.prior_noise_dof * cfg.prior_noise_var + max(rss, 0.0)) / max(dof, 1e-12)
-        noise_var = max(noise_var, 1e-12)
-        return mean, noise_var * precision_inv, noise_var
 
 
 class VoxelKernelField:
@@ -176,9 +134,8 @@ class VoxelKernelField:
                 )
             fixed_length_scales_m = (float(ls[0]), float(ls[1]))
         self.fixed_length_scales_m = fixed_length_scales_m
-        self._post: _Posterior | None = None
+        self._post: IntensityPosterior | None = None
         self._solved: tuple[FloatArray, FloatArray, float] | None = None
-        self._tree: cKDTree | None = None
 
     # ------------------------------------------------------------------ fitting
     def fit(self, centers: ArrayLike, X: ArrayLike, d: ArrayLike) -> VoxelKernelField:
@@ -203,8 +160,8 @@ class VoxelKernelField:
         else:
             ls = self.fixed_length_scales_m
         self._set_shape(C, ls)
-        self._post = _Posterior()
-        self._post.add(self._phi(X), d)
+        self._post = IntensityPosterior()
+        self._post.add(self._template(X), d)
         self._refresh()
         return self
 
@@ -223,13 +180,13 @@ class VoxelKernelField:
                     "fixed_length_scales_m (or call fit first)"
                 )
             self._set_shape(as_points(centers, "centers"), self.fixed_length_scales_m)
-            self._post = _Posterior()
+            self._post = IntensityPosterior()
         elif centers is not None:
             raise ValueError("centers: only accepted on the first partial_fit of an unfitted field")
         X = as_points(X, "X")
         d = as_float_array(d, "d", ndim=1)
         check_same_length(X, "X", d, "d")
-        self._post.add(self._phi(X), d)
+        self._post.add(self._template(X), d)
         self._refresh()
         return self
 
@@ -254,7 +211,7 @@ class VoxelKernelField:
             k = np.exp(-0.5 * q)
             k[q > cut2] = 0.0
             phi = k.sum(axis=1)
-            a, b = _solve2(
+            a, b = solve_sym2(
                 phi @ phi + lam_a, phi.sum(), n + lam_b, phi @ d + lam_a * m0_a, sd + lam_b * m0_b
             )
             r = d - a * phi - b
@@ -283,7 +240,7 @@ class VoxelKernelField:
         """Posterior mean (N,) of the signal at X (N, 3) [m, world]; and std (N,)."""
         self._check_fitted()
         X = as_points(X, "X", min_rows=0)
-        phi = self._phi(X)
+        phi = self._template(X)
         mean = self.weight_mean_[0] * phi + self.weight_mean_[1]
         if not return_std:
             return mean
@@ -294,7 +251,7 @@ class VoxelKernelField:
     def kernel_features(self, X: ArrayLike) -> FloatArray:
         """φ_ker(X) (N,): the shape template's value at X (N, 3) [m, world]."""
         self._check_fitted()
-        return self._phi(as_points(X, "X", min_rows=0))
+        return self._template(as_points(X, "X", min_rows=0))
 
     def score(self, X: ArrayLike, d: ArrayLike) -> float:
         """Coefficient of determination R² of the mean prediction on (X, d)."""
@@ -341,7 +298,7 @@ class VoxelKernelField:
         ls = (params.length_scale_xy_m, params.length_scale_z_m)
         out = cls(cfg, fixed_length_scales_m=ls)
         out._set_shape(as_points(centers, "centers"), ls)
-        out._post = _Posterior(
+        out._post = IntensityPosterior(
             np.array(params.gram, dtype=float),
             np.array(params.moment, dtype=float),
             float(params.sum_sq),
@@ -369,15 +326,9 @@ class VoxelKernelField:
             )
 
     def _set_shape(self, C: FloatArray, ls: tuple[float, float]) -> None:
-        self.centers_ = C.copy()
-        self.length_scale_xy_, self.length_scale_z_ = float(ls[0]), float(ls[1])
-        # Scaled space: z stretched by ℓxy/ℓz so that Q_ℓ = ‖scaled δ‖² / ℓxy².
-        self._scale = np.array([1.0, 1.0, self.length_scale_xy_ / self.length_scale_z_])
-        self._scaled_centers = C * self._scale
-        self._radius = self.config.cutoff_sigmas * self.length_scale_xy_
-        self._lo = self._scaled_centers.min(axis=0) - self._radius
-        self._hi = self._scaled_centers.max(axis=0) + self._radius
-        self._tree = None
+        self._template = KernelTemplate(C, ls, self.config.cutoff_sigmas)
+        self.centers_ = self._template.centers_m
+        self.length_scale_xy_, self.length_scale_z_ = self._template.length_scales_m
 
     def _refresh(self) -> None:
         """Mark the posterior summary stale; it is recomputed on first use."""
@@ -387,7 +338,12 @@ class VoxelKernelField:
         self._check_fitted()
         if self._solved is None:
             assert self._post is not None
-            self._solved = self._post.solve(self.config)
+            cfg = self.config
+            mean, cov, noise_var = self._post.solve(
+                cfg.prior_precision, cfg.prior_mean, cfg.prior_noise_var, cfg.prior_noise_dof
+            )
+            mean.flags.writeable = cov.flags.writeable = False  # cached: callers must not edit
+            self._solved = (mean, cov, noise_var)
         return self._solved
 
     @property
@@ -422,31 +378,6 @@ class VoxelKernelField:
         assert self._post is not None
         return self._post.n
 
-    def _phi(self, X: FloatArray) -> FloatArray:
-        """φ_ker at X (N, 3), with contributions beyond the cut-off dropped."""
-        phi = np.zeros(len(X))
-        Xs = X * self._scale
-        near = np.all((Xs >= self._lo) & (Xs <= self._hi), axis=1)
-        idx = np.flatnonzero(near)
-        if idx.size == 0:
-            return phi
-        inv_l2 = 1.0 / self.length_scale_xy_**2
-        cut2 = self.config.cutoff_sigmas**2
-        if idx.size * len(self._scaled_centers) <= _DIRECT_PAIRS_MAX:
-            diff = Xs[idx, None, :] - self._scaled_centers[None, :, :]
-            q = np.einsum("nvk,nvk->nv", diff, diff) * inv_l2
-            phi[idx] = np.where(q <= cut2, np.exp(-0.5 * q), 0.0).sum(axis=1)
-            return phi
-        if self._tree is None:
-            self._tree = cKDTree(self._scaled_centers)
-        pairs = cKDTree(Xs[idx]).sparse_distance_matrix(
-            self._tree, self._radius, output_type="ndarray"
-        )
-        q = pairs["v"] ** 2 * inv_l2
-        contrib = np.where(q <= cut2, np.exp(-0.5 * q), 0.0)
-        phi[idx] = np.bincount(pairs["i"], weights=contrib, minlength=idx.size)
-        return phi
-
     def __repr__(self) -> str:
         if not self.is_fitted:
             return "VoxelKernelField(unfitted)"
@@ -455,33 +386,6 @@ class VoxelKernelField:
             f"ℓz={self.length_scale_z_:.3g} m, A={self.intensity_:.3g}, b={self.offset_:.3g}, "
             f"σn={np.sqrt(self.noise_var_):.3g}, N={self.n_samples_})"
         )
-
-
-def _solve2(a: Any, b: Any, c: Any, r0: Any, r1: Any) -> tuple[Any, Any]:
-    """Solve symmetric 2×2 systems [[a, b], [b, c]] w = [r0, r1] in closed form
-    (element-wise over arrays)."""
-    det = a * c - b * b
-    return (c * r0 - b * r1) / det, (a * r1 - b * r0) / det
-
-
-def anisotropic_kernel_sum(
-    X: ArrayLike,
-    centers: ArrayLike,
-    length_scales_m: tuple[float, float],
-    cutoff_sigmas: float = KernelFieldConfig.cutoff_sigmas,
-) -> FloatArray:
-    """Reference φ_ker(X) (N,) evaluated densely over all (point, voxel) pairs.
-
-    X: (N, 3) query positions, centers: (V, 3) voxel centres [m, world],
-    length_scales_m: (ℓxy, ℓz). Same cut-off rule as :class:`VoxelKernelField`;
-    O(N·V) memory, meant for ground truth and checks rather than hot paths.
-    """
-    X = as_points(X, "X", min_rows=0)
-    C = as_points(centers, "centers")
-    lxy, lz = (float(v) for v in length_scales_m)
-    delta = X[:, None, :] - C[None, :, :]
-    q = (delta[..., 0] ** 2 + delta[..., 1] ** 2) / lxy**2 + delta[..., 2] ** 2 / lz**2
-    return np.where(q <= cutoff_sigmas**2, np.exp(-0.5 * q), 0.0).sum(axis=1)
 
 
 def _config_to_dict(cfg: KernelFieldConfig) -> dict[str, Any]:

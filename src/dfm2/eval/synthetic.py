@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from dfm2.disturbance.kernel_field import anisotropic_kernel_sum
+from dfm2.disturbance.kernel import anisotropic_kernel_sum
 
 FloatArray = NDArray[np.float64]
 
