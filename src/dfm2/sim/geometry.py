@@ -1,0 +1,73 @@
+"""Vectorised geometry of yawed boxes: distances from points to every box at once.
+
+Used for crash detection (collision envelope of the drone against racks, objects
+and walls), for scenario validation (a hazard inside a rack, a start in collision)
+and by the warehouse generator. Frames: world ENU, metres; a box is yawed about +z.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class BoxSet:
+    """B boxes: centres (B, 3) [m], full sizes (B, 3) [m], yaws (B,) [rad]."""
+
+    centers_m: FloatArray
+    sizes_m: FloatArray
+    yaws_rad: FloatArray
+
+    @classmethod
+    def from_boxes(cls, boxes: Sequence[tuple[ArrayLike, ArrayLike, float]]) -> BoxSet:
+        """Build from (center, size, yaw) triples; an empty sequence gives B = 0."""
+        if not boxes:
+            return cls(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
+        c = np.array([b[0] for b in boxes], dtype=float).reshape(-1, 3)
+        s = np.array([b[1] for b in boxes], dtype=float).reshape(-1, 3)
+        y = np.array([b[2] for b in boxes], dtype=float).reshape(-1)
+        return cls(c, s, y)
+
+    def __len__(self) -> int:
+        return len(self.centers_m)
+
+    def signed_distance(self, points_m: ArrayLike) -> FloatArray:
+        """Signed distance (N, B) [m] from each point to each box (< 0 inside)."""
+        p = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        if len(self) == 0:
+            return np.full((len(p), 0), np.inf)
+        delta = p[:, None, :] - self.centers_m[None, :, :]  # (N, B, 3)
+        c, s = np.cos(self.yaws_rad), np.sin(self.yaws_rad)
+        local = np.stack(
+            [c * delta[..., 0] + s * delta[..., 1], -s * delta[..., 0] + c * delta[..., 1],
+             delta[..., 2]],
+            axis=-1,
+        )  # fmt: skip
+        q = np.abs(local) - 0.5 * self.sizes_m[None, :, :]
+        outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
+        inside = np.minimum(q.max(axis=-1), 0.0)
+        return outside + inside
+
+    def nearest(self, points_m: ArrayLike) -> tuple[FloatArray, NDArray[np.int64]]:
+        """Distance (N,) to the nearest box and its index (N,) (−1 and inf if B = 0)."""
+        d = self.signed_distance(points_m)
+        if d.shape[1] == 0:
+            return np.full(d.shape[0], np.inf), np.full(d.shape[0], -1, dtype=np.int64)
+        idx = np.argmin(d, axis=1)
+        return d[np.arange(len(d)), idx], idx
+
+    def corners_xy(self) -> FloatArray:
+        """(B, 4, 2) footprint corners in the xy plane [m] (for plots)."""
+        half = 0.5 * self.sizes_m[:, :2]
+        signs = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=float)
+        local = signs[None] * half[:, None, :]
+        c, s = np.cos(self.yaws_rad)[:, None], np.sin(self.yaws_rad)[:, None]
+        x = c * local[..., 0] - s * local[..., 1]
+        y = s * local[..., 0] + c * local[..., 1]
+        return np.stack([x, y], axis=-1) + self.centers_m[:, None, :2]

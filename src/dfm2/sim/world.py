@@ -1,0 +1,239 @@
+"""The embedded drone world: a scenario built in pybullet, a PyFlyt quadrotor in its
+hazards' wind, a camera, crash detection and a ground-truth log.
+
+Interface for agents (nothing PyFlyt-specific leaks out)::
+
+    world = DroneWorld()
+    obs = world.reset(scenario, seed=1)          # -> dfm2.types.Observation
+    while not obs.done:
+        obs = world.step(VelocityCommand(...))   # world-frame velocity + yaw rate
+
+Episode ends: ``goal`` (within goal tolerance), ``crash`` (the collision envelope,
+a sphere of ``RobotSpec.radius_m``, touches a rack, object, hazard body or wall, or
+the body touches the floor after take-off), ``out_of_bounds``, ``timeout``.
+Determinism: the same scenario and seed (≥ 1; PyFlyt treats 0 as "no seed") give
+an identical trajectory, in this process or another.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dfm2.sim.camera import camera_pose, render
+from dfm2.sim.episode import EpisodeLog, EpisodeResult
+from dfm2.sim.geometry import BoxSet
+from dfm2.sim.scenario import Scenario
+from dfm2.sim.vehicle import (
+    MODEL_NAME,
+    AltitudeHold,
+    QuadrotorConfig,
+    model_dir,
+    quiet_native_output,
+)
+from dfm2.sim.wind import HazardWindField
+from dfm2.sim.world_builder import build_world
+from dfm2.types import Frame, Observation, RobotState, VelocityCommand
+
+_ALTITUDE_HOLD_MODE = 8  # PyFlyt custom controller id (must be > 7), on base mode 6
+
+
+@dataclass(frozen=True)
+class DroneWorldConfig:
+    """Simulation settings.
+
+    step_hz: rate of ``step`` calls (agent decisions); must divide the control rate.
+    settle_s: hover time before t = 0 so that every episode starts steady.
+    floor_contact_m: the body counts as touching the floor below this height.
+    takeoff_height_m: floor contact only counts once the drone has been this high.
+    """
+
+    step_hz: float = 20.0
+    settle_s: float = 1.0
+    floor_contact_m: float = 0.05
+    takeoff_height_m: float = 0.3
+    quadrotor: QuadrotorConfig = field(default_factory=QuadrotorConfig)
+
+
+class DroneWorld:
+    """PyFlyt/pybullet world for one scenario at a time (see module docstring)."""
+
+    def __init__(self, config: DroneWorldConfig | None = None) -> None:
+        self.config = config or DroneWorldConfig()
+        ctrl_hz = self.config.quadrotor.control_hz
+        ratio = ctrl_hz / self.config.step_hz
+        if ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
+            raise ValueError(
+                f"step_hz: {self.config.step_hz} must divide the control rate {ctrl_hz} Hz"
+            )
+        self._substeps = round(ratio)
+        self._env = None
+        self.scenario: Scenario | None = None
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, scenario: Scenario, seed: int) -> Observation:
+        """Build ``scenario`` and return the first observation (t = 0, with a frame)."""
+        if int(seed) != seed or seed < 1:
+            raise ValueError(f"seed: must be an integer >= 1 (PyFlyt treats 0 as none), got {seed}")
+        self.close()
+        cfg = self.config
+        robot = scenario.robot
+        with quiet_native_output():
+            from PyFlyt.core import Aviary
+
+            env = Aviary(
+                start_pos=np.array([robot.start_m], dtype=float),
+                start_orn=np.array([[0.0, 0.0, robot.start_yaw_rad]]),
+                drone_type="quadx",
+                drone_options=dict(
+                    model_dir=model_dir(cfg.quadrotor),
+                    drone_model=MODEL_NAME,
+                    control_hz=cfg.quadrotor.control_hz,
+                ),
+                seed=int(seed),
+            )
+            built = build_world(env, scenario)
+            env.register_all_new_bodies()
+        self._env = env
+        self.scenario = scenario
+        self.label_names: dict[int, str] = built.label_names
+        self._label_lut = built.body_to_instance
+        self.obstacles: BoxSet = built.obstacles
+        self._obstacle_labels = built.obstacle_labels
+        self.wind = HazardWindField(scenario.hazards, rng=np.random.default_rng(seed))
+        env.register_wind_field_function(self.wind)
+
+        period = 1.0 / cfg.quadrotor.control_hz
+        env.drones[0].register_controller(
+            _ALTITUDE_HOLD_MODE, lambda: AltitudeHold(period, cfg.quadrotor), base_mode=6
+        )
+        env.set_mode(_ALTITUDE_HOLD_MODE)
+        env.set_setpoint(0, np.zeros(4))
+        for _ in range(round(cfg.settle_s * cfg.quadrotor.control_hz)):
+            env.step()
+        self._t0 = env.elapsed_time
+        self._steps = 0
+        self._next_frame_t = 0.0
+        self._max_height = float(env.state(0)[3, 2])
+        self._outcome = "running"
+        self.log = EpisodeLog()
+        self.result: EpisodeResult | None = None
+        return self._observe(VelocityCommand(), crash_label=None)
+
+    def step(self, command: VelocityCommand) -> Observation:
+        """Apply a world-frame velocity command for 1/step_hz seconds."""
+        if self._env is None or self.scenario is None:
+            raise ValueError("world: call reset(scenario, seed) before step")
+        if self._outcome != "running":
+            raise ValueError(f"world: the episode has ended ({self._outcome}); call reset")
+        if not isinstance(command, VelocityCommand):
+            raise ValueError(f"command: expected VelocityCommand, got {type(command).__name__}")
+        cmd = command.validated(self.scenario.robot.max_speed_mps)
+        # PyFlyt mode-6 order is (vx, vy, yaw_rate, vz).
+        self._env.set_setpoint(
+            0, np.array([cmd.vx_mps, cmd.vy_mps, cmd.yaw_rate_radps, cmd.vz_mps])
+        )
+        crash_label = None
+        for _ in range(self._substeps):
+            self._env.step()
+            crash_label = self._check_crash()
+            if crash_label is not None:
+                break
+        self._steps += 1
+        return self._observe(cmd, crash_label)
+
+    def close(self) -> None:
+        """Disconnect the pybullet client (also done by the next reset)."""
+        if self._env is not None:
+            with quiet_native_output():
+                self._env.disconnect()
+            self._env = None
+
+    def __del__(self) -> None:
+        with contextlib.suppress(Exception):  # the interpreter may be shutting down
+            self.close()
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def t_s(self) -> float:
+        """Episode time [s]."""
+        assert self._env is not None
+        return float(self._env.elapsed_time - self._t0)
+
+    def state(self) -> RobotState:
+        """Current ground-truth robot state."""
+        assert self._env is not None
+        s = self._env.state(0)  # [ang_vel (body), ang_pos (rpy), lin_vel (body), lin_pos]
+        roll, pitch, yaw = s[1]
+        R = _rotation_rpy(roll, pitch, yaw)
+        return RobotState(
+            position_m=s[3].copy(),
+            velocity_mps=R @ s[2],
+            attitude_rpy_rad=s[1].copy(),
+            angular_velocity_radps=s[0].copy(),
+        )
+
+    def _check_crash(self) -> str | None:
+        assert self._env is not None and self.scenario is not None
+        pos = self._env.state(0)[3]
+        self._max_height = max(self._max_height, float(pos[2]))
+        dist, idx = self.obstacles.nearest(pos[None, :])
+        if dist[0] < self.scenario.robot.radius_m:
+            return self._obstacle_labels[int(idx[0])]
+        if pos[2] < self.config.floor_contact_m and self._max_height > self.config.takeoff_height_m:
+            return "floor"
+        return None
+
+    def _observe(self, cmd: VelocityCommand, crash_label: str | None) -> Observation:
+        assert self.scenario is not None
+        scenario, t = self.scenario, self.t_s
+        state = self.state()
+        pos = state.position_m
+        size = np.asarray(scenario.world.size_m)
+        if crash_label is not None:
+            self._outcome = "crash"
+        elif np.any(pos < 0.0) or np.any(pos > size):
+            self._outcome = "out_of_bounds"
+        elif (
+            np.linalg.norm(pos - np.asarray(scenario.robot.goal_m))
+            <= scenario.robot.goal_tolerance_m
+        ):
+            self._outcome = "goal"
+        elif t >= scenario.time_limit_s:
+            self._outcome = "timeout"
+        frame = None
+        if t + 1e-9 >= self._next_frame_t:
+            frame = self._capture(t, state)
+            self._next_frame_t += 1.0 / scenario.camera.rate_hz
+        wind = self.wind(t + self._t0, pos[None, :])[0]
+        clearance = float(self.obstacles.nearest(pos[None, :])[0][0])
+        self.log.append(t, state, cmd.as_array(), wind, clearance)
+        done = self._outcome != "running"
+        if done:
+            self.result = EpisodeResult.from_log(self.log, self._outcome, crash_label, scenario)
+        return Observation(
+            t_s=t, state=state, frame=frame, done=done, crashed=self._outcome == "crash",
+            outcome=self._outcome,
+            info={"wind_mps": wind, "clearance_m": clearance, "crash_label": crash_label},
+        )  # fmt: skip
+
+    def _capture(self, t: float, state: RobotState) -> Frame:
+        assert self._env is not None and self.scenario is not None
+        T = camera_pose(state.position_m, state.yaw_rad, self.scenario.camera)
+        img = render(self._env, self.scenario.camera, T)
+        labels = np.where(img.body_ids >= 0, self._label_lut[np.clip(img.body_ids, 0, None)], 0)
+        return Frame(t, img.rgb, img.depth_m, img.K, img.T_world_cam, labels.astype(np.int32))
+
+
+def _rotation_rpy(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:
+    """Body-to-world rotation for pybullet's (roll, pitch, yaw) Euler angles."""
+    cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])  # fmt: skip
