@@ -1,0 +1,101 @@
+"""Real-time factor of the embedded simulator (issue: embedded simulator).
+
+Flies 30 s of simulated time through the seed-1 warehouse (the mission aisle,
+re-spawning if an episode ends early) with the camera at 240×180 @ 10 Hz and at
+the paper's 480×360 @ 10 Hz, and without a camera, and prints the real-time factor
+(simulated seconds per wall second; targets ≥ 3× and ≥ 1×). The first reset —
+imports and numba's JIT compilation of PyFlyt's controllers — is timed separately.
+
+Run:  .venv/bin/python benchmarks/bench_sim.py [--sim-seconds 30] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from dfm2.sim.scenario import Scenario
+from dfm2.sim.warehouse import generate
+from dfm2.sim.world import DroneWorld
+from dfm2.types import VelocityCommand
+
+
+def _towards_goal(pos: np.ndarray, goal: np.ndarray, speed_mps: float) -> VelocityCommand:
+    delta = goal - pos
+    dist = float(np.linalg.norm(delta[:2]))
+    v = delta[:2] / max(dist, 1e-6) * min(speed_mps, dist)
+    return VelocityCommand(float(v[0]), float(v[1]), float(np.clip(delta[2], -0.5, 0.5)), 0.0)
+
+
+def flight_rtf(world: DroneWorld, scenario: Scenario, sim_seconds: float) -> dict[str, float]:
+    """Fly ``sim_seconds`` of simulated time and return RTF, frames and resets."""
+    goal = np.asarray(scenario.robot.goal_m)
+    sim_t, frames, resets, seed = 0.0, 0, 0, 1
+    wall0 = time.perf_counter()
+    obs = world.reset(scenario, seed=seed)
+    while sim_t < sim_seconds:
+        if obs.done:
+            seed, resets = seed + 1, resets + 1
+            obs = world.reset(scenario, seed=seed)
+        obs = world.step(_towards_goal(obs.state.position_m, goal, scenario.robot.max_speed_mps))
+        frames += obs.frame is not None
+        sim_t += 1.0 / world.config.step_hz
+    wall = time.perf_counter() - wall0
+    return {"rtf": sim_t / wall, "wall_s": wall, "frames": frames, "resets": resets}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sim-seconds", type=float, default=30.0)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+
+    base = generate(1)
+    world = DroneWorld()
+    t0 = time.perf_counter()
+    world.reset(base, seed=1)
+    first_reset_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    world.reset(base, seed=1)
+    warm_reset_s = time.perf_counter() - t0
+
+    results: dict[str, float] = {
+        "first_reset_incl_imports_and_numba_jit_s": first_reset_s,
+        "warm_reset_s": warm_reset_s,
+        "n_bodies": float(len(world.obstacles)),
+    }
+    cases = {
+        "camera_240x180_10hz": replace(base.camera, width_px=240, height_px=180, rate_hz=10.0),
+        "camera_480x360_10hz": replace(base.camera, width_px=480, height_px=360, rate_hz=10.0),
+        "camera_off": replace(base.camera, rate_hz=1e-3),
+    }
+    for name, camera in cases.items():
+        stats = flight_rtf(world, replace(base, camera=camera), args.sim_seconds)
+        results[f"rtf_{name}"] = stats["rtf"]
+        results[f"frames_{name}"] = stats["frames"]
+        results[f"resets_{name}"] = stats["resets"]
+    world.close()
+    if args.json:
+        print(json.dumps(results, indent=2))
+        return
+    targets = {"rtf_camera_240x180_10hz": 3.0, "rtf_camera_480x360_10hz": 1.0}
+    table = Table(
+        title=f"dfm2.sim real-time factor ({args.sim_seconds:g} s flights, seed-1 warehouse)"
+    )
+    for col in ("measure", "value", "target"):
+        table.add_column(col, justify="left" if col == "measure" else "right")
+    for key, value in results.items():
+        target = targets.get(key)
+        mark = "" if target is None else (" ok" if value >= target else " MISSED")
+        table.add_row(key, f"{value:.3g}", "" if target is None else f">= {target:g}{mark}")
+    Console().print(table)
+
+
+if __name__ == "__main__":
+    main()
