@@ -17,6 +17,7 @@ from rich.console import Console
 _COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
     ("dfm2.eval.synthetic_demo", "register"),
     ("dfm2.library.cli", "register"),
+    ("dfm2.sim.cli", "register"),
 )
 
 
@@ -50,7 +51,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except (CliError, ValueError, FileNotFoundError) as exc:
-        err.print(f"[bold red]dfm2 {args.command}: error:[/] {exc}")
+        err.print(f"[bold red]dfm2 {args.command}: error:[/] ", end="")
+        err.print(str(exc), markup=False, highlight=False)
         return 2
 
 

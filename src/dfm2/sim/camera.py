@@ -8,8 +8,9 @@ tilted down by ``CameraSpec.pitch_down_deg``. Outputs per frame:
 * depth_m (H, W) float32: metric depth along the optical axis, converted from
   OpenGL's non-linear z-buffer, z = f·n / (f − (f − n)·zbuf); +inf where nothing
   is within ``max_range_m``;
-* labels (H, W) int32: instance id of the object seen at each pixel (0 = none);
-  the world's ``label_names`` maps ids to natural-language labels;
+* segmentation: pybullet's object-and-link mask, turned into per-pixel instance
+  ids by the world (``dfm2.sim.world_builder.instance_image``; 0 = none) whose
+  natural-language labels are in ``DroneWorld.label_names``;
 * K (3, 3): pinhole intrinsics with square pixels, pixel centres at integer
   coordinates (OpenCV convention): fx = fy = (W/2)/tan(hfov/2), cx = (W−1)/2,
   cy = (H−1)/2;
@@ -34,7 +35,7 @@ class CameraImages:
 
     rgb: NDArray[np.uint8]
     depth_m: NDArray[np.float32]
-    body_ids: NDArray[np.int32]  # pybullet body id per pixel, −1 = none
+    segmentation: NDArray[np.int64]  # pybullet object + (link + 1) << 24 per pixel, −1 = none
     K: NDArray[np.float64]
     T_world_cam: NDArray[np.float64]
 
@@ -73,12 +74,12 @@ def render(client: object, spec: CameraSpec, T_world_cam: NDArray[np.float64]) -
     far = float(spec.max_range_m)
     proj = pb.computeProjectionMatrixFOV(float(fov_v), w / h, NEAR_M, far)
     _, _, rgba, zbuf, seg = client.getCameraImage(  # type: ignore[attr-defined]
-        w, h, viewMatrix=view, projectionMatrix=proj, renderer=pb.ER_TINY_RENDERER
-    )
+        w, h, viewMatrix=view, projectionMatrix=proj, renderer=pb.ER_TINY_RENDERER,
+        flags=pb.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
+    )  # fmt: skip
     rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[..., :3].copy()
     zbuf = np.asarray(zbuf, dtype=np.float64).reshape(h, w)
     depth = far * NEAR_M / (far - (far - NEAR_M) * zbuf)
     depth = np.where(zbuf >= 1.0 - 1e-7, np.inf, depth).astype(np.float32)
-    body_ids = np.asarray(seg, dtype=np.int64).reshape(h, w)
-    body_ids = np.where(body_ids < 0, -1, body_ids & ((1 << 24) - 1)).astype(np.int32)
-    return CameraImages(rgb, depth, body_ids, intrinsics(spec), T_world_cam)
+    segmentation = np.asarray(seg, dtype=np.int64).reshape(h, w)
+    return CameraImages(rgb, depth, segmentation, intrinsics(spec), T_world_cam)

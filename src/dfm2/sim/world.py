@@ -35,7 +35,7 @@ from dfm2.sim.vehicle import (
     quiet_native_output,
 )
 from dfm2.sim.wind import HazardWindField
-from dfm2.sim.world_builder import build_world
+from dfm2.sim.world_builder import build_world, instance_image
 from dfm2.types import Frame, Observation, RobotState, VelocityCommand
 
 _ALTITUDE_HOLD_MODE = 8  # PyFlyt custom controller id (must be > 7), on base mode 6
@@ -100,7 +100,7 @@ class DroneWorld:
         self._env = env
         self.scenario = scenario
         self.label_names: dict[int, str] = built.label_names
-        self._label_lut = built.body_to_instance
+        self._built = built
         self.obstacles: BoxSet = built.obstacles
         self._obstacle_labels = built.obstacle_labels
         self.wind = HazardWindField(scenario.hazards, rng=np.random.default_rng(seed))
@@ -224,8 +224,8 @@ class DroneWorld:
         assert self._env is not None and self.scenario is not None
         T = camera_pose(state.position_m, state.yaw_rad, self.scenario.camera)
         img = render(self._env, self.scenario.camera, T)
-        labels = np.where(img.body_ids >= 0, self._label_lut[np.clip(img.body_ids, 0, None)], 0)
-        return Frame(t, img.rgb, img.depth_m, img.K, img.T_world_cam, labels.astype(np.int32))
+        labels = instance_image(img.segmentation, self._built)
+        return Frame(t, img.rgb, img.depth_m, img.K, img.T_world_cam, labels)
 
 
 def _rotation_rpy(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:

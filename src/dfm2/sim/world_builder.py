@@ -23,13 +23,17 @@ _FIXED_COLORS = {
 class BuiltWorld:
     """What :func:`build_world` made.
 
-    label_names: instance id → label (0 = nothing); body_to_instance: lookup table
-    pybullet body id → instance id; obstacles: every solid box the drone can hit;
-    obstacle_labels: label of each obstacle box.
+    label_names: instance id → label (0 = nothing, 1 = floor); floor_body: pybullet
+    id of the floor; static_body: id of the multibody holding every box (−1 if
+    none); link_instance: instance id of each link of the static multibody
+    (one link per obstacle box, same order); obstacles: every solid box the drone
+    can hit; obstacle_labels: label of each obstacle box.
     """
 
     label_names: dict[int, str]
-    body_to_instance: NDArray[np.int32]
+    floor_body: int
+    static_body: int
+    link_instance: NDArray[np.int32]
     obstacles: BoxSet
     obstacle_labels: tuple[str, ...]
 
@@ -60,32 +64,25 @@ def hazard_body(h: HazardSpec) -> tuple[tuple[float, float, float], tuple[float,
 
 
 def build_world(client: object, scenario: Scenario) -> BuiltWorld:
-    """Create the scenario's bodies in pybullet ``client`` (PyFlyt's plane is the floor)."""
+    """Create the scenario's bodies in pybullet ``client`` (PyFlyt's plane is the floor).
+
+    Every static box (walls, racks, clutter, hazard housings) becomes one link of a
+    single fixed multibody: pybullet steps ~3× faster than with hundreds of separate
+    bodies and renders ~3× faster, while the segmentation mask still tells objects
+    apart by link index. Each object gets its own instance id; ``label_names`` maps
+    instance ids to labels (0 = nothing, 1 = floor).
+    """
     import pybullet as pb
 
     p = client
-    labels: dict[str, int] = {}
-    body_instance: dict[int, int] = {}
-
-    def instance(label: str) -> int:
-        return labels.setdefault(label, len(labels) + 1)
-
+    label_names: dict[int, str] = {1: "floor"}
     boxes: list[tuple[tuple[float, float, float], tuple[float, float, float], float]] = []
     box_labels: list[str] = []
 
-    def add_box(label: str, center, size, yaw: float, obstacle: bool = True) -> int:
-        half = [max(s, 1e-3) / 2.0 for s in size]
-        col = p.createCollisionShape(pb.GEOM_BOX, halfExtents=half)
-        vis = p.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=label_color(label))
-        orn = pb.getQuaternionFromEuler([0.0, 0.0, float(yaw)])
-        body = p.createMultiBody(0.0, col, vis, basePosition=list(center), baseOrientation=orn)
-        body_instance[body] = instance(label)
-        if obstacle:
-            boxes.append((tuple(center), tuple(size), float(yaw)))
-            box_labels.append(label)
-        return body
+    def add_box(label: str, center, size, yaw: float) -> None:
+        boxes.append((tuple(float(v) for v in center), tuple(float(v) for v in size), float(yaw)))
+        box_labels.append(label)
 
-    body_instance[p.planeId] = instance("floor")
     sx, sy, sz = scenario.world.size_m
     if scenario.world.walls:
         t = WALL_THICKNESS_M
@@ -104,13 +101,51 @@ def build_world(client: object, scenario: Scenario) -> BuiltWorld:
         center, size = hazard_body(h)
         add_box(h.label, center, size, h.yaw_rad if h.kind != "vent" else 0.0)
 
-    n_bodies = max(p.getBodyUniqueId(i) for i in range(p.getNumBodies())) + 1
-    lut = np.zeros(n_bodies, dtype=np.int32)
-    for body, inst in body_instance.items():
-        lut[body] = inst
+    link_instance = []
+    static_body = -1
+    if boxes:
+        cols, viss = [], []
+        for (_, size, _), label in zip(boxes, box_labels, strict=True):
+            half = [max(v, 1e-3) / 2.0 for v in size]
+            cols.append(p.createCollisionShape(pb.GEOM_BOX, halfExtents=half))
+            viss.append(
+                p.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=label_color(label))
+            )
+        n = len(boxes)
+        static_body = p.createMultiBody(
+            baseMass=0.0,
+            basePosition=[0.0, 0.0, 0.0],
+            linkMasses=[0.0] * n,
+            linkCollisionShapeIndices=cols,
+            linkVisualShapeIndices=viss,
+            linkPositions=[list(c) for c, _, _ in boxes],
+            linkOrientations=[pb.getQuaternionFromEuler([0.0, 0.0, y]) for _, _, y in boxes],
+            linkInertialFramePositions=[[0.0, 0.0, 0.0]] * n,
+            linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]] * n,
+            linkParentIndices=[0] * n,
+            linkJointTypes=[pb.JOINT_FIXED] * n,
+            linkJointAxis=[[0.0, 0.0, 1.0]] * n,
+        )
+        for label in box_labels:
+            inst = len(label_names) + 1
+            label_names[inst] = label
+            link_instance.append(inst)
     return BuiltWorld(
-        label_names={i: name for name, i in labels.items()},
-        body_to_instance=lut,
+        label_names=label_names,
+        floor_body=int(p.planeId),
+        static_body=int(static_body),
+        link_instance=np.array(link_instance, dtype=np.int32),
         obstacles=BoxSet.from_boxes(boxes),
         obstacle_labels=tuple(box_labels),
     )
+
+
+def instance_image(seg: NDArray[np.int64], world: BuiltWorld) -> NDArray[np.int32]:
+    """Per-pixel instance ids (H, W) from pybullet's object-and-link segmentation."""
+    body = np.where(seg >= 0, seg & ((1 << 24) - 1), -1)
+    link = np.where(seg >= 0, (seg >> 24) - 1, -1)
+    out = np.zeros(seg.shape, dtype=np.int32)
+    out[body == world.floor_body] = 1
+    on_static = (body == world.static_body) & (link >= 0) & (link < len(world.link_instance))
+    out[on_static] = world.link_instance[link[on_static]]
+    return out
