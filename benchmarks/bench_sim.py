@@ -33,17 +33,28 @@ def _towards_goal(pos: np.ndarray, goal: np.ndarray, speed_mps: float) -> Veloci
     return VelocityCommand(float(v[0]), float(v[1]), float(np.clip(delta[2], -0.5, 0.5)), 0.0)
 
 
+def mission_waypoints(scenario: Scenario) -> list[np.ndarray]:
+    """Aisle entry on the centre line of the aisle holding the goal, then the goal."""
+    goal = np.asarray(scenario.robot.goal_m, dtype=float)
+    aisle = min(scenario.world.aisles, key=lambda a: abs(a.start_m[1] - goal[1]))
+    return [np.array([aisle.start_m[0], aisle.start_m[1], goal[2]]), goal]
+
+
 def flight_rtf(world: DroneWorld, scenario: Scenario, sim_seconds: float) -> dict[str, float]:
     """Fly ``sim_seconds`` of simulated time and return RTF, frames and resets."""
-    goal = np.asarray(scenario.robot.goal_m)
     sim_t, frames, resets, seed = 0.0, 0, 0, 1
     wall0 = time.perf_counter()
     obs = world.reset(scenario, seed=seed)
+    waypoints = mission_waypoints(scenario)
     while sim_t < sim_seconds:
         if obs.done:
             seed, resets = seed + 1, resets + 1
             obs = world.reset(scenario, seed=seed)
-        obs = world.step(_towards_goal(obs.state.position_m, goal, scenario.robot.max_speed_mps))
+            waypoints = mission_waypoints(scenario)
+        pos = obs.state.position_m
+        if len(waypoints) > 1 and np.linalg.norm(waypoints[0][:2] - pos[:2]) < 0.5:
+            waypoints.pop(0)
+        obs = world.step(_towards_goal(pos, waypoints[0], scenario.robot.max_speed_mps))
         frames += obs.frame is not None
         sim_t += 1.0 / world.config.step_hz
     wall = time.perf_counter() - wall0

@@ -37,6 +37,11 @@ class BoxSet:
     def __len__(self) -> int:
         return len(self.centers_m)
 
+    def subset(self, indices: ArrayLike) -> BoxSet:
+        """The boxes at ``indices`` (in that order)."""
+        idx = np.asarray(indices, dtype=np.int64)
+        return BoxSet(self.centers_m[idx], self.sizes_m[idx], self.yaws_rad[idx])
+
     def signed_distance(self, points_m: ArrayLike) -> FloatArray:
         """Signed distance (N, B) [m] from each point to each box (< 0 inside)."""
         p = np.asarray(points_m, dtype=float).reshape(-1, 3)

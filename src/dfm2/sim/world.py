@@ -137,9 +137,15 @@ class DroneWorld:
             0, np.array([cmd.vx_mps, cmd.vy_mps, cmd.yaw_rate_radps, cmd.vz_mps])
         )
         crash_label = None
+        # Only boxes within a metre can be reached during one step (≤ 0.2 m at the
+        # speed limit plus wind), so the per-substep crash check looks at those.
+        pos = self._env.state(0)[3]
+        reach = self.scenario.robot.radius_m + 1.0
+        near = np.flatnonzero(self.obstacles.signed_distance(pos[None, :])[0] < reach)
+        nearby = self.obstacles.subset(near)
         for _ in range(self._substeps):
             self._env.step()
-            crash_label = self._check_crash()
+            crash_label = self._check_crash(nearby, near)
             if crash_label is not None:
                 break
         self._steps += 1
@@ -176,13 +182,15 @@ class DroneWorld:
             angular_velocity_radps=s[0].copy(),
         )
 
-    def _check_crash(self) -> str | None:
+    def _check_crash(self, boxes: BoxSet, box_index: NDArray[np.int64]) -> str | None:
+        """Label of what the envelope touches among ``boxes`` (indices ``box_index``
+        into the obstacles), "floor", or None."""
         assert self._env is not None and self.scenario is not None
         pos = self._env.state(0)[3]
         self._max_height = max(self._max_height, float(pos[2]))
-        dist, idx = self.obstacles.nearest(pos[None, :])
+        dist, idx = boxes.nearest(pos[None, :])
         if dist[0] < self.scenario.robot.radius_m:
-            return self._obstacle_labels[int(idx[0])]
+            return self._obstacle_labels[int(box_index[idx[0]])]
         if pos[2] < self.config.floor_contact_m and self._max_height > self.config.takeoff_height_m:
             return "floor"
         return None

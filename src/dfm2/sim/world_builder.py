@@ -12,6 +12,7 @@ from dfm2.sim.geometry import BoxSet
 from dfm2.sim.scenario import HazardSpec, Scenario
 
 WALL_THICKNESS_M = 0.2
+_STATIC_GROUP, _DYNAMIC_MASK = 2, 1  # pybullet collision filter: statics meet group 1 only
 _FIXED_COLORS = {
     "floor": (0.55, 0.55, 0.52, 1.0),
     "wall": (0.85, 0.85, 0.80, 1.0),
@@ -76,6 +77,7 @@ def build_world(client: object, scenario: Scenario) -> BuiltWorld:
 
     p = client
     label_names: dict[int, str] = {1: "floor"}
+    p.setCollisionFilterGroupMask(p.planeId, -1, _STATIC_GROUP, _DYNAMIC_MASK)
     boxes: list[tuple[tuple[float, float, float], tuple[float, float, float], float]] = []
     box_labels: list[str] = []
 
@@ -126,6 +128,11 @@ def build_world(client: object, scenario: Scenario) -> BuiltWorld:
             linkJointTypes=[pb.JOINT_FIXED] * n,
             linkJointAxis=[[0.0, 0.0, 1.0]] * n,
         )
+        # Static geometry collides with the drone only: without this filter pybullet
+        # finds ~170 static-static contacts (racks on the floor, back-to-back racks)
+        # at every physics step, which PyFlyt then loops over in Python.
+        for link in range(-1, n):
+            p.setCollisionFilterGroupMask(static_body, link, _STATIC_GROUP, _DYNAMIC_MASK)
         for label in box_labels:
             inst = len(label_names) + 1
             label_names[inst] = label
