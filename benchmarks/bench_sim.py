@@ -3,8 +3,9 @@
 Flies 30 s of simulated time through the seed-1 warehouse (the mission aisle,
 re-spawning if an episode ends early) with the camera at 240×180 @ 10 Hz and at
 the paper's 480×360 @ 10 Hz, and without a camera, and prints the real-time factor
-(simulated seconds per wall second; targets ≥ 3× and ≥ 1×). The first reset —
-imports and numba's JIT compilation of PyFlyt's controllers — is timed separately.
+(simulated seconds per wall second; targets ≥ 3× and ≥ 1×). Importing PyFlyt and
+the first reset (numba's JIT compilation of PyFlyt's controllers) are timed
+separately from a warm reset.
 
 Run:  .venv/bin/python benchmarks/bench_sim.py [--sim-seconds 30] [--json]
 """
@@ -21,6 +22,7 @@ from rich.console import Console
 from rich.table import Table
 
 from dfm2.sim.scenario import Scenario
+from dfm2.sim.vehicle import quiet_native_output
 from dfm2.sim.warehouse import generate
 from dfm2.sim.world import DroneWorld
 from dfm2.types import VelocityCommand
@@ -70,6 +72,10 @@ def main() -> None:
     base = generate(1)
     world = DroneWorld()
     t0 = time.perf_counter()
+    with quiet_native_output():
+        import PyFlyt.core  # noqa: F401  (timed: imports pybullet, numba, gymnasium)
+    import_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
     world.reset(base, seed=1)
     first_reset_s = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -77,7 +83,8 @@ def main() -> None:
     warm_reset_s = time.perf_counter() - t0
 
     results: dict[str, float] = {
-        "first_reset_incl_imports_and_numba_jit_s": first_reset_s,
+        "import_pyflyt_s": import_s,
+        "first_reset_incl_numba_jit_s": first_reset_s,
         "warm_reset_s": warm_reset_s,
         "n_bodies": float(len(world.obstacles)),
     }

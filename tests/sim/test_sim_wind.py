@@ -69,3 +69,18 @@ def test_many_hazards_and_points_are_vectorised() -> None:
     assert HazardWindField([])(0.0, pts).shape == (1000, 3)
     with pytest.raises(ValueError, match="^hazards:"):
         HazardWindField([HazardSpec("tornado", "x", (0.0, 0.0, 0.0))])
+
+
+def test_jets_stop_at_the_first_obstacle_on_their_axis() -> None:
+    from dfm2.sim.geometry import BoxSet
+
+    rack = BoxSet.from_boxes([((3.0, 0.0, 2.0), (1.0, 10.0, 4.0), 0.0)])  # face at x = 2.5
+    open_field = HazardWindField([FAN])
+    walled = HazardWindField([FAN], obstacles=rack)
+    before = np.array([[2.0, 0.0, 1.5]])
+    beyond = np.array([[4.0, 0.0, 1.5], [6.0, 0.2, 1.5]])
+    np.testing.assert_allclose(walled(0.0, before), open_field(0.0, before))
+    assert np.all(_speed(open_field, beyond) > 1.0)
+    np.testing.assert_array_equal(walled(0.0, beyond), 0.0)
+    distances = rack.ray_hit_distance([[0.0, 0.0, 1.5]] * 3, [[1, 0, 0], [-1, 0, 0], [0, 1, 0]])
+    np.testing.assert_allclose(distances, [2.5, np.inf, np.inf])

@@ -18,7 +18,8 @@ if TYPE_CHECKING:
 @dataclass
 class EpisodeLog:
     """Ground truth at every ``step``: time, position, velocity, command, wind at the
-    drone and clearance to the nearest obstacle (lists, stacked by :meth:`arrays`)."""
+    drone, clearance of the body centre to the nearest obstacle and whether the
+    physical body touched anything (lists, stacked by :meth:`arrays`)."""
 
     t_s: list[float] = field(default_factory=list)
     position_m: list[NDArray[np.float64]] = field(default_factory=list)
@@ -27,9 +28,11 @@ class EpisodeLog:
     command: list[NDArray[np.float64]] = field(default_factory=list)
     wind_mps: list[NDArray[np.float64]] = field(default_factory=list)
     clearance_m: list[float] = field(default_factory=list)
+    physical_contact: list[float] = field(default_factory=list)
 
     def append(self, t_s: float, state: RobotState, command: NDArray[np.float64],
-               wind_mps: NDArray[np.float64], clearance_m: float) -> None:  # fmt: skip
+               wind_mps: NDArray[np.float64], clearance_m: float,
+               physical_contact: bool = False) -> None:  # fmt: skip
         """Record one step."""
         self.t_s.append(float(t_s))
         self.position_m.append(np.array(state.position_m, dtype=float))
@@ -38,16 +41,18 @@ class EpisodeLog:
         self.command.append(np.array(command, dtype=float))
         self.wind_mps.append(np.array(wind_mps, dtype=float))
         self.clearance_m.append(float(clearance_m))
+        self.physical_contact.append(float(physical_contact))
 
     def __len__(self) -> int:
         return len(self.t_s)
 
     def arrays(self) -> dict[str, NDArray[np.float64]]:
         """Stacked arrays: t_s (T,), position_m (T, 3), velocity_mps (T, 3), yaw_rad (T,),
-        command (T, 4) [vx, vy, vz, yaw_rate], wind_mps (T, 3), clearance_m (T,)."""
+        command (T, 4) [vx, vy, vz, yaw_rate], wind_mps (T, 3), clearance_m (T,),
+        physical_contact (T,) 1.0 where pybullet reported a contact of the body."""
         out = {}
         for key in ("t_s", "position_m", "velocity_mps", "yaw_rad", "command", "wind_mps",
-                    "clearance_m"):  # fmt: skip
+                    "clearance_m", "physical_contact"):  # fmt: skip
             values = getattr(self, key)
             out[key] = np.asarray(values, dtype=float) if values else np.zeros((0,))
         return out

@@ -59,6 +59,37 @@ class BoxSet:
         inside = np.minimum(q.max(axis=-1), 0.0)
         return outside + inside
 
+    def ray_hit_distance(
+        self, origins_m: ArrayLike, directions: ArrayLike, min_distance_m: float = 0.05
+    ) -> FloatArray:
+        """Distance (R,) along each ray to the first box it enters (inf if none).
+
+        Slab test in each box's frame; boxes that contain a ray's origin, or that it
+        would enter within ``min_distance_m``, are ignored (a window in its wall).
+        """
+        o = np.asarray(origins_m, dtype=float).reshape(-1, 3)
+        u = np.asarray(directions, dtype=float).reshape(-1, 3)
+        u = u / np.linalg.norm(u, axis=1, keepdims=True)
+        if len(self) == 0:
+            return np.full(len(o), np.inf)
+        c, s = np.cos(self.yaws_rad), np.sin(self.yaws_rad)
+        rel = o[:, None, :] - self.centers_m[None, :, :]  # (R, B, 3) in world axes
+        r = np.stack([c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1],
+                      rel[..., 2]], axis=-1)  # fmt: skip
+        d = np.stack([c * u[:, None, 0] + s * u[:, None, 1], -s * u[:, None, 0] + c * u[:, None, 1],
+                      np.broadcast_to(u[:, None, 2], (len(u), len(self)))],
+                     axis=-1)  # fmt: skip
+        half = 0.5 * self.sizes_m[None, :, :]
+        moving = d != 0.0
+        safe = np.where(moving, d, 1.0)
+        t1, t2 = (-half - r) / safe, (half - r) / safe
+        inside_slab = np.abs(r) <= half
+        t_lo = np.where(moving, np.minimum(t1, t2), np.where(inside_slab, -np.inf, np.inf))
+        t_hi = np.where(moving, np.maximum(t1, t2), np.where(inside_slab, np.inf, -np.inf))
+        t_near, t_far = t_lo.max(axis=-1), t_hi.min(axis=-1)
+        hit = (t_near <= t_far) & (t_near >= min_distance_m)
+        return np.where(hit, t_near, np.inf).min(axis=1)
+
     def nearest(self, points_m: ArrayLike) -> tuple[FloatArray, NDArray[np.int64]]:
         """Distance (N,) to the nearest box and its index (N,) (−1 and inf if B = 0)."""
         d = self.signed_distance(points_m)

@@ -22,6 +22,10 @@ Window — lateral inflow through an opening of width D in a wall: speed U(t)
     gusts U(t) = U0·(1 + g·(0.6 sin(2π t/T + φ1) + 0.4 sin(2π·2.7 t/T + φ2))),
     deterministic for a seed.
 
+Blocking: given the world's obstacle boxes, each fan's and window's flow stops at
+the first box its axis enters (the rack across the aisle, a parked forklift), so
+no wind leaks through racks into the next aisle with no visible cause.
+
 Magnitudes are kept plausible (≤ 10 m/s) and documented in docs/simulator.md.
 """
 
@@ -33,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from dfm2.sim.geometry import BoxSet
 from dfm2.sim.scenario import HazardSpec
 
 FloatArray = NDArray[np.float64]
@@ -53,12 +58,13 @@ class _Jets:
     """Round jets (fans and vents) as arrays over J sources."""
 
     def __init__(self, origins: FloatArray, axes: FloatArray, speeds: FloatArray,
-                 diameters: FloatArray, cfg: WindModelConfig) -> None:  # fmt: skip
+                 diameters: FloatArray, blocked_at_m: FloatArray,
+                 cfg: WindModelConfig) -> None:  # fmt: skip
         self.origins, self.axes, self.speeds = origins, axes, speeds
         self.core = cfg.core_diameters * diameters
         self.sigma0 = diameters / (2.0 * np.sqrt(2.0 * np.log(2.0)))
         self.spread = cfg.spread
-        self.max_range = cfg.max_range_diameters * diameters
+        self.max_range = np.minimum(cfg.max_range_diameters * diameters, blocked_at_m)
 
     def __call__(self, positions: FloatArray) -> FloatArray:
         rel = positions[:, None, :] - self.origins[None, :, :]  # (n, J, 3)
@@ -78,12 +84,14 @@ class _Windows:
 
     def __init__(self, origins: FloatArray, axes: FloatArray, speeds: FloatArray,
                  widths: FloatArray, gust_fraction: FloatArray, gust_period_s: FloatArray,
-                 phases: FloatArray, cfg: WindModelConfig) -> None:  # fmt: skip
+                 phases: FloatArray, blocked_at_m: FloatArray,
+                 cfg: WindModelConfig) -> None:  # fmt: skip
         self.origins, self.axes, self.speeds = origins, axes, speeds
         self.half_width, self.half_height = 0.5 * widths, 0.5 * cfg.window_height_m
         self.edge = 0.15 * widths + 0.1
         self.gust, self.period, self.phases = gust_fraction, gust_period_s, phases
         self.decay = cfg.window_decay_m
+        self.max_range = blocked_at_m
         # Horizontal direction across the opening (perpendicular to the flow).
         self.lateral = np.stack([-axes[:, 1], axes[:, 0], np.zeros(len(axes))], axis=1)
 
@@ -104,7 +112,7 @@ class _Windows:
         speed = (
             self.speeds * self.speed_scale(t_s) * profile * np.exp(-np.maximum(s, 0) / self.decay)
         )
-        speed = np.where(s >= 0.0, speed, 0.0)
+        speed = np.where((s >= 0.0) & (s <= self.max_range), speed, 0.0)
         return np.einsum("nj,jk->nk", speed, self.axes)
 
 
@@ -120,6 +128,7 @@ class HazardWindField:
         hazards: Sequence[HazardSpec],
         rng: np.random.Generator | None = None,
         config: WindModelConfig | None = None,
+        obstacles: BoxSet | None = None,
     ) -> None:
         cfg = config or WindModelConfig()
         rng = rng or np.random.default_rng(1)
@@ -129,24 +138,29 @@ class HazardWindField:
         unknown = [h.kind for h in self.hazards if h.kind not in ("fan", "vent", "window")]
         if unknown:
             raise ValueError(f"hazards: unknown kind(s) {unknown}")
+        blockers = obstacles if obstacles is not None else BoxSet.from_boxes([])
+
+        def blocked(group: list[HazardSpec]) -> tuple[FloatArray, FloatArray, FloatArray]:
+            origins = np.array([h.position_m for h in group], dtype=float)
+            axes = np.array([_axis(h) for h in group])
+            return origins, axes, blockers.ray_hit_distance(origins, axes)
+
         self._jets = None
         if jets:
-            axes = np.array([_axis(h) for h in jets])
+            origins, axes, hit = blocked(jets)
             self._jets = _Jets(
-                np.array([h.position_m for h in jets], dtype=float), axes,
-                np.array([h.strength_mps for h in jets], dtype=float),
-                np.array([h.size_m for h in jets], dtype=float), cfg,
+                origins, axes, np.array([h.strength_mps for h in jets], dtype=float),
+                np.array([h.size_m for h in jets], dtype=float), hit, cfg,
             )  # fmt: skip
         self._windows = None
         if windows:
+            origins, axes, hit = blocked(windows)
             self._windows = _Windows(
-                np.array([h.position_m for h in windows], dtype=float),
-                np.array([_axis(h) for h in windows]),
-                np.array([h.strength_mps for h in windows], dtype=float),
+                origins, axes, np.array([h.strength_mps for h in windows], dtype=float),
                 np.array([h.size_m for h in windows], dtype=float),
                 np.array([h.gust_fraction for h in windows], dtype=float),
                 np.array([h.gust_period_s for h in windows], dtype=float),
-                rng.uniform(0.0, 2.0 * np.pi, size=(len(windows), 2)), cfg,
+                rng.uniform(0.0, 2.0 * np.pi, size=(len(windows), 2)), hit, cfg,
             )  # fmt: skip
 
     def __call__(self, t_s: float, positions: np.ndarray) -> FloatArray:

@@ -103,7 +103,9 @@ class DroneWorld:
         self._built = built
         self.obstacles: BoxSet = built.obstacles
         self._obstacle_labels = built.obstacle_labels
-        self.wind = HazardWindField(scenario.hazards, rng=np.random.default_rng(seed))
+        self.wind = HazardWindField(
+            scenario.hazards, rng=np.random.default_rng(seed), obstacles=built.obstacles
+        )
         env.register_wind_field_function(self.wind)
 
         period = 1.0 / cfg.quadrotor.control_hz
@@ -218,7 +220,8 @@ class DroneWorld:
             self._next_frame_t += 1.0 / scenario.camera.rate_hz
         wind = self.wind(t + self._t0, pos[None, :])[0]
         clearance = float(self.obstacles.nearest(pos[None, :])[0][0])
-        self.log.append(t, state, cmd.as_array(), wind, clearance)
+        contact = bool(self._env.contact_array[self._env.drones[0].Id].any())
+        self.log.append(t, state, cmd.as_array(), wind, clearance, contact)
         done = self._outcome != "running"
         if done:
             self.result = EpisodeResult.from_log(self.log, self._outcome, crash_label, scenario)
