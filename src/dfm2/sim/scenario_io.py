@@ -1,7 +1,10 @@
 """Read, write and validate scenario files (TOML); the schema is in ``docs/scenarios.md``.
 
 Reading uses the standard library's ``tomllib``; writing uses a small emitter for this
-schema, so dump → load gives an equal :class:`Scenario`. Every problem is a
+schema, so dump → load gives an equal :class:`Scenario`. (``tomli_w`` was tried: it
+writes every vector one number per line and racks, hazards and clutter as inline
+tables, which makes files people are meant to read and edit hard to read; the emitter
+writes vectors inline and ``[[hazards]]`` tables.) Every problem is a
 :class:`ScenarioError` (a ``ValueError``) whose message starts with the key path, e.g.
 ``hazards[2].strength_mps: must be in (0, 30], got -1`` (0-based indices), preceded by
 the file name for files. Conversion follows the dataclasses' type hints, so a field
