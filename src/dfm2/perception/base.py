@@ -1,0 +1,84 @@
+"""Dense language-aligned image features: the interface every encoder implements.
+
+An encoder maps an RGB image to an (h, w, D) grid of L2-normalised features at
+patch resolution (``patch_stride_px`` image pixels per feature cell) and maps text
+to (T, D) features in the same space, so cosine similarity between a pixel and a
+phrase says how well the phrase describes what the pixel shows (paper §IV-A:
+Embed_vision, Embed_lang, sim). ``encoder_id`` names the feature space; the
+danger library stores it and refuses entries from another space.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dfm2.monitor.buffer import Frame
+
+
+@dataclass(frozen=True)
+class DenseFeatures:
+    """Features of one image.
+
+    features: (h, w, D) float32, L2-normalised along D.
+    stride_px: image pixels per feature cell along each axis.
+    image_shape: (H, W) of the encoded image.
+    """
+
+    features: NDArray[np.float32]
+    stride_px: int
+    image_shape: tuple[int, int]
+
+
+class DenseLanguageEncoder(ABC):
+    """Image → (h, w, D) and text → (T, D) features in one language-aligned space."""
+
+    @property
+    @abstractmethod
+    def encoder_id(self) -> str:
+        """Stable name of the feature space (e.g. "sim-labels/all-MiniLM-L6-v2")."""
+
+    @property
+    @abstractmethod
+    def embedding_dim(self) -> int:
+        """D."""
+
+    @property
+    @abstractmethod
+    def patch_stride_px(self) -> int:
+        """Image pixels per feature cell."""
+
+    @abstractmethod
+    def encode_image(self, rgb: NDArray[np.uint8]) -> DenseFeatures:
+        """Dense features of an (H, W, 3) uint8 image."""
+
+    @abstractmethod
+    def encode_text(self, texts: Sequence[str]) -> NDArray[np.float32]:
+        """(T, D) L2-normalised features of T phrases."""
+
+    def encode_frame(self, frame: Frame) -> DenseFeatures:
+        """Dense features of a camera frame; encoders that need more than the RGB
+        image (the simulator's label encoder) override this."""
+        return self.encode_image(frame.rgb)
+
+
+EncoderFactory = Callable[..., DenseLanguageEncoder]
+ENCODERS: dict[str, EncoderFactory] = {}
+
+
+def register_encoder(name: str, factory: EncoderFactory, *, overwrite: bool = False) -> None:
+    """Make an encoder constructible by name (``make_encoder(name, **options)``)."""
+    if name in ENCODERS and not overwrite:
+        raise ValueError(f"encoder: {name!r} is already registered")
+    ENCODERS[name] = factory
+
+
+def make_encoder(name: str, **options: object) -> DenseLanguageEncoder:
+    """Build a registered encoder; unknown names list the known ones."""
+    if name not in ENCODERS:
+        raise ValueError(f"encoder: unknown {name!r}; known: {sorted(ENCODERS)}")
+    return ENCODERS[name](**options)
