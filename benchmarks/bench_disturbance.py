@@ -41,10 +41,15 @@ def median_time_s(fn: Callable[[], object], repeats: int) -> float:
 def bench_fit(repeats: int) -> dict[str, float]:
     """A 200-voxel hazard (a 2 m x 4 m window face) and 500 samples on five passes."""
     cfg = SyntheticFanConfig(
-        grid_y=10, grid_z=20, voxel_size_m=0.2, face_center_m=(0.0, 0.0, 2.5),
-        intensity=0.01, noise_std=0.02, samples_per_pass=100,
+        grid_y=10,
+        grid_z=20,
+        voxel_size_m=0.2,
+        face_center_m=(0.0, 0.0, 2.5),
+        intensity=0.01,
+        noise_std=0.02,
+        samples_per_pass=100,
         passes=((0.5, 1.5), (1.0, 2.5), (1.5, 3.5), (0.8, 2.0), (2.0, 3.0)),
-    )  # fmt: skip
+    )
     data = sample_passes(cfg, np.random.default_rng(1))
     assert data.X_m.shape == (500, 3) and data.centers_m.shape == (200, 3)
     t = median_time_s(lambda: VoxelKernelField().fit(data.centers_m, data.X_m, data.d), repeats)

@@ -9,8 +9,15 @@ import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "dfm2"
 ALGORITHM_PACKAGES = (
-    "monitor", "perception", "mapping", "reasoning", "disturbance", "library", "planning", "agent",
-)  # fmt: skip
+    "monitor",
+    "perception",
+    "mapping",
+    "reasoning",
+    "disturbance",
+    "library",
+    "planning",
+    "agent",
+)
 FORBIDDEN = ("dfm2.sim", "dfm2.eval", "dfm2.cli")
 MAX_MODULE_LINES = 450
 

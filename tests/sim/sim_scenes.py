@@ -21,8 +21,13 @@ WEAK_VENT = HazardSpec(
 )
 
 
-def aisle(hazards=(), clutter=(), start=(1.0, AISLE_Y_M, 1.5), goal=(29.0, AISLE_Y_M, 1.5),
-          time_limit_s: float = 30.0) -> Scenario:  # fmt: skip
+def aisle(
+    hazards=(),
+    clutter=(),
+    start=(1.0, AISLE_Y_M, 1.5),
+    goal=(29.0, AISLE_Y_M, 1.5),
+    time_limit_s: float = 30.0,
+) -> Scenario:
     """One 3 m aisle between two racks, 30 m long, flown along +x at 1.5 m."""
     return Scenario(
         name="test-aisle",

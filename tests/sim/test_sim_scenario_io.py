@@ -63,8 +63,17 @@ def test_generated_scenarios_round_trip_exactly(seed: int) -> None:
 
 def test_hand_built_scenes_round_trip() -> None:
     vent = dataclasses.replace(WEAK_VENT, position_m=(12.0, 5.0, 0.2))
-    body = HazardSpec("window", "open window", (30.0, 8.5, 1.5), 3.14159, 4.0, 1.0, 0.3, 2.5,
-                      body_size_m=(0.1, 1.2, 1.2))  # fmt: skip
+    body = HazardSpec(
+        "window",
+        "open window",
+        (30.0, 8.5, 1.5),
+        3.14159,
+        4.0,
+        1.0,
+        0.3,
+        2.5,
+        body_size_m=(0.1, 1.2, 1.2),
+    )
     for scenario in (aisle(hazards=(DEFAULT_FAN, vent, body)), box_ahead(3.0)):
         assert loads_scenario(dump_scenario(scenario)) == scenario
 

@@ -85,9 +85,18 @@ def test_unknown_keys_are_named_with_the_allowed_ones(path: str, allowed: str) -
 
 
 @pytest.mark.parametrize(
-    "path", ["world", "robot", "name", "robot.goal_m", "hazards[0].kind", "clutter[1].size_m",
-             "world.racks[0].center_m", "world.aisles[0].width_m"],
-)  # fmt: skip
+    "path",
+    [
+        "world",
+        "robot",
+        "name",
+        "robot.goal_m",
+        "hazards[0].kind",
+        "clutter[1].size_m",
+        "world.racks[0].center_m",
+        "world.aisles[0].width_m",
+    ],
+)
 def test_missing_required_keys(path: str) -> None:
     exc = _error(_delete(path))
     assert exc.key_path == path and "missing required key" in str(exc)

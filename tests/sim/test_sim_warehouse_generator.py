@@ -140,7 +140,7 @@ def test_no_hazard_inside_a_rack_and_hazards_are_placed_by_the_rules(scenarios) 
             elif h.kind == "window":
                 assert h.position_m[0] == s.world.size_m[0]  # in the far wall
                 assert math.cos(h.yaw_rad) < 0  # blowing into the building
-            assert h.label.strip() and 0 < h.strength_mps <= 8.0
+            assert h.label.strip() and 0 < h.strength_mps <= WarehouseConfig().fan_strength_mps[1]
 
 
 def test_decoys_are_present_and_do_not_block(scenarios) -> None:
@@ -176,19 +176,22 @@ def test_mission_starts_in_the_open_area_and_ends_down_an_aisle(scenarios) -> No
 def test_every_aisle_has_a_calm_collision_free_passage(scenarios) -> None:
     """The documented passability rule, checked with the wind model and the geometry."""
     for seed, s in scenarios.items():
-        field, obstacles = HazardWindField(s.hazards), _obstacles(s)
+        obstacles = _obstacles(s)
+        field = HazardWindField(s.hazards, obstacles=obstacles)  # as the simulator blows
         gx, _, gz = s.robot.goal_m
         for a in s.world.aisles:
             y, z = a.start_m[1], PASSAGE_ALTITUDE_M
             options = []
             for side in (-1.0, 1.0):
                 lane = y + side * a.width_m / 4
-                path = _polyline([(a.start_m[0] - 1.0, lane, z), (gx, lane, z), (gx, y, z),
-                                  (gx, y, gz)])  # fmt: skip
+                path = _polyline(
+                    [(a.start_m[0] - 1.0, lane, z), (gx, lane, z), (gx, y, z), (gx, y, gz)]
+                )
                 clear = float(obstacles.nearest(path)[0].min())
                 options.append((_max_wind(field, path), clear))
             wind, clear = min(options)
-            assert wind <= 1.5 and clear >= s.robot.radius_m, (seed, a.name, options)
+            # ≤ 2 m/s pushes the drone < 0.1 m (docs/simulator.md): calm enough to pass
+            assert wind <= 2.0 and clear >= s.robot.radius_m, (seed, a.name, options)
             # ... while the cruise centre line at 1.5 m does meet the aisle's hazards
             line = _polyline([(a.start_m[0], y, 1.5), (a.end_m[0], y, 1.5)])
             assert _max_wind(field, line) >= 1.5, (seed, a.name)

@@ -44,8 +44,16 @@ def test_fan_jet_is_axisymmetric_and_falls_off_radially() -> None:
 
 def test_vent_blows_up_and_window_gusts_into_the_room() -> None:
     vent = HazardSpec("vent", "floor vent", (5.0, 5.0, 0.0), strength_mps=3.0, size_m=0.6)
-    window = HazardSpec("window", "open window", (0.0, 5.0, 1.5), yaw_rad=0.0, strength_mps=4.0,
-                        size_m=1.2, gust_fraction=0.3, gust_period_s=3.0)  # fmt: skip
+    window = HazardSpec(
+        "window",
+        "open window",
+        (0.0, 5.0, 1.5),
+        yaw_rad=0.0,
+        strength_mps=4.0,
+        size_m=1.2,
+        gust_fraction=0.3,
+        gust_period_s=3.0,
+    )
     field = HazardWindField([vent, window], rng=np.random.default_rng(3))
     w = HazardWindField([vent])(0.0, np.array([[5.0, 5.0, 1.0]]))[0]
     assert w[2] > 1.0 and abs(w[0]) < 1e-6 and abs(w[1]) < 1e-6
@@ -58,8 +66,10 @@ def test_vent_blows_up_and_window_gusts_into_the_room() -> None:
 
 def test_many_hazards_and_points_are_vectorised() -> None:
     rng = np.random.default_rng(1)
-    hazards = [HazardSpec("fan", f"fan {i}", tuple(rng.uniform(0, 20, 3)), yaw_rad=float(i))
-               for i in range(20)]  # fmt: skip
+    hazards = [
+        HazardSpec("fan", f"fan {i}", tuple(rng.uniform(0, 20, 3)), yaw_rad=float(i))
+        for i in range(20)
+    ]
     field = HazardWindField(hazards)
     pts = rng.uniform(0, 20, size=(1000, 3))
     total = field(0.0, pts)

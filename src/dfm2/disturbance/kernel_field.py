@@ -227,9 +227,13 @@ class VoxelKernelField:
         starts = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1).reshape(-1, 2)
         start = starts[np.argmin([objective(s)[0] for s in starts])]
         res = minimize(
-            objective, start, jac=True, method="SLSQP", bounds=[(lo, hi)] * 2,
+            objective,
+            start,
+            jac=True,
+            method="SLSQP",
+            bounds=[(lo, hi)] * 2,
             options={"ftol": 1e-8},
-        )  # fmt: skip
+        )
         best = res.x if np.all(np.isfinite(res.x)) else start
         return float(np.exp(best[0])), float(np.exp(best[1]))
 

@@ -1,0 +1,31 @@
+"""Dense language-aligned perception (paper §IV-A, §IV-C): encoders and hotspot search."""
+
+from dfm2.perception.base import (
+    ENCODERS,
+    DenseFeatures,
+    DenseLanguageEncoder,
+    make_encoder,
+    register_encoder,
+)
+from dfm2.perception.encoders import register_builtin_encoders
+from dfm2.perception.errors import EncoderUnavailableError
+from dfm2.perception.hotspots import HotspotConfig, HotspotResult, hotspot_search
+from dfm2.perception.sim_labels import SimLabelEncoder, SimLabelEncoderConfig
+from dfm2.perception.text import MiniLMTextEmbedder, minilm_text_embedder
+
+__all__ = [
+    "ENCODERS",
+    "DenseFeatures",
+    "DenseLanguageEncoder",
+    "EncoderUnavailableError",
+    "HotspotConfig",
+    "HotspotResult",
+    "MiniLMTextEmbedder",
+    "SimLabelEncoder",
+    "SimLabelEncoderConfig",
+    "hotspot_search",
+    "make_encoder",
+    "minilm_text_embedder",
+    "register_builtin_encoders",
+    "register_encoder",
+]

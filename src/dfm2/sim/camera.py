@@ -43,12 +43,14 @@ class CameraImages:
 def intrinsics(spec: CameraSpec) -> NDArray[np.float64]:
     """Pinhole K (3, 3) of a camera spec."""
     f = 0.5 * spec.width_px / np.tan(np.radians(spec.fov_deg) / 2.0)
-    return np.array([[f, 0.0, (spec.width_px - 1) / 2.0], [0.0, f, (spec.height_px - 1) / 2.0],
-                     [0.0, 0.0, 1.0]])  # fmt: skip
+    return np.array(
+        [[f, 0.0, (spec.width_px - 1) / 2.0], [0.0, f, (spec.height_px - 1) / 2.0], [0.0, 0.0, 1.0]]
+    )
 
 
-def camera_pose(position_m: NDArray[np.float64], yaw_rad: float, spec: CameraSpec,
-                forward_offset_m: float = 0.1) -> NDArray[np.float64]:  # fmt: skip
+def camera_pose(
+    position_m: NDArray[np.float64], yaw_rad: float, spec: CameraSpec, forward_offset_m: float = 0.1
+) -> NDArray[np.float64]:
     """T_world_cam (4, 4): OpenCV RDF camera on a yaw-only gimbal at the drone."""
     pitch = np.radians(spec.pitch_down_deg)
     c, s = np.cos(yaw_rad), np.sin(yaw_rad)
@@ -74,9 +76,13 @@ def render(client: object, spec: CameraSpec, T_world_cam: NDArray[np.float64]) -
     far = float(spec.max_range_m)
     proj = pb.computeProjectionMatrixFOV(float(fov_v), w / h, NEAR_M, far)
     _, _, rgba, zbuf, seg = client.getCameraImage(  # type: ignore[attr-defined]
-        w, h, viewMatrix=view, projectionMatrix=proj, renderer=pb.ER_TINY_RENDERER,
+        w,
+        h,
+        viewMatrix=view,
+        projectionMatrix=proj,
+        renderer=pb.ER_TINY_RENDERER,
         flags=pb.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
-    )  # fmt: skip
+    )
     rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[..., :3].copy()
     zbuf = np.asarray(zbuf, dtype=np.float64).reshape(h, w)
     depth = far * NEAR_M / (far - (far - NEAR_M) * zbuf)

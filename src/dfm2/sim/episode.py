@@ -30,9 +30,15 @@ class EpisodeLog:
     clearance_m: list[float] = field(default_factory=list)
     physical_contact: list[float] = field(default_factory=list)
 
-    def append(self, t_s: float, state: RobotState, command: NDArray[np.float64],
-               wind_mps: NDArray[np.float64], clearance_m: float,
-               physical_contact: bool = False) -> None:  # fmt: skip
+    def append(
+        self,
+        t_s: float,
+        state: RobotState,
+        command: NDArray[np.float64],
+        wind_mps: NDArray[np.float64],
+        clearance_m: float,
+        physical_contact: bool = False,
+    ) -> None:
         """Record one step."""
         self.t_s.append(float(t_s))
         self.position_m.append(np.array(state.position_m, dtype=float))
@@ -51,8 +57,16 @@ class EpisodeLog:
         command (T, 4) [vx, vy, vz, yaw_rate], wind_mps (T, 3), clearance_m (T,),
         physical_contact (T,) 1.0 where pybullet reported a contact of the body."""
         out = {}
-        for key in ("t_s", "position_m", "velocity_mps", "yaw_rad", "command", "wind_mps",
-                    "clearance_m", "physical_contact"):  # fmt: skip
+        for key in (
+            "t_s",
+            "position_m",
+            "velocity_mps",
+            "yaw_rad",
+            "command",
+            "wind_mps",
+            "clearance_m",
+            "physical_contact",
+        ):
             values = getattr(self, key)
             out[key] = np.asarray(values, dtype=float) if values else np.zeros((0,))
         return out
@@ -82,8 +96,9 @@ class EpisodeResult:
         return self.outcome == "goal"
 
     @classmethod
-    def from_log(cls, log: EpisodeLog, outcome: str, crash_label: str | None,
-                 scenario: Scenario) -> EpisodeResult:  # fmt: skip
+    def from_log(
+        cls, log: EpisodeLog, outcome: str, crash_label: str | None, scenario: Scenario
+    ) -> EpisodeResult:
         """Summarise a finished log."""
         a = log.arrays()
         pos = a["position_m"].reshape(-1, 3)

@@ -50,10 +50,13 @@ class BoxSet:
         delta = p[:, None, :] - self.centers_m[None, :, :]  # (N, B, 3)
         c, s = np.cos(self.yaws_rad), np.sin(self.yaws_rad)
         local = np.stack(
-            [c * delta[..., 0] + s * delta[..., 1], -s * delta[..., 0] + c * delta[..., 1],
-             delta[..., 2]],
+            [
+                c * delta[..., 0] + s * delta[..., 1],
+                -s * delta[..., 0] + c * delta[..., 1],
+                delta[..., 2],
+            ],
             axis=-1,
-        )  # fmt: skip
+        )
         q = np.abs(local) - 0.5 * self.sizes_m[None, :, :]
         outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
         inside = np.minimum(q.max(axis=-1), 0.0)
@@ -74,11 +77,18 @@ class BoxSet:
             return np.full(len(o), np.inf)
         c, s = np.cos(self.yaws_rad), np.sin(self.yaws_rad)
         rel = o[:, None, :] - self.centers_m[None, :, :]  # (R, B, 3) in world axes
-        r = np.stack([c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1],
-                      rel[..., 2]], axis=-1)  # fmt: skip
-        d = np.stack([c * u[:, None, 0] + s * u[:, None, 1], -s * u[:, None, 0] + c * u[:, None, 1],
-                      np.broadcast_to(u[:, None, 2], (len(u), len(self)))],
-                     axis=-1)  # fmt: skip
+        r = np.stack(
+            [c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1], rel[..., 2]],
+            axis=-1,
+        )
+        d = np.stack(
+            [
+                c * u[:, None, 0] + s * u[:, None, 1],
+                -s * u[:, None, 0] + c * u[:, None, 1],
+                np.broadcast_to(u[:, None, 2], (len(u), len(self))),
+            ],
+            axis=-1,
+        )
         half = 0.5 * self.sizes_m[None, :, :]
         moving = d != 0.0
         safe = np.where(moving, d, 1.0)

@@ -93,8 +93,12 @@ def _is_number(v: object) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
 
-_SCALARS = {"float": (int | float, "a number"), "int": (int, "an integer"),
-            "str": (str, "a string"), "bool": (bool, "a boolean")}  # fmt: skip
+_SCALARS = {
+    "float": (int | float, "a number"),
+    "int": (int, "an integer"),
+    "str": (str, "a string"),
+    "bool": (bool, "a boolean"),
+}
 
 
 def _describe(v: object) -> str:
@@ -166,27 +170,40 @@ def _coerce(f: _Field, v: Any, path: str, points: _Points | None) -> Any:
 # (non-empty), "kind" (one of HAZARD_KINDS).
 _GT0, _POS, _WORLD, _LABEL = (0.0, None, True, False), "positive", "world", "label"
 _RULES: dict[tuple[type, str], Any] = {
-    (Scenario, "name"): _LABEL, (Scenario, "time_limit_s"): _GT0,
+    (Scenario, "name"): _LABEL,
+    (Scenario, "time_limit_s"): _GT0,
     (Scenario, "seed"): (0, None, False, False),
     (WorldSpec, "size_m"): _POS,
-    (RackSpec, "center_m"): _WORLD, (RackSpec, "size_m"): _POS, (RackSpec, "label"): _LABEL,
-    (AisleSpec, "name"): _LABEL, (AisleSpec, "start_m"): _WORLD, (AisleSpec, "end_m"): _WORLD,
+    (RackSpec, "center_m"): _WORLD,
+    (RackSpec, "size_m"): _POS,
+    (RackSpec, "label"): _LABEL,
+    (AisleSpec, "name"): _LABEL,
+    (AisleSpec, "start_m"): _WORLD,
+    (AisleSpec, "end_m"): _WORLD,
     (AisleSpec, "width_m"): _GT0,
-    (RobotSpec, "start_m"): _WORLD, (RobotSpec, "goal_m"): _WORLD,
+    (RobotSpec, "start_m"): _WORLD,
+    (RobotSpec, "goal_m"): _WORLD,
     (RobotSpec, "max_speed_mps"): (0.0, 10.0, True, False),
-    (RobotSpec, "radius_m"): (0.0, 2.0, True, False), (RobotSpec, "goal_tolerance_m"): _GT0,
+    (RobotSpec, "radius_m"): (0.0, 2.0, True, False),
+    (RobotSpec, "goal_tolerance_m"): _GT0,
     (CameraSpec, "width_px"): (16, 4096, False, False),
     (CameraSpec, "height_px"): (16, 4096, False, False),
     (CameraSpec, "fov_deg"): (10.0, 170.0, True, True),
-    (CameraSpec, "rate_hz"): (0.0, 60.0, True, False), (CameraSpec, "max_range_m"): _GT0,
+    (CameraSpec, "rate_hz"): (0.0, 60.0, True, False),
+    (CameraSpec, "max_range_m"): _GT0,
     (CameraSpec, "pitch_down_deg"): (-90.0, 90.0, False, False),
-    (HazardSpec, "kind"): "kind", (HazardSpec, "label"): _LABEL,
-    (HazardSpec, "position_m"): _WORLD, (HazardSpec, "strength_mps"): (0.0, 30.0, True, False),
-    (HazardSpec, "size_m"): _GT0, (HazardSpec, "gust_fraction"): (0.0, 1.0, False, True),
-    (HazardSpec, "gust_period_s"): _GT0, (HazardSpec, "body_size_m"): _POS,
-    (ClutterSpec, "label"): _LABEL, (ClutterSpec, "center_m"): _WORLD,
+    (HazardSpec, "kind"): "kind",
+    (HazardSpec, "label"): _LABEL,
+    (HazardSpec, "position_m"): _WORLD,
+    (HazardSpec, "strength_mps"): (0.0, 30.0, True, False),
+    (HazardSpec, "size_m"): _GT0,
+    (HazardSpec, "gust_fraction"): (0.0, 1.0, False, True),
+    (HazardSpec, "gust_period_s"): _GT0,
+    (HazardSpec, "body_size_m"): _POS,
+    (ClutterSpec, "label"): _LABEL,
+    (ClutterSpec, "center_m"): _WORLD,
     (ClutterSpec, "size_m"): _POS,
-}  # fmt: skip
+}
 
 
 def _num(v: float) -> str:
@@ -250,13 +267,21 @@ def _check_geometry(s: Scenario) -> None:
             f"{_vec(hazards[i].position_m)} lies inside world.racks[{j}] ({racks[j].label!r}); "
             "a disturbance source must stand in free space",
         )
-    named = [(f"world.racks[{i}] ({r.label!r})", (r.center_m, r.size_m, r.yaw_rad))
-             for i, r in enumerate(racks)]  # fmt: skip
-    named += [(f"clutter[{i}] ({c.label!r})", (c.center_m, c.size_m, c.yaw_rad))
-              for i, c in enumerate(s.clutter)]  # fmt: skip
-    named += [(f"the body of hazards[{i}] ({h.label!r})",
-               (*hazard_body(h), h.yaw_rad if h.kind != "vent" else 0.0))
-              for i, h in enumerate(hazards)]  # fmt: skip
+    named = [
+        (f"world.racks[{i}] ({r.label!r})", (r.center_m, r.size_m, r.yaw_rad))
+        for i, r in enumerate(racks)
+    ]
+    named += [
+        (f"clutter[{i}] ({c.label!r})", (c.center_m, c.size_m, c.yaw_rad))
+        for i, c in enumerate(s.clutter)
+    ]
+    named += [
+        (
+            f"the body of hazards[{i}] ({h.label!r})",
+            (*hazard_body(h), h.yaw_rad if h.kind != "vent" else 0.0),
+        )
+        for i, h in enumerate(hazards)
+    ]
     obstacles = BoxSet.from_boxes([box for _, box in named])
     r, (sx, sy, sz) = s.robot.radius_m, s.world.size_m
     for key in ("start_m", "goal_m"):

@@ -76,9 +76,9 @@ _CLUTTER_KINDS: tuple[tuple[str, tuple[float, ...], tuple[float, ...]], ...] = (
 _MEAN_CLUTTER_LENGTH_M = float(np.mean([(lo[0] + hi[0]) / 2 for _, lo, hi in _CLUTTER_KINDS]))
 # label, outlet diameter range [m], outlet centre height range [m]
 _FANS = (
-    ("industrial floor fan", (0.7, 0.9), (1.0, 1.3)),
-    ("pedestal fan", (0.4, 0.55), (1.3, 1.8)),
-    ("box fan", (0.5, 0.6), (1.0, 1.5)),
+    ("industrial floor fan", (0.9, 1.1), (1.1, 1.55)),
+    ("pedestal fan", (0.65, 0.8), (1.3, 1.7)),
+    ("box fan", (0.65, 0.8), (1.1, 1.6)),
 )
 _VENTS = ("floor air vent", "ventilation grille")
 _DECOYS = (
@@ -111,10 +111,10 @@ class WarehouseConfig:
     clutter_per_m: float = 0.25
     hazards_per_aisle: tuple[int, int] = (2, 3)
     hazard_kind_weights: tuple[float, float, float] = (0.6, 0.25, 0.15)
-    fan_strength_mps: tuple[float, float] = (4.0, 8.0)
+    fan_strength_mps: tuple[float, float] = (6.0, 9.0)
     vent_strength_mps: tuple[float, float] = (2.0, 5.0)
     window_strength_mps: tuple[float, float] = (3.0, 6.0)
-    fan_yaw_jitter_deg: float = 30.0
+    fan_yaw_jitter_deg: float = 20.0
     hazard_end_margin_m: float = 3.0
     goal_margin_m: float = 4.0
     min_hazard_spacing_m: float = 4.0
@@ -125,9 +125,18 @@ class WarehouseConfig:
     camera: CameraSpec = field(default_factory=CameraSpec)
 
     def __post_init__(self) -> None:
-        for name in ("aisle_width_m", "rack_depth_m", "rack_height_m", "rack_length_m",
-                     "open_area_width_m", "back_aisle_width_m", "ceiling_height_m",
-                     "max_speed_mps", "time_limit_s", "min_hazard_spacing_m"):  # fmt: skip
+        for name in (
+            "aisle_width_m",
+            "rack_depth_m",
+            "rack_height_m",
+            "rack_length_m",
+            "open_area_width_m",
+            "back_aisle_width_m",
+            "ceiling_height_m",
+            "max_speed_mps",
+            "time_limit_s",
+            "min_hazard_spacing_m",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)!r}")
         for name in ("n_aisles", "n_shelves"):
@@ -186,8 +195,9 @@ def _layout(cfg: WarehouseConfig) -> tuple[list[RackSpec], list[tuple[float, flo
     return racks, spans, _r(y + cfg.wall_clearance_m)
 
 
-def _face_clutter(rng: np.random.Generator, cfg: WarehouseConfig, face_y: float,
-                  inward: float) -> list[ClutterSpec]:  # fmt: skip
+def _face_clutter(
+    rng: np.random.Generator, cfg: WarehouseConfig, face_y: float, inward: float
+) -> list[ClutterSpec]:
     """Labelled objects on every shelf level of one rack face (inward: toward the aisle)."""
     if cfg.clutter_per_m <= 0:
         return []
@@ -231,8 +241,13 @@ def _hazard_kinds(rng: np.random.Generator, cfg: WarehouseConfig) -> list[list[s
     return out
 
 
-def _aisle_hazards(rng: np.random.Generator, cfg: WarehouseConfig, span: tuple[float, float],
-                   kinds: list[str], wall_x: float) -> list[HazardSpec]:  # fmt: skip
+def _aisle_hazards(
+    rng: np.random.Generator,
+    cfg: WarehouseConfig,
+    span: tuple[float, float],
+    kinds: list[str],
+    wall_x: float,
+) -> list[HazardSpec]:
     """One aisle's hazards on a random side of it, following the passability rule."""
     (y_lo, y_hi), half_w = span, (span[1] - span[0]) / 2
     face_y, inward = (y_lo, 1.0) if rng.integers(2) == 0 else (y_hi, -1.0)
@@ -280,9 +295,14 @@ def _aisle_hazards(rng: np.random.Generator, cfg: WarehouseConfig, span: tuple[f
     return out
 
 
-def _decoys(rng: np.random.Generator, cfg: WarehouseConfig, spans: list[tuple[float, float]],
-            hazards: list[HazardSpec], start: tuple[float, float, float],
-            size_y: float) -> list[ClutterSpec]:  # fmt: skip
+def _decoys(
+    rng: np.random.Generator,
+    cfg: WarehouseConfig,
+    spans: list[tuple[float, float]],
+    hazards: list[HazardSpec],
+    start: tuple[float, float, float],
+    size_y: float,
+) -> list[ClutterSpec]:
     """Harmless look-alikes: forklifts in the open area, the others at an aisle edge."""
     x0, x1 = cfg.open_area_width_m, cfg.open_area_width_m + cfg.rack_length_m
     taken = [(h.position_m[0], h.position_m[1]) for h in hazards if h.kind != "window"]
@@ -328,7 +348,7 @@ def generate(seed: int, config: WarehouseConfig | None = None) -> Scenario:
     mission = int(rng.integers(cfg.n_aisles))
     mission_y = (spans[mission][0] + spans[mission][1]) / 2
     z = cfg.cruise_altitude_m
-    start_y = mission_y + rng.uniform(-0.5, 0.5)  # keeps the straight line to the goal free
+    start_y = mission_y + rng.uniform(-0.3, 0.3)  # keeps the straight line to the goal free
     start = (_r(rng.uniform(0.4, 0.65) * x0), _r(start_y), z)
     goal = (_r(x1 - 1.0), _r(mission_y), z)
     clutter: list[ClutterSpec] = []

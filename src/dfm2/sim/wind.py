@@ -48,7 +48,7 @@ class WindModelConfig:
     """Shape constants of the wind models (see module docstring)."""
 
     core_diameters: float = 2.0
-    spread: float = 0.1
+    spread: float = 0.18
     max_range_diameters: float = 15.0
     window_decay_m: float = 3.0
     window_height_m: float = 1.5
@@ -57,9 +57,15 @@ class WindModelConfig:
 class _Jets:
     """Round jets (fans and vents) as arrays over J sources."""
 
-    def __init__(self, origins: FloatArray, axes: FloatArray, speeds: FloatArray,
-                 diameters: FloatArray, blocked_at_m: FloatArray,
-                 cfg: WindModelConfig) -> None:  # fmt: skip
+    def __init__(
+        self,
+        origins: FloatArray,
+        axes: FloatArray,
+        speeds: FloatArray,
+        diameters: FloatArray,
+        blocked_at_m: FloatArray,
+        cfg: WindModelConfig,
+    ) -> None:
         self.origins, self.axes, self.speeds = origins, axes, speeds
         self.core = cfg.core_diameters * diameters
         self.sigma0 = diameters / (2.0 * np.sqrt(2.0 * np.log(2.0)))
@@ -82,10 +88,18 @@ class _Jets:
 class _Windows:
     """Openings in walls blowing into the room, with gusts, as arrays over W sources."""
 
-    def __init__(self, origins: FloatArray, axes: FloatArray, speeds: FloatArray,
-                 widths: FloatArray, gust_fraction: FloatArray, gust_period_s: FloatArray,
-                 phases: FloatArray, blocked_at_m: FloatArray,
-                 cfg: WindModelConfig) -> None:  # fmt: skip
+    def __init__(
+        self,
+        origins: FloatArray,
+        axes: FloatArray,
+        speeds: FloatArray,
+        widths: FloatArray,
+        gust_fraction: FloatArray,
+        gust_period_s: FloatArray,
+        phases: FloatArray,
+        blocked_at_m: FloatArray,
+        cfg: WindModelConfig,
+    ) -> None:
         self.origins, self.axes, self.speeds = origins, axes, speeds
         self.half_width, self.half_height = 0.5 * widths, 0.5 * cfg.window_height_m
         self.edge = 0.15 * widths + 0.1
@@ -149,19 +163,27 @@ class HazardWindField:
         if jets:
             origins, axes, hit = blocked(jets)
             self._jets = _Jets(
-                origins, axes, np.array([h.strength_mps for h in jets], dtype=float),
-                np.array([h.size_m for h in jets], dtype=float), hit, cfg,
-            )  # fmt: skip
+                origins,
+                axes,
+                np.array([h.strength_mps for h in jets], dtype=float),
+                np.array([h.size_m for h in jets], dtype=float),
+                hit,
+                cfg,
+            )
         self._windows = None
         if windows:
             origins, axes, hit = blocked(windows)
             self._windows = _Windows(
-                origins, axes, np.array([h.strength_mps for h in windows], dtype=float),
+                origins,
+                axes,
+                np.array([h.strength_mps for h in windows], dtype=float),
                 np.array([h.size_m for h in windows], dtype=float),
                 np.array([h.gust_fraction for h in windows], dtype=float),
                 np.array([h.gust_period_s for h in windows], dtype=float),
-                rng.uniform(0.0, 2.0 * np.pi, size=(len(windows), 2)), hit, cfg,
-            )  # fmt: skip
+                rng.uniform(0.0, 2.0 * np.pi, size=(len(windows), 2)),
+                hit,
+                cfg,
+            )
 
     def __call__(self, t_s: float, positions: np.ndarray) -> FloatArray:
         """Air velocity (n, 3) [m/s, world] at positions (n, 3) [m] and time t_s [s]."""

@@ -226,10 +226,14 @@ class DroneWorld:
         if done:
             self.result = EpisodeResult.from_log(self.log, self._outcome, crash_label, scenario)
         return Observation(
-            t_s=t, state=state, frame=frame, done=done, crashed=self._outcome == "crash",
+            t_s=t,
+            state=state,
+            frame=frame,
+            done=done,
+            crashed=self._outcome == "crash",
             outcome=self._outcome,
             info={"wind_mps": wind, "clearance_m": clearance, "crash_label": crash_label},
-        )  # fmt: skip
+        )
 
     def _capture(self, t: float, state: RobotState) -> Frame:
         assert self._env is not None and self.scenario is not None
@@ -243,8 +247,10 @@ def _rotation_rpy(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:
     """Body-to-world rotation for pybullet's (roll, pitch, yaw) Euler angles."""
     cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
     cy, sy = np.cos(yaw), np.sin(yaw)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])  # fmt: skip
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )

@@ -1,0 +1,150 @@
+"""Validation and per-voxel reduction of one integration batch of the semantic map.
+
+Everything here is vectorised over points: the batch is grouped by voxel key with
+one stable argsort (:func:`dfm2.mapping.voxel_store.group_keys`) and reduced with
+``np.add.reduceat`` / ``np.maximum.reduceat`` over the sorted groups.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dfm2._checks import as_float_array, as_points
+from dfm2.mapping.voxel_keys import KeyGroups, group_keys, pack_keys, voxel_coords
+
+
+@dataclass(frozen=True)
+class PreparedBatch:
+    """A validated batch reduced per voxel (G voxels, N points, K' score columns).
+
+    groups: points grouped by voxel key. w_sorted: (N,) weights in group order.
+    batch_w: (G,) summed weights. feature_sums: (G, D) float64 Σ wᵢ fᵢ.
+    scores_sorted: (N, K') entry scores in group order, or None. stamp: update stamp.
+    """
+
+    groups: KeyGroups
+    w_sorted: NDArray[np.float64]
+    batch_w: NDArray[np.float64]
+    feature_sums: NDArray[np.float64]
+    scores_sorted: NDArray[np.float64] | None
+    stamp: float
+
+    @property
+    def n_points(self) -> int:
+        return int(self.w_sorted.size)
+
+    @property
+    def n_score_columns(self) -> int:
+        return 0 if self.scores_sorted is None else int(self.scores_sorted.shape[1])
+
+
+def _check_features(features: ArrayLike, dim: int) -> np.ndarray:
+    F = np.asarray(features)
+    if not np.issubdtype(F.dtype, np.floating):
+        F = as_float_array(F, "features")
+    if F.ndim != 2 or F.shape[1] != dim:
+        raise ValueError(f"features: expected (N, {dim}) or (P, {dim}) floats, got {F.shape}")
+    return F
+
+
+def _check_index(feature_index: ArrayLike | None, n: int, n_rows: int) -> np.ndarray | None:
+    if feature_index is None:
+        return None
+    idx = np.asarray(feature_index)
+    if idx.shape != (n,) or not (np.issubdtype(idx.dtype, np.integer) or n == 0):
+        raise ValueError(f"feature_index: expected ({n},) integer, got {idx.shape} {idx.dtype}")
+    if n and (idx.min() < 0 or idx.max() >= n_rows):
+        raise ValueError(f"feature_index: values must be in [0, {n_rows})")
+    return idx.astype(np.int64, copy=False)
+
+
+def feature_sums(
+    F: np.ndarray, idx: np.ndarray | None, g: KeyGroups, w_s: np.ndarray
+) -> NDArray[np.float64]:
+    """(G, D) float64 Σ wᵢ fᵢ per voxel group.
+
+    With a feature table (``idx`` given) the weights of points that share a
+    (voxel, table row) pair are summed first, so the D-wide work is per pair.
+    """
+    if idx is None:
+        return np.add.reduceat(F[g.order] * w_s[:, None], g.starts, axis=0, dtype=np.float64)
+    n_rows = F.shape[0]
+    pair_keys, inv = np.unique(g.group_of_sorted * n_rows + idx[g.order], return_inverse=True)
+    pair_w = np.bincount(inv.reshape(-1), weights=w_s)
+    pair_g = pair_keys // n_rows
+    starts = np.flatnonzero(np.r_[True, pair_g[1:] != pair_g[:-1]])
+    weighted = F[pair_keys % n_rows] * pair_w[:, None]
+    return np.add.reduceat(weighted, starts, axis=0, dtype=np.float64)
+
+
+def prepare_batch(
+    points_world: ArrayLike,
+    features: ArrayLike,
+    weights: ArrayLike | None,
+    entry_scores: ArrayLike | None,
+    feature_index: ArrayLike | None,
+    stamp: float,
+    *,
+    dim: int,
+    voxel_size_m: float,
+    max_voxels: int,
+) -> PreparedBatch:
+    """Validate one batch (``ValueError`` naming the argument) and reduce it per voxel."""
+    P = as_points(points_world, "points_world", min_rows=0)
+    n = P.shape[0]
+    F = _check_features(features, dim)
+    idx = _check_index(feature_index, n, F.shape[0])
+    if idx is None and F.shape[0] != n:
+        raise ValueError(f"features: has {F.shape[0]} rows but points_world has {n}")
+    w = np.ones(n) if weights is None else as_float_array(weights, "weights", ndim=1)
+    if w.shape != (n,) or (n and w.min() <= 0):
+        raise ValueError(f"weights: expected ({n},) finite values > 0, got shape {w.shape}")
+    S = None
+    if entry_scores is not None:
+        S = as_float_array(entry_scores, "entry_scores", ndim=2)
+        if S.shape[0] != n:
+            raise ValueError(f"entry_scores: has {S.shape[0]} rows but points_world has {n}")
+    st = float(stamp)
+    if not np.isfinite(st):
+        raise ValueError(f"stamp: must be finite, got {stamp!r}")
+    g = group_keys(pack_keys(voxel_coords(P, voxel_size_m)))
+    if g.keys.size > max_voxels:
+        raise ValueError(f"points_world: spans {g.keys.size} voxels > max_voxels={max_voxels}")
+    w_s = w[g.order]
+    batch_w = np.add.reduceat(w_s, g.starts) if n else np.zeros(0)
+    with np.errstate(invalid="ignore", over="ignore"):
+        fsum = feature_sums(F, idx, g, w_s) if n else np.zeros((0, dim))
+    if not np.all(np.isfinite(fsum)):  # a NaN / inf row used by a point poisons its sum
+        raise ValueError("features: rows used by these points contain non-finite values")
+    S_sorted = None if S is None else S[g.order]
+    return PreparedBatch(g, w_s, batch_w, fsum, S_sorted, st)
+
+
+def update_scores(
+    scores: np.ndarray,
+    score_weight: np.ndarray | None,
+    rows: NDArray[np.int64],
+    batch: PreparedBatch,
+) -> None:
+    """Fold the batch's entry scores into ``scores[rows, :K']`` in place.
+
+    ``score_weight`` None: running max (NaN = unscored is ignored by ``fmax``);
+    else the weighted running mean, ``score_weight`` holding each (voxel, entry)
+    weight so far.
+    """
+    S = batch.scores_sorted
+    if S is None or S.shape[1] == 0 or rows.size == 0:
+        return
+    kp, starts = S.shape[1], batch.groups.starts
+    cur = scores[rows, :kp]
+    if score_weight is None:
+        scores[rows, :kp] = np.fmax(cur, np.maximum.reduceat(S, starts, axis=0))
+        return
+    sw = score_weight[rows, :kp].astype(np.float64)
+    bsum = np.add.reduceat(S * batch.w_sorted[:, None], starts, axis=0)
+    total = sw + batch.batch_w[:, None]
+    scores[rows, :kp] = (sw * np.nan_to_num(cur, nan=0.0) + bsum) / total
+    score_weight[rows, :kp] = total

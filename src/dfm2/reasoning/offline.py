@@ -1,0 +1,232 @@
+"""The offline reasoner and hazard lister: stand-ins for a VLM that need no network.
+
+**Post-hoc cause attribution** (:class:`OfflineCauseReasoner`). Each candidate the
+robot's map saw near the event gets a score from three cues, combined as a
+weighted sum and turned into confidences with a softmax:
+
+(a) proximity — exp(−d / ``proximity_scale_m``), d the candidate's distance from
+    where the breach began;
+(b) drift consistency — a pushing source lies up-drift of the robot: the cosine
+    between the drift direction and the direction from the candidate to the onset
+    position, mapped to [0, 1]. For covariance events (no push) the cue is whether
+    the candidate was in front of the camera at onset;
+(c) mechanism prior — language similarity (the packaged MiniLM space) between the
+    candidate's label and phrases the signal kind implies: airflow sources for
+    tracking error, textureless / reflective / bright things for pose covariance.
+
+Candidates within ``keep_ratio`` of the best score and above ``min_confidence``
+are returned, best first, at most ``max_causes``. This is documented as a stand-in
+for a VLM: it sees labels and geometry, not pixels.
+
+**Anticipative hazard listing** (:class:`OfflineHazardLister`) for the pro-active
+baselines: every visible label whose similarity to common-sense hazard phrases
+passes ``threshold`` is listed, with a clearance radius from its best-matching
+hazard category.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dfm2.monitor.buffer import Frame
+from dfm2.reasoning.base import (
+    Attribution,
+    Candidate,
+    CauseReasoner,
+    Experience,
+    HazardLister,
+    ListedHazard,
+    RankedCause,
+)
+
+TextEmbed = Callable[[Sequence[str]], NDArray[np.float32]]
+
+MECHANISM_PHRASES: dict[str, tuple[str, ...]] = {
+    "tracking_error": (
+        "a fan blowing strong wind",
+        "an air vent blowing air",
+        "an open window letting in gusts of wind",
+        "a machine that pushes air",
+    ),
+    "cov_trace": (
+        "a blank textureless white surface",
+        "a plain black sheet with no texture",
+        "a shiny reflective surface",
+        "a bright light shining into the camera",
+    ),
+}
+
+# (category phrase, clearance radius [m]) for the anticipative lister.
+HAZARD_CATEGORIES: tuple[tuple[str, float], ...] = (
+    ("a fan or blower that pushes air", 2.5),
+    ("an air vent or open window with wind", 2.0),
+    ("a heavy vehicle or machine such as a forklift", 2.0),
+    ("a ladder or tall unstable object that can fall", 1.5),
+    ("a fire extinguisher or gas cylinder under pressure", 1.0),
+    ("a barrel or drum of hazardous liquid", 1.0),
+    ("a warning sign or wet floor sign", 1.0),
+    ("a traffic cone marking danger", 1.0),
+    ("hanging cables, hoses or wires that can entangle propellers", 1.5),
+)
+
+
+def default_text_embed() -> TextEmbed:
+    """The packaged MiniLM sentence embedder (offline)."""
+    from dfm2.perception.text import minilm_text_embedder
+
+    return minilm_text_embedder().encode
+
+
+@dataclass(frozen=True)
+class OfflineReasonerConfig:
+    """Weights and cut-offs of :class:`OfflineCauseReasoner` (see module docstring)."""
+
+    proximity_scale_m: float = 3.0
+    weight_proximity: float = 1.0
+    weight_drift: float = 1.0
+    weight_mechanism: float = 2.0
+    softmax_temperature: float = 0.15
+    keep_ratio: float = 0.85
+    min_confidence: float = 0.1
+    max_causes: int = 3
+
+
+class OfflineCauseReasoner(CauseReasoner):
+    """Ranks an experience's candidates by proximity, drift and mechanism prior."""
+
+    name = "offline"
+
+    def __init__(
+        self, config: OfflineReasonerConfig | None = None, embed: TextEmbed | None = None
+    ) -> None:
+        self.config = config or OfflineReasonerConfig()
+        self._embed = embed
+        self._phrase_cache: dict[str, NDArray[np.float32]] = {}
+
+    def _text(self, texts: Sequence[str]) -> NDArray[np.float32]:
+        if self._embed is None:
+            self._embed = default_text_embed()
+        return np.asarray(self._embed(list(texts)), dtype=np.float32)
+
+    def mechanism_prior(self, labels: Sequence[str], signal_kind: str) -> NDArray[np.float64]:
+        """(C,) in [0, 1]: how well each label fits the mechanism of the signal kind."""
+        if signal_kind not in MECHANISM_PHRASES:
+            raise ValueError(f"signal_kind: unknown {signal_kind!r}")
+        if signal_kind not in self._phrase_cache:
+            self._phrase_cache[signal_kind] = self._text(MECHANISM_PHRASES[signal_kind])
+        sims = self._text(labels) @ self._phrase_cache[signal_kind].T  # (C, P)
+        return np.clip(sims.max(axis=1).astype(np.float64), 0.0, 1.0)
+
+    def scores(self, experience: Experience) -> NDArray[np.float64]:
+        """(C,) combined score of each candidate (higher = more likely the cause)."""
+        cfg = self.config
+        cands = experience.candidates
+        if not cands:
+            return np.zeros(0)
+        dist = np.array([c.distance_m for c in cands], dtype=float)
+        proximity = np.exp(-np.maximum(dist, 0.0) / cfg.proximity_scale_m)
+        drift = self._drift_cue(experience, cands)
+        mech = self.mechanism_prior([c.label for c in cands], experience.signal_kind)
+        return (
+            cfg.weight_proximity * proximity
+            + cfg.weight_drift * drift
+            + cfg.weight_mechanism * mech
+        )
+
+    @staticmethod
+    def _drift_cue(experience: Experience, cands: Sequence[Candidate]) -> NDArray[np.float64]:
+        rel = np.array([c.relative_m for c in cands], dtype=float)
+        drift = experience.drift_direction_world
+        onset = experience.onset_position_m
+        if experience.signal_kind == "tracking_error" and drift is not None and onset is not None:
+            d = np.asarray(drift, dtype=float)[:2]
+            if np.linalg.norm(d) > 1e-9:
+                pos = np.array([c.position_m for c in cands], dtype=float)[:, :2]
+                to_robot = np.asarray(onset, dtype=float)[:2] - pos
+                norm = np.linalg.norm(to_robot, axis=1)
+                cos = (to_robot @ (d / np.linalg.norm(d))) / np.maximum(norm, 1e-9)
+                return 0.5 * (1.0 + cos)
+        # covariance events (or no drift): was the candidate in front of the robot?
+        bearing = np.arctan2(rel[:, 1], rel[:, 0])
+        return 0.5 * (1.0 + np.cos(bearing))
+
+    def infer(self, experience: Experience) -> Attribution:
+        """Ranked causes; never raises for bad candidates (returns ok=False instead)."""
+        t0 = time.perf_counter()
+        try:
+            score = self.scores(experience)
+        except Exception as exc:  # the slow loop must keep running
+            return Attribution(
+                (),
+                self.name,
+                ok=False,
+                error=f"{type(exc).__name__}: {exc}",
+                latency_s=time.perf_counter() - t0,
+            )
+        if score.size == 0:
+            return Attribution(
+                (), self.name, raw_response="no candidates", latency_s=time.perf_counter() - t0
+            )
+        cfg = self.config
+        z = (score - score.max()) / cfg.softmax_temperature
+        conf = np.exp(z) / np.exp(z).sum()
+        order = np.argsort(-score, kind="stable")
+        causes: list[RankedCause] = []
+        seen: set[str] = set()
+        for i in order:
+            label = experience.candidates[i].label
+            if label in seen:
+                continue
+            if causes and (
+                score[i] < cfg.keep_ratio * score[order[0]] or conf[i] < cfg.min_confidence
+            ):
+                break
+            seen.add(label)
+            causes.append(
+                RankedCause(
+                    label,
+                    float(conf[i]),
+                    f"score {score[i]:.2f} at {experience.candidates[i].distance_m:.1f} m",
+                )
+            )
+            if len(causes) >= cfg.max_causes:
+                break
+        raw = "; ".join(f"{c.description}={c.confidence:.2f}" for c in causes)
+        return Attribution(
+            tuple(causes), self.name, raw_response=raw, latency_s=time.perf_counter() - t0
+        )
+
+
+class OfflineHazardLister(HazardLister):
+    """Lists visible labels that common sense calls hazardous (offline stand-in)."""
+
+    name = "offline"
+
+    def __init__(self, threshold: float = 0.45, embed: TextEmbed | None = None) -> None:
+        self.threshold = float(threshold)
+        self._embed = embed
+        self._categories: NDArray[np.float32] | None = None
+
+    def list_hazards(
+        self, frames: Sequence[Frame], visible_labels: Sequence[str], robot: str = "quadrotor"
+    ) -> tuple[ListedHazard, ...]:
+        """One entry per distinct visible label that resembles a hazard category."""
+        labels = sorted({str(v) for v in visible_labels if str(v).strip()})
+        if not labels:
+            return ()
+        if self._embed is None:
+            self._embed = default_text_embed()
+        if self._categories is None:
+            self._categories = np.asarray(self._embed([c for c, _ in HAZARD_CATEGORIES]))
+        sims = np.asarray(self._embed(labels)) @ self._categories.T  # (L, C)
+        best = sims.argmax(axis=1)
+        out = []
+        for label, j, s in zip(labels, best, sims.max(axis=1), strict=True):
+            if s >= self.threshold:
+                out.append(ListedHazard(label, HAZARD_CATEGORIES[j][1], float(s)))
+        return tuple(out)

@@ -1,0 +1,297 @@
+"""What every VLM backend shares: config, request assembly, retries, repair, parsing.
+
+A backend subclasses :class:`VlmBackend` and implements three small hooks — build
+its SDK client, send one provider-neutral :class:`VlmRequest` and return the raw
+answer text, and read the HTTP status off its SDK's exceptions. Everything else is
+here so the three backends behave identically:
+
+* Retries are our own loop (each SDK is built with its own retries off), so policy
+  and tests are uniform: HTTP 408, 429 and 5xx, timeouts and connection errors are
+  retried up to ``max_retries`` times after ``backoff_s · 2^k`` seconds (k = 0, 1,
+  …), or the server's ``Retry-After`` if longer, capped at ``max_backoff_s``. Other
+  errors (400, 401, 404, …) fail at once.
+* Repair: an answer that does not parse gets exactly one follow-up turn asking for
+  valid JSON only; if that fails too, the attribution fails.
+* :meth:`VlmBackend.infer` never raises for a backend failure: any exception becomes
+  ``Attribution(ok=False, error="Type: message")`` with the latency measured.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from abc import abstractmethod
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any, ClassVar, TypeVar
+
+from dfm2.monitor.buffer import Frame
+from dfm2.reasoning import prompts
+from dfm2.reasoning.base import (
+    Attribution,
+    CauseReasoner,
+    Experience,
+    HazardLister,
+    Keyframe,
+    ListedHazard,
+)
+from dfm2.reasoning.images import to_png
+from dfm2.reasoning.vlm_config import (
+    HazardListing,
+    MissingApiKeyError,
+    VlmAnswer,
+    VlmConfig,
+    VlmImage,
+    VlmRequest,
+)
+from dfm2.reasoning.vlm_parse import ParseError, parse_causes, parse_hazards
+
+__all__ = [
+    "HazardListing",
+    "MissingApiKeyError",
+    "VlmAnswer",
+    "VlmBackend",
+    "VlmConfig",
+    "VlmImage",
+    "VlmRequest",
+    "limit_keyframes",
+]
+
+T = TypeVar("T")
+
+#: Keyframe roles in the order they are kept when an event has more than ``max_images``.
+ROLE_PRIORITY = ("onset", "peak", "pre_onset", "offset")
+
+
+@dataclass
+class _Trace:
+    requests: int = 0
+    repaired: bool = False
+    raw: str = ""
+    usage: dict[str, int] = field(default_factory=dict)
+
+
+def limit_keyframes(keyframes: Sequence[Keyframe], max_images: int) -> tuple[Keyframe, ...]:
+    """At most ``max_images`` keyframes, kept by :data:`ROLE_PRIORITY` (unknown roles
+    last) and returned in their original (chronological) order."""
+    rank = {role: i for i, role in enumerate(ROLE_PRIORITY)}
+    order = sorted(range(len(keyframes)), key=lambda i: (rank.get(keyframes[i].role, 99), i))
+    return tuple(keyframes[i] for i in sorted(order[:max_images]))
+
+
+def error_text(exc: BaseException) -> str:
+    """``"Type: message"`` (one line) for an Attribution's ``error``."""
+    message = " ".join(str(exc).split()) or repr(exc)
+    return f"{type(exc).__name__}: {message}"
+
+
+def retry_after_s(exc: BaseException) -> float:
+    """The ``Retry-After`` header (seconds form) of an HTTP error, or 0."""
+    headers = getattr(getattr(exc, "response", None), "headers", None)
+    try:
+        value = float(headers.get("retry-after")) if headers is not None else 0.0
+    except (TypeError, ValueError):
+        return 0.0
+    return value if math.isfinite(value) and value > 0 else 0.0
+
+
+class VlmBackend(CauseReasoner, HazardLister):
+    """Shared behaviour of the SDK backends; see the module docstring.
+
+    ``sleep`` is what waits between retries (tests pass a recorder). ``last_error``
+    holds the latest failure of :meth:`list_hazards`, which can only return ().
+    """
+
+    name: ClassVar[str] = "vlm"
+    default_model: ClassVar[str] = ""
+    default_key_env: ClassVar[str] = ""
+    default_fallback_key_envs: ClassVar[tuple[str, ...]] = ()
+    transport_errors: ClassVar[tuple[type[BaseException], ...]] = ()
+
+    def __init__(
+        self, config: VlmConfig | None = None, *, sleep: Callable[[float], None] = time.sleep
+    ) -> None:
+        self.config = config if config is not None else self.default_config()
+        self._sleep = sleep
+        self._client: Any = None
+        self._client_key: str | None = None
+        self.last_error: str | None = None
+
+    @classmethod
+    def default_config(cls, **overrides: Any) -> VlmConfig:
+        """This backend's defaults (model, key variable), with ``overrides`` applied."""
+        base = VlmConfig(
+            model=cls.default_model,
+            api_key_env=cls.default_key_env,
+            fallback_key_envs=cls.default_fallback_key_envs,
+        )
+        return replace(base, **overrides)
+
+    # -- hooks ---------------------------------------------------------------------
+    @abstractmethod
+    def _make_client(self, api_key: str) -> Any:
+        """The SDK client, built with its own retries off and ``timeout_s``."""
+
+    @abstractmethod
+    def _send(self, client: Any, request: VlmRequest) -> VlmAnswer:
+        """One API call; raises the SDK's exceptions."""
+
+    @abstractmethod
+    def _status_code(self, exc: BaseException) -> int | None:
+        """The HTTP status carried by one of the SDK's exceptions, if any."""
+
+    # -- public --------------------------------------------------------------------
+    def api_key(self) -> str | None:
+        """The key from the first configured environment variable that is set."""
+        for env in self.config.key_envs():
+            if value := os.environ.get(env, "").strip():
+                return value
+        return None
+
+    def check(self) -> None:
+        """Raise :class:`MissingApiKeyError` naming the variable(s) when no key is set."""
+        if self.api_key() is None:
+            envs = " or ".join(self.config.key_envs())
+            raise MissingApiKeyError(
+                f"{self.name} backend: no API key — set the environment variable {envs} "
+                "(for a local OpenAI-compatible server any non-empty value works)"
+            )
+
+    def infer(self, experience: Experience) -> Attribution:
+        """Ranked causes of one event; failures come back as ``ok=False``, never raised."""
+        start, trace = time.perf_counter(), _Trace()
+        try:
+            kept = limit_keyframes(experience.keyframes, self.config.max_images)
+            images = tuple(self._image(k.frame, k.role, i, len(kept)) for i, k in enumerate(kept))
+            request = VlmRequest(
+                system=prompts.CAUSE_SYSTEM,
+                user=prompts.cause_user_text(experience, [k.role for k in kept]),
+                images=images,
+                schema=prompts.CAUSES_SCHEMA,
+                tool_name=prompts.CAUSE_TOOL_NAME,
+            )
+            causes = self._ask(request, parse_causes, trace)
+        except Exception as exc:
+            return Attribution(
+                causes=(), backend=self._backend_id(), raw_response=trace.raw,
+                latency_s=time.perf_counter() - start, ok=False,
+                error=self._failure(exc, trace), extra=self._extra(trace),
+            )  # fmt: skip
+        return Attribution(
+            causes=causes, backend=self._backend_id(), raw_response=trace.raw,
+            latency_s=time.perf_counter() - start, extra=self._extra(trace),
+        )  # fmt: skip
+
+    def query_hazards(
+        self, frames: Sequence[Frame], visible_labels: Sequence[str] = (), robot: str = "quadrotor"
+    ) -> HazardListing:
+        """Anticipative listing of the latest ``max_images`` frames; never raises."""
+        start, trace = time.perf_counter(), _Trace()
+        try:
+            kept = list(frames)[-self.config.max_images :] if self.config.max_images else []
+            images = tuple(self._image(f, "view", i, len(kept)) for i, f in enumerate(kept))
+            request = VlmRequest(
+                system=prompts.HAZARD_SYSTEM,
+                user=prompts.hazard_user_text(robot, visible_labels, len(images)),
+                images=images,
+                schema=prompts.HAZARDS_SCHEMA,
+                tool_name=prompts.HAZARD_TOOL_NAME,
+            )
+            hazards = self._ask(request, parse_hazards, trace)
+        except Exception as exc:
+            return HazardListing(
+                hazards=(), backend=self._backend_id(), raw_response=trace.raw,
+                latency_s=time.perf_counter() - start, ok=False,
+                error=self._failure(exc, trace), extra=self._extra(trace),
+            )  # fmt: skip
+        return HazardListing(
+            hazards=hazards, backend=self._backend_id(), raw_response=trace.raw,
+            latency_s=time.perf_counter() - start, extra=self._extra(trace),
+        )  # fmt: skip
+
+    def list_hazards(
+        self, frames: Sequence[Frame], visible_labels: Sequence[str], robot: str = "quadrotor"
+    ) -> tuple[ListedHazard, ...]:
+        """:meth:`query_hazards`' hazards; on failure () and ``last_error`` set."""
+        listing = self.query_hazards(frames, visible_labels, robot)
+        self.last_error = listing.error
+        return listing.hazards
+
+    def close(self) -> None:
+        """Close the SDK client's connection pool (a later call opens a new one)."""
+        client, self._client, self._client_key = self._client, None, None
+        if client is not None and callable(getattr(client, "close", None)):
+            client.close()
+
+    def __enter__(self) -> VlmBackend:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    # -- machinery -----------------------------------------------------------------
+    def _backend_id(self) -> str:
+        return f"{self.name}:{self.config.model}"
+
+    def _image(self, frame: Frame, role: str, index: int, count: int) -> VlmImage:
+        png = to_png(frame, self.config.image_max_side, name=f"{role} frame rgb")
+        label = prompts.IMAGE_LABEL.format(index=index + 1, count=count, role=role, t_s=frame.t_s)
+        return VlmImage(label=label, png=png)
+
+    def _extra(self, trace: _Trace) -> dict[str, Any]:
+        return {
+            "prompt_version": prompts.PROMPT_VERSION,
+            "model": self.config.model,
+            "requests": trace.requests,
+            "repaired": trace.repaired,
+            "usage": dict(trace.usage),
+        }
+
+    def _failure(self, exc: Exception, trace: _Trace) -> str:
+        text = error_text(exc)
+        if isinstance(exc, ParseError) and trace.repaired:
+            text += " (after one repair request)"
+        return text
+
+    def _get_client(self) -> Any:
+        self.check()
+        key = self.api_key()
+        if self._client is None or key != self._client_key:
+            self._client, self._client_key = self._make_client(str(key)), key
+        return self._client
+
+    def _ask(self, request: VlmRequest, parse: Callable[[str], T], trace: _Trace) -> T:
+        client = self._get_client()
+        answer = self._send_with_retries(client, request, trace)
+        try:
+            return parse(answer.text)
+        except ParseError as err:
+            trace.repaired = True
+            repair = prompts.repair_text(str(err), request.schema)
+            followup = replace(request, followups=((answer.text or "(empty answer)", repair),))
+            return parse(self._send_with_retries(client, followup, trace).text)
+
+    def _send_with_retries(self, client: Any, request: VlmRequest, trace: _Trace) -> VlmAnswer:
+        cfg = self.config
+        for attempt in range(cfg.max_retries + 1):
+            trace.requests += 1
+            try:
+                answer = self._send(client, request)
+            except Exception as exc:
+                if attempt >= cfg.max_retries or not self._is_transient(exc):
+                    raise
+                delay = max(cfg.backoff_s * 2.0**attempt, retry_after_s(exc))
+                self._sleep(min(cfg.max_backoff_s, delay))
+                continue
+            trace.raw = answer.text
+            for key, value in answer.usage.items():
+                trace.usage[key] = trace.usage.get(key, 0) + int(value)
+            return answer
+        raise AssertionError("unreachable")  # pragma: no cover
+
+    def _is_transient(self, exc: BaseException) -> bool:
+        status = self._status_code(exc)
+        if status is not None:
+            return status in (408, 429) or status >= 500
+        return isinstance(exc, (TimeoutError, ConnectionError, *self.transport_errors))

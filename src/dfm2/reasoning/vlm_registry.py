@@ -1,0 +1,100 @@
+"""Name → factory registries of the VLM cause reasoners and hazard listers.
+
+Factories import their SDK only when called, so ``import dfm2.reasoning`` works
+without the ``vlm`` extra; a missing SDK is reported by :func:`make_reasoner`
+with the install hint. Other reasoners (the offline one) register with
+:func:`register_reasoner` / :func:`register_hazard_lister`.
+
+    reasoner = make_reasoner("openai", model="gpt-4o-mini")
+    reasoner.check()  # clear error naming OPENAI_API_KEY if it is unset
+    attribution = reasoner.infer(experience)
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+from dfm2.reasoning.base import CauseReasoner, HazardLister
+from dfm2.reasoning.vlm_common import VlmBackend, VlmConfig
+
+ReasonerFactory = Callable[..., CauseReasoner]
+HazardListerFactory = Callable[..., HazardLister]
+
+_VLM_CLASSES = {
+    "openai": ("dfm2.reasoning.vlm_openai", "OpenAIReasoner", "openai"),
+    "anthropic": ("dfm2.reasoning.vlm_anthropic", "AnthropicReasoner", "anthropic"),
+    "gemini": ("dfm2.reasoning.vlm_gemini", "GeminiReasoner", "google-genai"),
+}
+
+
+def vlm_class(name: str) -> type[VlmBackend]:
+    """The backend class registered as ``name`` (imports its SDK)."""
+    module, cls, package = _VLM_CLASSES[name]
+    try:
+        return getattr(importlib.import_module(module), cls)
+    except ImportError as exc:
+        raise ImportError(
+            f"reasoner {name!r} needs the {package!r} package: pip install 'dfm2[vlm]' ({exc})"
+        ) from exc
+
+
+def _vlm_factory(name: str) -> Callable[..., VlmBackend]:
+    def make(config: VlmConfig | None = None, **overrides: Any) -> VlmBackend:
+        """``config`` (default: the backend's) with ``overrides`` of VlmConfig fields;
+        ``sleep=`` goes to the backend."""
+        cls = vlm_class(name)
+        sleep = overrides.pop("sleep", None)
+        cfg = (
+            replace(config, **overrides) if config is not None else cls.default_config(**overrides)
+        )
+        return cls(cfg) if sleep is None else cls(cfg, sleep=sleep)
+
+    make.__name__ = f"make_{name}"
+    return make
+
+
+REASONERS: dict[str, ReasonerFactory] = {name: _vlm_factory(name) for name in _VLM_CLASSES}
+HAZARD_LISTERS: dict[str, HazardListerFactory] = {name: _vlm_factory(name) for name in _VLM_CLASSES}
+
+
+def register_reasoner(name: str, factory: ReasonerFactory) -> None:
+    """Add a cause reasoner; refuses to replace an existing name."""
+    if name in REASONERS:
+        raise ValueError(f"reasoner {name!r} is already registered")
+    REASONERS[name] = factory
+
+
+def register_hazard_lister(name: str, factory: HazardListerFactory) -> None:
+    """Add a hazard lister; refuses to replace an existing name."""
+    if name in HAZARD_LISTERS:
+        raise ValueError(f"hazard lister {name!r} is already registered")
+    HAZARD_LISTERS[name] = factory
+
+
+def make_reasoner(name: str, *args: Any, **kwargs: Any) -> CauseReasoner:
+    """Build the reasoner registered as ``name``; unknown names list the known ones."""
+    if name not in REASONERS:
+        raise KeyError(f"unknown reasoner {name!r}; known: {', '.join(sorted(REASONERS))}")
+    return REASONERS[name](*args, **kwargs)
+
+
+def make_hazard_lister(name: str, *args: Any, **kwargs: Any) -> HazardLister:
+    """Build the hazard lister registered as ``name``; unknown names list the known ones."""
+    if name not in HAZARD_LISTERS:
+        raise KeyError(
+            f"unknown hazard lister {name!r}; known: {', '.join(sorted(HAZARD_LISTERS))}"
+        )
+    return HAZARD_LISTERS[name](*args, **kwargs)
+
+
+def _register_offline() -> None:
+    from dfm2.reasoning.offline import OfflineCauseReasoner, OfflineHazardLister
+
+    REASONERS["offline"] = OfflineCauseReasoner
+    HAZARD_LISTERS["offline"] = OfflineHazardLister
+
+
+_register_offline()
