@@ -29,15 +29,16 @@ KEYFRAME_ROLES = ("pre_onset", "onset", "peak", "offset")
 
 
 def select_keyframes(frames: Sequence[Frame], event: AdversityEvent) -> tuple[Keyframe, ...]:
-    """Pick the last frame before onset and the frames nearest onset, peak and offset
-    (duplicates dropped, time order kept)."""
+    """Pick the last frame before onset, the first at or after onset and the frames
+    nearest the peak and the offset (duplicates dropped, time order kept)."""
     if not frames:
         return ()
     t = np.array([f.t_s for f in frames])
     before = np.flatnonzero(t < event.onset_s)
+    after = np.flatnonzero(t >= event.onset_s)
     picks = {
         "pre_onset": int(before[-1]) if before.size else None,
-        "onset": int(np.argmin(np.abs(t - event.onset_s))),
+        "onset": int(after[0]) if after.size else int(np.argmin(np.abs(t - event.onset_s))),
         "peak": int(np.argmin(np.abs(t - event.peak_t_s))),
         "offset": int(np.argmin(np.abs(t - event.offset_s))),
     }
