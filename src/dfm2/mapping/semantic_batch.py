@@ -1,8 +1,9 @@
 """Validation and per-voxel reduction of one integration batch of the semantic map.
 
 Everything here is vectorised over points: the batch is grouped by voxel key with
-one stable argsort (:func:`dfm2.mapping.voxel_store.group_keys`) and reduced with
-``np.add.reduceat`` / ``np.maximum.reduceat`` over the sorted groups.
+one argsort (:func:`dfm2.mapping.voxel_keys.group_keys`); feature sums are one
+sparse-matrix product, weights and scores ``np.add.reduceat`` /
+``np.maximum.reduceat`` over the sorted groups.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.sparse import csr_matrix
 
 from dfm2._checks import as_float_array, as_points
 from dfm2.mapping.voxel_keys import KeyGroups, group_keys, pack_keys, voxel_coords
@@ -64,20 +66,20 @@ def _check_index(feature_index: ArrayLike | None, n: int, n_rows: int) -> np.nda
 def feature_sums(
     F: np.ndarray, idx: np.ndarray | None, g: KeyGroups, w_s: np.ndarray
 ) -> NDArray[np.float64]:
-    """(G, D) float64 Σ wᵢ fᵢ per voxel group.
+    """(G, D) Σ wᵢ fᵢ per voxel group, as one sparse (G, rows) @ (rows, D) product
+    in the features' precision (float64 input: float64, else float32), returned as float64.
 
-    With a feature table (``idx`` given) the weights of points that share a
-    (voxel, table row) pair are summed first, so the D-wide work is per pair.
+    The sparse matrix holds each point's weight at (its voxel, its feature row);
+    duplicates — many pixels of one patch in one voxel — are summed when it is
+    built, so the D-wide work is per distinct (voxel, row) pair, not per point.
+    (``np.add.reduceat`` along axis 0 of an (N, D) array is ~100x slower.)
     """
-    if idx is None:
-        return np.add.reduceat(F[g.order] * w_s[:, None], g.starts, axis=0, dtype=np.float64)
-    n_rows = F.shape[0]
-    pair_keys, inv = np.unique(g.group_of_sorted * n_rows + idx[g.order], return_inverse=True)
-    pair_w = np.bincount(inv.reshape(-1), weights=w_s)
-    pair_g = pair_keys // n_rows
-    starts = np.flatnonzero(np.r_[True, pair_g[1:] != pair_g[:-1]])
-    weighted = F[pair_keys % n_rows] * pair_w[:, None]
-    return np.add.reduceat(weighted, starts, axis=0, dtype=np.float64)
+    rows = g.order if idx is None else idx[g.order]
+    if F.dtype != np.float64:  # float32 products (float16 tables are widened first)
+        F = F.astype(np.float32, copy=False)
+    w = w_s.astype(F.dtype, copy=False)
+    S = csr_matrix((w, (g.group_of_sorted, rows)), shape=(g.keys.size, F.shape[0]))
+    return np.asarray(S @ F, dtype=np.float64)
 
 
 def prepare_batch(
@@ -104,13 +106,15 @@ def prepare_batch(
         raise ValueError(f"weights: expected ({n},) finite values > 0, got shape {w.shape}")
     S = None
     if entry_scores is not None:
-        S = as_float_array(entry_scores, "entry_scores", ndim=2)
-        if S.shape[0] != n:
-            raise ValueError(f"entry_scores: has {S.shape[0]} rows but points_world has {n}")
+        S = np.asarray(entry_scores)
+        if not np.issubdtype(S.dtype, np.floating) or S.ndim != 2 or S.shape[0] != n:
+            raise ValueError(f"entry_scores: expected ({n}, K) floats, got {S.shape} {S.dtype}")
+        if not np.all(np.isfinite(S)):
+            raise ValueError("entry_scores: contains non-finite values")
     st = float(stamp)
     if not np.isfinite(st):
         raise ValueError(f"stamp: must be finite, got {stamp!r}")
-    g = group_keys(pack_keys(voxel_coords(P, voxel_size_m)))
+    g = group_keys(pack_keys(voxel_coords(P, voxel_size_m, "points_world")))
     if g.keys.size > max_voxels:
         raise ValueError(f"points_world: spans {g.keys.size} voxels > max_voxels={max_voxels}")
     w_s = w[g.order]

@@ -165,11 +165,14 @@ class SemanticVoxelMap:
             return self
         g = batch.groups
         rows, _ = self._store.upsert(g.keys, batch.stamp, g.counts, "points_world")
-        weight = self._store.column("weight")
+        weight, feat = self._store.column("weight"), self._store.column("feature")
         W_new = weight[rows].astype(np.float64) + batch.batch_w
-        feat = self._store.column("feature")
         old = feat[rows].astype(np.float64)
-        feat[rows] = old + (batch.feature_sums - batch.batch_w[:, None] * old) / W_new[:, None]
+        upd = batch.feature_sums  # in place: mean = old + (Σwf - Σw·old) / W_new
+        upd -= batch.batch_w[:, None] * old
+        upd /= W_new[:, None]
+        upd += old
+        feat[rows] = upd
         weight[rows] = W_new
         sw = self._store.column("score_weight") if c.score_reduction == "mean" else None
         update_scores(self._store.column("scores"), sw, rows, batch)

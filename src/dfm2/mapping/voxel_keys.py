@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dfm2._checks import as_points
 
 KEY_BITS = 21
 KEY_OFFSET = 1 << (KEY_BITS - 1)
@@ -32,12 +31,15 @@ def voxel_coords(
     points: ArrayLike, voxel_size_m: float, name: str = "points_world"
 ) -> NDArray[np.int64]:
     """(N, 3) int64 voxel indices of (N, 3) world points [m]; ``ValueError`` naming
-    ``name`` for non-finite points or points beyond the packable range."""
-    p = as_points(points, name, min_rows=0)
-    ijk = np.floor(p / voxel_size_m)
-    if ijk.size and (ijk.min() < -KEY_OFFSET or ijk.max() >= KEY_OFFSET):
+    ``name`` for a bad shape, non-finite points or points beyond the packable range."""
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"{name}: expected (N, 3) points, got shape {p.shape}")
+    ijk = np.floor(p * (1.0 / voxel_size_m))
+    # NaN fails both comparisons, inf the range: one check covers non-finite input
+    if ijk.size and not (ijk.min() >= -KEY_OFFSET and ijk.max() < KEY_OFFSET):
         lim = KEY_OFFSET * voxel_size_m
-        raise ValueError(f"{name}: points must lie within ±{lim:.0f} m of the origin")
+        raise ValueError(f"{name}: points must be finite and within ±{lim:.0f} m of the origin")
     return ijk.astype(np.int64)
 
 
@@ -63,7 +65,7 @@ def key_centers(keys: NDArray[np.int64], voxel_size_m: float) -> NDArray[np.floa
 class KeyGroups:
     """Points grouped by voxel key.
 
-    order: (N,) permutation sorting the points by key (stable).
+    order: (N,) permutation sorting the points by key.
     starts: (G,) first position in ``order`` of each group.
     keys: (G,) sorted unique keys.
     counts: (G,) points per group.
@@ -81,8 +83,9 @@ class KeyGroups:
 
 
 def group_keys(keys: NDArray[np.int64]) -> KeyGroups:
-    """Group (N,) keys with one stable argsort (N = 0 gives empty groups)."""
-    order = np.argsort(keys, kind="stable")
+    """Group (N,) keys with one argsort (N = 0 gives empty groups). The order inside a
+    group is deterministic but unspecified (quicksort is ~4x faster than stable)."""
+    order = np.argsort(keys)
     sk = keys[order]
     if sk.size == 0:
         e = np.zeros(0, np.intp)

@@ -101,8 +101,8 @@ class VoxelStore:
             return
         new_cap = min(max(2 * cap, needed), self.max_voxels)
         for name, arr in self._arrays.items():
-            tail, dtype, fill = self._specs[name]
-            grown = np.full((new_cap, *tail), fill, dtype=dtype)
+            tail, dtype, _ = self._specs[name]
+            grown = np.empty((new_cap, *tail), dtype=dtype)  # rows >= _hi are set on use
             grown[:cap] = arr
             self._arrays[name] = grown
 
