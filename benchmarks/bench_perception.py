@@ -16,6 +16,8 @@ Target: >= 100 Hz at 360 x 480 on one core (BLAS / OpenMP limited to one thread)
 Map at scale: memory of a map holding 1 M voxels, the time to integrate one
 frame's hot points into it (new voxels each time), the same into a full map
 (max_voxels = 1 M, so eviction runs) and a text query over all voxels.
+Occupancy: OccupancyMap.integrate_depth of the same 360 x 480 depth images
+(pixel_stride 2 and 4) and nearest-obstacle distance for 10 k points.
 
 Run:  .venv/bin/python benchmarks/bench_perception.py [--frames 100] [--json]
 """
@@ -38,7 +40,7 @@ from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
-from dfm2.mapping import SemanticVoxelMap, SemanticVoxelMapConfig  # noqa: E402
+from dfm2.mapping import OccupancyMap, SemanticVoxelMap, SemanticVoxelMapConfig  # noqa: E402
 from dfm2.perception.backprojection import backproject, patch_index  # noqa: E402
 from dfm2.perception.base import DenseFeatures  # noqa: E402
 from dfm2.perception.hotspots import hotspot_search  # noqa: E402
@@ -96,8 +98,28 @@ def pose(i: int) -> np.ndarray:
     return T
 
 
-def run_pipeline(frames, lib, n_frames: int, pixel_stride: int, warmup: int = 10) -> dict:
-    vmap = SemanticVoxelMap(D, SemanticVoxelMapConfig(voxel_size_m=0.2), num_entries=K_ENTRIES)
+def hot_pixels(fr: SyntheticFrame, lib: np.ndarray, hot_res: str):
+    """Hotspot search and the (H, W) hot mask.
+
+    ``"full"``: masks upsampled by ``hotspot_search`` itself (``output_shape`` =
+    image); ``"patch"``: search at patch resolution (``output_shape`` = (h, w)) and
+    a ``np.repeat`` upsample of the any-entry mask (same cell rule for a tiled grid).
+    """
+    if hot_res == "full":
+        res = hotspot_search(fr.features, lib, thresholds=THRESHOLD)
+        return res, res.best_entry >= 0
+    h, w = fr.features.features.shape[:2]
+    H, W = fr.depth_m.shape
+    res = hotspot_search(fr.features, lib, thresholds=THRESHOLD, output_shape=(h, w))
+    on = res.best_entry >= 0
+    return res, np.repeat(np.repeat(on, STRIDE, axis=0), STRIDE, axis=1)[:H, :W]
+
+
+def run_pipeline(
+    frames, lib, n_frames: int, pixel_stride: int, hot_res: str, dtype: str, warmup: int = 10
+) -> dict:
+    cfg = SemanticVoxelMapConfig(voxel_size_m=0.2, feature_dtype=dtype)
+    vmap = SemanticVoxelMap(D, cfg, num_entries=K_ENTRIES)
     stages = ("hotspot", "backproject", "lookup", "integrate")
     times = {s: [] for s in stages}
     hot, points = [], []
@@ -105,14 +127,14 @@ def run_pipeline(frames, lib, n_frames: int, pixel_stride: int, warmup: int = 10
         fr = frames[i % len(frames)]
         T = pose(i)
         t0 = time.perf_counter()
-        res = hotspot_search(fr.features, lib, thresholds=THRESHOLD)
-        mask = res.best_entry >= 0
+        res, mask = hot_pixels(fr, lib, hot_res)
         t1 = time.perf_counter()
         bp = backproject(fr.depth_m, fr.K, T, mask=mask, max_range_m=20.0,
                          pixel_stride=pixel_stride)  # fmt: skip
         t2 = time.perf_counter()
         idx = patch_index(fr.features, bp.pixel_rc)
-        scores = res.similarity.reshape(K_ENTRIES, -1)[:, idx].T
+        sim_cells = np.ascontiguousarray(res.similarity.reshape(K_ENTRIES, -1).T)  # (h·w, K)
+        scores = sim_cells[idx]
         table = fr.features.features.reshape(-1, D)
         t3 = time.perf_counter()
         vmap.integrate(bp.points_world, table, entry_scores=scores, stamp=float(i),
@@ -148,7 +170,7 @@ def _grid_points(n_side: int, voxel: float, offset: np.ndarray) -> np.ndarray:
     return offset + (g + 0.5) * voxel
 
 
-def bench_large_map(frames, lib, repeats: int, rng: np.random.Generator) -> dict:
+def bench_large_map(frames, lib, repeats: int, rng: np.random.Generator, dtype: str) -> dict:
     """1 M voxels (a 100³ block) then frame-sized batches of new voxels."""
     voxel = 0.2
     table = _unit(rng.normal(size=(4096, D)))
@@ -157,11 +179,11 @@ def bench_large_map(frames, lib, repeats: int, rng: np.random.Generator) -> dict
     res = hotspot_search(fr.features, lib, thresholds=THRESHOLD)
     bp = backproject(fr.depth_m, fr.K, pose(0), mask=res.best_entry >= 0)
     idx = patch_index(fr.features, bp.pixel_rc)
-    scores = res.similarity.reshape(K_ENTRIES, -1)[:, idx].T
+    scores = np.ascontiguousarray(res.similarity.reshape(K_ENTRIES, -1).T)[idx]
     frame_table = fr.features.features.reshape(-1, D)
     out: dict = {"frame_points": len(bp)}
     for label, max_voxels in (("1M", 2_000_000), ("1M_full", 1_000_000)):
-        cfg = SemanticVoxelMapConfig(voxel_size_m=voxel, max_voxels=max_voxels)
+        cfg = SemanticVoxelMapConfig(voxel_size_m=voxel, max_voxels=max_voxels, feature_dtype=dtype)
         vmap = SemanticVoxelMap(D, cfg, num_entries=K_ENTRIES)
         t0 = time.perf_counter()
         for chunk in np.array_split(np.arange(len(pts)), 10):
@@ -188,29 +210,62 @@ def bench_large_map(frames, lib, repeats: int, rng: np.random.Generator) -> dict
     return out
 
 
+def bench_occupancy(frames, n_frames: int, rng: np.random.Generator) -> dict:
+    """OccupancyMap.integrate_depth per frame and nearest-obstacle queries (10 k points)."""
+    out: dict = {}
+    q = rng.uniform([0.0, -5.0, 0.0], [10.0, 5.0, 3.0], size=(10_000, 3))
+    for stride in (2, 4):
+        occ = OccupancyMap()
+        ms, ms_query, ms_cached = [], [], []
+        for i in range(n_frames):
+            fr = frames[i % len(frames)]
+            t0 = time.perf_counter()
+            occ.integrate_depth(fr.depth_m, fr.K, pose(i), pixel_stride=stride)
+            t1 = time.perf_counter()
+            occ.distance_to_nearest(q)  # rebuilds the KD tree: the map changed
+            t2 = time.perf_counter()
+            occ.distance_to_nearest(q)
+            t3 = time.perf_counter()
+            ms.append(t1 - t0)
+            ms_query.append(t2 - t1)
+            ms_cached.append(t3 - t2)
+        out[f"stride{stride}_integrate_ms"] = float(np.median(ms)) * 1e3
+        out[f"stride{stride}_query_10k_rebuild_ms"] = float(np.median(ms_query)) * 1e3
+        out[f"stride{stride}_query_10k_cached_ms"] = float(np.median(ms_cached)) * 1e3
+        out[f"stride{stride}_voxels"] = len(occ)
+        out[f"stride{stride}_occupied"] = len(occ.occupied_centers())
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=100, help="timed frames per configuration")
     ap.add_argument("--repeats", type=int, default=9, help="repeats of the 1 M-voxel integrate")
     ap.add_argument("--skip-large", action="store_true", help="skip the 1 M-voxel map")
     ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    ap.add_argument("--feature-dtype", default="float16", choices=("float16", "float32"))
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     lib = _unit(rng.normal(size=(K_ENTRIES, D)))
-    results: dict = {"pipeline": {}, "threads": 1}
+    results: dict = {"pipeline": {}, "threads": 1, "feature_dtype": args.feature_dtype}
     with threadpool_limits(limits=1):
         frames_by_shape = {s: make_frames(s, 8, lib, rng) for s in ((360, 480), (180, 240))}
         for shape, frames in frames_by_shape.items():
-            for stride in (1, 2):
-                key = f"{shape[0]}x{shape[1]}_stride{stride}"
-                results["pipeline"][key] = run_pipeline(frames, lib, args.frames, stride)
+            for hot_res in ("full", "patch"):
+                for stride in (1, 2):
+                    key = f"{shape[0]}x{shape[1]}_{hot_res}_stride{stride}"
+                    results["pipeline"][key] = run_pipeline(
+                        frames, lib, args.frames, stride, hot_res, args.feature_dtype
+                    )
+        results["occupancy_360x480"] = bench_occupancy(frames_by_shape[(360, 480)], 30, rng)
         if not args.skip_large:
-            results["large_map"] = bench_large_map(frames_by_shape[(360, 480)], lib,
-                                                   args.repeats, rng)  # fmt: skip
+            results["large_map"] = bench_large_map(
+                frames_by_shape[(360, 480)], lib, args.repeats, rng, args.feature_dtype
+            )
     if args.json:
         print(json.dumps(results, indent=2))
         return
-    console = Console()
+    console = Console(width=150)
     table = Table(title=f"perception fast loop, 1 thread, D={D}, K={K_ENTRIES}, stride {STRIDE}")
     cols = ("hotspot_ms", "backproject_ms", "lookup_ms", "integrate_ms", "total_ms", "hz",
             "hot_fraction", "points_per_frame", "voxels_after")  # fmt: skip
@@ -222,13 +277,18 @@ def main() -> None:
         table.add_row(key, *[f"{r[c]:.3g}" if isinstance(r[c], float) else str(r[c]) for c in cols],
                       style=None if ok else "red")  # fmt: skip
     console.print(table)
-    if "large_map" in results:
-        big = Table(title="semantic map at 1 M voxels (float16 features)")
-        big.add_column("metric")
-        big.add_column("value", justify="right")
-        for k, v in results["large_map"].items():
-            big.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
-        console.print(big)
+    titles = {
+        "occupancy_360x480": "occupancy map, 360 x 480 depth, 0.2 m voxels",
+        "large_map": f"semantic map at 1 M voxels ({args.feature_dtype} features)",
+    }
+    for section, title in titles.items():
+        if section in results:
+            t = Table(title=title)
+            t.add_column("metric")
+            t.add_column("value", justify="right")
+            for k, v in results[section].items():
+                t.add_row(k, f"{v:.4g}" if isinstance(v, float) else str(v))
+            console.print(t)
 
 
 if __name__ == "__main__":

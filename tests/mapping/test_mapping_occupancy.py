@@ -36,8 +36,9 @@ def test_wall_becomes_occupied_at_its_depth_and_space_in_front_is_free() -> None
     assert L[3] == 0.0  # behind the wall: unknown
 
 
-def test_seen_through_voxels_are_cleared() -> None:
-    occ = OccupancyMap(OccupancyMapConfig(voxel_size_m=0.2))
+@pytest.mark.parametrize("discretize", [True, False])
+def test_seen_through_voxels_are_cleared(discretize: bool) -> None:
+    occ = OccupancyMap(OccupancyMapConfig(voxel_size_m=0.2, discretize_rays=discretize))
     for _ in range(3):
         occ.integrate_depth(_wall(5.1), K, _east_pose(), pixel_stride=1)
     before = occ.occupied_centers()
@@ -95,7 +96,11 @@ def test_distance_queries_match_brute_force_and_refresh_lazily() -> None:
         centers = occ.occupied_centers()
         brute = np.linalg.norm(q[:, None, :] - centers[None, :, :], axis=2).min(axis=1)
         np.testing.assert_allclose(occ.distance_to_nearest(q), brute, rtol=1e-12)
+        near = occ.distance_to_nearest(q, max_distance_m=1.0)
+        np.testing.assert_allclose(near, np.where(brute < 1.0, brute, np.inf), rtol=1e-12)
         np.testing.assert_array_equal(occ.is_free(q, 0.5), brute > 0.5)
+    on_center = occ.occupied_centers()[:1]
+    assert not occ.is_free(on_center + [0.29, 0.0, 0.0], 0.3)[0]
 
 
 def test_len_and_nbytes() -> None:
@@ -144,5 +149,7 @@ def test_bad_query_inputs() -> None:
         occ.distance_to_nearest(np.zeros((3, 2)))
     with pytest.raises(ValueError, match="^radius_m"):
         occ.is_free(np.zeros((3, 3)), -1.0)
+    with pytest.raises(ValueError, match="^max_distance_m"):
+        occ.distance_to_nearest(np.zeros((3, 3)), max_distance_m=np.nan)
     with pytest.raises(ValueError, match="^is_hit"):
         occ.integrate_rays(np.zeros(3), np.ones((2, 3)), is_hit=np.ones(2))

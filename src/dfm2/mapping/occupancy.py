@@ -5,7 +5,8 @@ odds L = log(p / (1 - p)) of being occupied, 0 = unknown. Per depth image:
 
 * every valid pixel gives a ray from the camera centre to its back-projected
   point; the voxel of a return within ``max_range_m`` (depth along the optical
-  axis) is a *hit*: L += ``hit_log_odds``;
+  axis) is a *hit*: L += ``hit_log_odds``; with ``discretize_rays`` (default)
+  free space is traced once per distinct end voxel, to its centre;
 * voxels the ray passes through before it (sampled at half-voxel steps, up to
   half a voxel before the return) are *misses*: L += ``miss_log_odds``; returns
   beyond ``max_range_m`` clear space up to ``max_range_m`` and mark no hit;
@@ -48,6 +49,9 @@ class OccupancyMapConfig:
     decay_per_s: |L| decay rate toward 0 [1/s] between stamped images (0 = off).
     max_voxels, eviction, evict_fraction: memory bound, as in the semantic map.
     max_samples_per_chunk: ray samples processed per block (bounds temporaries).
+    discretize_rays: cast one free-space ray per distinct end voxel (to its centre)
+        instead of one per pixel — several times fewer samples, OctoMap's
+        ``discretize`` option; the cleared set differs only at grazing angles.
     """
 
     voxel_size_m: float = 0.2
@@ -61,6 +65,7 @@ class OccupancyMapConfig:
     eviction: str = "least_recently_updated"
     evict_fraction: float = 0.05
     max_samples_per_chunk: int = 1_000_000
+    discretize_rays: bool = True
 
     def __post_init__(self) -> None:
         check_positive(self.voxel_size_m, "voxel_size_m")
@@ -147,6 +152,10 @@ class OccupancyMap:
         vs = self.config.voxel_size_m
         _voxel_coords(np.vstack([o, ends]), vs, name)  # range check for the whole segment set
         hit_keys = np.unique(pack_keys(_voxel_coords(ends[hit], vs, name)))
+        if self.config.discretize_rays:  # one ray per distinct end voxel (OctoMap-style)
+            far_keys = np.unique(pack_keys(_voxel_coords(ends[~hit], vs, name)))
+            ends = key_centers(np.concatenate([hit_keys, far_keys]), vs)
+            hit = np.arange(len(ends)) < hit_keys.size
         free = self._free_keys(o[0], ends, hit)
         free = free[~np.isin(free, hit_keys, assume_unique=True)]
         keys = np.concatenate([free, hit_keys])
@@ -207,7 +216,9 @@ class OccupancyMap:
             ray = np.repeat(np.arange(a, b), nn)
             j = np.arange(int(nn.sum())) - np.repeat(np.cumsum(nn) - nn, nn)
             pts = origin + dirs[ray] * (j * step)[:, None]
-            parts.append(np.unique(pack_keys(np.floor(pts / vs).astype(np.int64))))
+            k = pack_keys(np.floor(pts * (1.0 / vs)).astype(np.int64))
+            k = k[np.r_[True, k[1:] != k[:-1]]]  # ~2 samples per voxel along a ray
+            parts.append(np.unique(k))
         return np.unique(np.concatenate(parts))
 
     # -- queries ---------------------------------------------------------------------------
@@ -234,17 +245,23 @@ class OccupancyMap:
             self._tree_version = self._store.version
         return self._tree
 
-    def distance_to_nearest(self, points: ArrayLike) -> NDArray[np.float64]:
+    def distance_to_nearest(
+        self, points: ArrayLike, max_distance_m: float = np.inf
+    ) -> NDArray[np.float64]:
         """(N,) Euclidean distance [m] from (N, 3) points to the nearest occupied voxel
-        centre; ``inf`` when nothing is occupied."""
+        centre; ``inf`` when nothing is occupied or nothing lies within
+        ``max_distance_m`` (a bound makes the KD-tree search cheaper)."""
         P = as_points(points, "points", min_rows=0)
+        bound = float(max_distance_m)
+        if not bound >= 0:
+            raise ValueError(f"max_distance_m: must be >= 0, got {max_distance_m!r}")
         tree = self._kdtree()
         if tree is None:
             return np.full(P.shape[0], np.inf)
-        return tree.query(P, k=1)[0]
+        return tree.query(P, k=1, distance_upper_bound=bound)[0]
 
     def is_free(self, points: ArrayLike, radius_m: float) -> NDArray[np.bool_]:
         """(N,) True where no occupied voxel centre lies within ``radius_m`` [m] of the
         point (unknown space counts as free)."""
         r = check_positive(radius_m, "radius_m", allow_zero=True)
-        return self.distance_to_nearest(points) > r
+        return self.distance_to_nearest(points, max_distance_m=np.nextafter(r, np.inf)) > r

@@ -23,14 +23,14 @@ class PreparedBatch:
     """A validated batch reduced per voxel (G voxels, N points, K' score columns).
 
     groups: points grouped by voxel key. w_sorted: (N,) weights in group order.
-    batch_w: (G,) summed weights. feature_sums: (G, D) float64 Σ wᵢ fᵢ.
+    batch_w: (G,) summed weights. feature_sums: (G, D) Σ wᵢ fᵢ (float32 or float64).
     scores_sorted: (N, K') entry scores in group order, or None. stamp: update stamp.
     """
 
     groups: KeyGroups
     w_sorted: NDArray[np.float64]
     batch_w: NDArray[np.float64]
-    feature_sums: NDArray[np.float64]
+    feature_sums: NDArray[np.floating]
     scores_sorted: NDArray[np.float64] | None
     stamp: float
 
@@ -67,7 +67,7 @@ def feature_sums(
     F: np.ndarray, idx: np.ndarray | None, g: KeyGroups, w_s: np.ndarray
 ) -> NDArray[np.float64]:
     """(G, D) Σ wᵢ fᵢ per voxel group, as one sparse (G, rows) @ (rows, D) product
-    in the features' precision (float64 input: float64, else float32), returned as float64.
+    in the features' precision (float64 input: float64, else float32).
 
     The sparse matrix holds each point's weight at (its voxel, its feature row);
     duplicates — many pixels of one patch in one voxel — are summed when it is
@@ -79,7 +79,7 @@ def feature_sums(
         F = F.astype(np.float32, copy=False)
     w = w_s.astype(F.dtype, copy=False)
     S = csr_matrix((w, (g.group_of_sorted, rows)), shape=(g.keys.size, F.shape[0]))
-    return np.asarray(S @ F, dtype=np.float64)
+    return np.asarray(S @ F)
 
 
 def prepare_batch(

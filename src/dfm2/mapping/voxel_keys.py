@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-
 KEY_BITS = 21
 KEY_OFFSET = 1 << (KEY_BITS - 1)
 _KEY_MASK = (1 << KEY_BITS) - 1

@@ -57,6 +57,11 @@ class VoxelStore:
         return int(self._arrays["keys"].shape[0])
 
     @property
+    def rows_used(self) -> int:
+        """Rows [0, rows_used) have been handed out (alive or freed; all initialised)."""
+        return self._hi
+
+    @property
     def nbytes(self) -> int:
         """Bytes of all column arrays (at capacity), the free list and the index."""
         cols = sum(a.nbytes for a in self._arrays.values())
