@@ -9,8 +9,9 @@ Fan — axisymmetric turbulent jet (free round jet with a potential core)
     core length L_c = ``core_diameters``·D, then decays as U0·L_c/s (the classic
     1/s far field of a round jet); across the axis the profile is Gaussian with a
     width growing linearly, σ(s) = D/(2·√2·ln2) + ``spread``·s (spread 0.18:
-    axial fans with swirl spread faster than a nozzle jet's ≈ 0.1). Nothing blows behind the outlet plane (s < 0), and the
-    flow is cut at ``max_range_diameters``·D. A 0.8 m floor fan at 6 m/s gives
+    axial fans with swirl spread faster than a nozzle jet's ≈ 0.1). Nothing blows
+    behind the outlet plane (s < 0), and the flow is cut at ``max_range_diameters``·D.
+    A 0.8 m floor fan at 6 m/s gives
     ≈ 6 m/s at 1.5 m and ≈ 3 m/s at 5 m — the measured order of industrial fans.
 
 Vent — vertical plume: the same jet model with its axis along +z (a floor grille
