@@ -158,9 +158,9 @@ def hotspot_search(
     Ho, Wo = int(output_shape[0]), int(output_shape[1])
     H_img, W_img = (int(n) for n in features.image_shape)
 
-    cells = F.reshape(h * w, D).astype(np.float64)
-    cells /= np.maximum(np.linalg.norm(cells, axis=1, keepdims=True), 1e-12)
-    sim = (cells @ lib.T).T.reshape(K, h, w)  # (K, h, w)
+    # DenseFeatures are L2-normalised by contract: one float32 matmul gives cosines.
+    cells = F.reshape(h * w, D)
+    sim = (cells @ lib.T.astype(np.float32)).T.reshape(K, h, w)  # (K, h, w)
     grid = sim >= thr[:, None, None]
 
     if K:

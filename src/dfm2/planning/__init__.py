@@ -1,0 +1,52 @@
+"""Planning (paper §V-B, §VI-B): the motion-primitive library and the DROAN-GL
+trajectory-library planner shared by every method, and the hazard cost terms the
+methods differ in.
+
+* :class:`ReferencePath` — the global reference (straight segments).
+* :class:`PrimitiveLibrary` — P primitives rolled out as one (P, T, 3) batch with a
+  first-order velocity response.
+* :class:`TrajectoryLibraryPlanner` — geometry + w·hazard cost, fallbacks
+  (stop / rewind), plan commitment and the tracking command.
+* Hazard terms: :class:`FieldHazardCost` (dfm2), :class:`SphereKeepOutCost`
+  (dfm2-avoid-R, pro-active-avoid), :class:`GaussianHazardCost` (pro-active),
+  :class:`SumCost`.
+
+See docs/planning.md for the primitives, cost terms, commitment rule and ν.
+"""
+
+from dfm2.planning.base import KEEP_OUT_COST, HazardCost, ObstacleDistance, Plan, Planner
+from dfm2.planning.hazard_costs import (
+    FieldHazardCost,
+    GaussianHazardCost,
+    SphereKeepOutCost,
+    SumCost,
+)
+from dfm2.planning.library_costs import CostTable, CostWeights, check_feasibility, evaluate_rollout
+from dfm2.planning.obstacles import BoxObstacles, PointObstacles
+from dfm2.planning.primitives import PrimitiveLibrary, PrimitiveLibraryConfig, Rollout
+from dfm2.planning.reference import ReferencePath
+from dfm2.planning.trajectory_library import TrajectoryLibraryConfig, TrajectoryLibraryPlanner
+
+__all__ = [
+    "KEEP_OUT_COST",
+    "BoxObstacles",
+    "CostTable",
+    "CostWeights",
+    "FieldHazardCost",
+    "GaussianHazardCost",
+    "HazardCost",
+    "ObstacleDistance",
+    "Plan",
+    "Planner",
+    "PointObstacles",
+    "PrimitiveLibrary",
+    "PrimitiveLibraryConfig",
+    "ReferencePath",
+    "Rollout",
+    "SphereKeepOutCost",
+    "SumCost",
+    "TrajectoryLibraryConfig",
+    "TrajectoryLibraryPlanner",
+    "check_feasibility",
+    "evaluate_rollout",
+]

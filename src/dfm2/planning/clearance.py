@@ -1,0 +1,86 @@
+"""Obstacle clearance of rollout samples with few distance queries, exact where it matters.
+
+The distance to the nearest obstacle, d(x), is 1-Lipschitz: d(x) ≥ d(a) − ‖x − a‖
+for any anchor a. A sample whose lower bound already reaches the collision limit
+cannot collide and needs no query. :func:`sample_clearance` queries in three
+batched rounds:
+
+1. the robot's position (d0) — every sample within d0 − limit of it is clear;
+2. every ``stride``-th sample of each primitive (and its last) not cleared by (1);
+3. the remaining samples whose bound from (1) and their two neighbouring round-2
+   anchors is still below the limit.
+
+The result is exact for every sample below the limit (so collision decisions
+match a brute-force query exactly) and a valid lower bound ≥ limit elsewhere. In
+open space most samples are cleared by (1)–(2); in clutter it costs at most
+1 + 1/stride times the brute-force query. KD-tree maps on regular voxel grids are
+slow per query when the nearest obstacle is far (many equidistant voxels), which
+is exactly when the bound prunes best.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dfm2.planning.base import ObstacleDistance
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["sample_clearance"]
+
+
+def _query(obstacles: ObstacleDistance, points: FloatArray) -> FloatArray:
+    """Validated distances (N,) [m] for points (N, 3) (≤ 0 inside an obstacle)."""
+    d = np.asarray(obstacles.distance_to_nearest(points), dtype=float)
+    if d.shape != (len(points),):
+        raise ValueError(f"obstacles: returned shape {d.shape}, expected ({len(points)},)")
+    if np.any(np.isnan(d)):
+        raise ValueError("obstacles: returned NaN distances")
+    return d
+
+
+def sample_clearance(
+    points_m: FloatArray,
+    start_m: FloatArray,
+    obstacles: ObstacleDistance,
+    limit_m: float,
+    stride: int = 4,
+) -> tuple[FloatArray, float]:
+    """Clearance (P, K) [m] of future samples (P, K, 3) of trajectories starting at
+    ``start_m`` (3,), and the clearance d0 [m] of the start.
+
+    Entries are exact where the clearance is below min(limit_m, d0) and lower
+    bounds at or above it elsewhere (see module doc).
+    """
+    if int(stride) != stride or stride < 1:
+        raise ValueError(f"stride: must be an integer >= 1, got {stride!r}")
+    P, K, _ = points_m.shape
+    d0 = float(_query(obstacles, start_m[None])[0])
+    limit = min(float(limit_m), d0)
+    if not np.isfinite(d0):  # nothing occupied anywhere
+        return np.full((P, K), np.inf), d0
+    clear = d0 - np.linalg.norm(points_m - start_m, axis=2)  # (P, K) bound from the start
+    exact = np.zeros((P, K), bool)
+    # Round 2: anchors.
+    anchors = np.zeros(K, bool)
+    anchors[stride - 1 :: stride] = True
+    anchors[-1] = True
+    ask = anchors[None, :] & (clear < limit)
+    if ask.any():
+        clear[ask] = _query(obstacles, points_m[ask])
+        exact |= ask
+    # Round 3: samples between anchors, bounded by their neighbouring anchors.
+    idx = np.arange(K)
+    a_idx = np.flatnonzero(anchors)
+    nxt = a_idx[np.minimum(np.searchsorted(a_idx, idx), len(a_idx) - 1)]
+    prv = a_idx[np.maximum(np.searchsorted(a_idx, idx, side="right") - 1, 0)]
+    bound = clear.copy()
+    for nb in (prv, nxt):  # two neighbours, each a (P, K) array op
+        gap = np.linalg.norm(points_m - points_m[:, nb], axis=2)
+        bound = np.maximum(bound, clear[:, nb] - gap)
+    ask = ~exact & (bound < limit)
+    clear = np.where(exact, clear, bound)
+    if ask.any():
+        clear[ask] = _query(obstacles, points_m[ask])
+    return clear, d0

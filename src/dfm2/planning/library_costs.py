@@ -1,0 +1,201 @@
+"""Cost and feasibility of every primitive of a rollout at once (the DROAN-GL cost).
+
+For the future samples k = 1 … T−1 of each primitive (t = 0 is the robot itself):
+
+* **collision** — infeasible if any sample's obstacle distance is below
+  ``robot_radius_m + safety_margin_m``. A robot already closer than that (pushed
+  there by a disturbance) may still take any primitive that never brings it
+  closer than it already is: the limit is min(radius + margin, clearance now).
+* **altitude** — infeasible if a sample leaves [min, max] altitude, again unless
+  the robot is already outside and the primitive does not make it worse.
+* **hazard forbidden** — infeasible if the hazard term is ``inf`` at a sample.
+* **deviation** [m] — mean distance of the samples to the reference path.
+* **progress** — −(s_end − s_now) / (max speed · horizon): arc length gained
+  along the reference by the last sample, normalised so full speed along the path
+  scores −1.
+
+  Both project the samples only onto the stretch of path within arc length
+  s_now ± R, R the farthest any sample gets from the robot: on a straight path
+  this changes nothing (projection is 1-Lipschitz), at a corner it stops a
+  primitive that cuts across from earning the progress of the next leg.
+* **smoothness** — ‖u_p(0) − u_prev‖ / max speed: how much the primitive's first
+  setpoint differs from the setpoint being flown (the committed plan's, or the
+  robot's velocity when there is none).
+* **hazard** — mean of the hazard term over the samples (signal units).
+
+total = w_deviation·deviation + w_progress·progress + w_smoothness·smoothness
++ w_hazard·hazard (``inf`` where hazard-forbidden).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dfm2.planning.base import HazardCost, ObstacleDistance
+from dfm2.planning.clearance import sample_clearance
+from dfm2.planning.primitives import Rollout
+from dfm2.planning.reference import ReferencePath
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+__all__ = ["CostTable", "CostWeights", "Feasibility", "check_feasibility", "evaluate_rollout"]
+
+TERMS = ("deviation", "progress", "smoothness", "hazard")
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Weights and limits the cost evaluation needs (see TrajectoryLibraryConfig)."""
+
+    clearance_m: float
+    min_altitude_m: float
+    max_altitude_m: float
+    w_deviation: float
+    w_progress: float
+    w_smoothness: float
+    w_hazard: float
+
+
+@dataclass(frozen=True)
+class CostTable:
+    """Per-primitive results, all (P,).
+
+    collision, altitude, forbidden: infeasibility reasons; feasible: none of them;
+    min_clearance_m: smallest obstacle distance over the samples [m] (exact below
+        the collision limit, a lower bound above it);
+    deviation, progress, smoothness, hazard: unweighted terms; total: weighted sum.
+    """
+
+    collision: BoolArray
+    altitude: BoolArray
+    forbidden: BoolArray
+    min_clearance_m: FloatArray
+    deviation: FloatArray
+    progress: FloatArray
+    smoothness: FloatArray
+    hazard: FloatArray
+    total: FloatArray
+
+    @property
+    def feasible(self) -> BoolArray:
+        """(P,) no collision, within altitude bounds, no forbidden hazard sample."""
+        return ~(self.collision | self.altitude | self.forbidden)
+
+    @property
+    def geometric_feasible(self) -> BoolArray:
+        """(P,) no collision and within altitude bounds (hazard ignored)."""
+        return ~(self.collision | self.altitude)
+
+    def breakdown(self, index: int, weights: CostWeights) -> dict[str, float]:
+        """Weighted terms of one primitive (they sum to ``total``) and its clearance."""
+        w = {t: getattr(weights, f"w_{t}") for t in TERMS}
+        out = {t: float(_weighted(w[t], getattr(self, t)[index])) for t in TERMS}
+        out["total"] = float(self.total[index])
+        out["min_clearance_m"] = float(self.min_clearance_m[index])
+        return out
+
+
+def _weighted(w: float, value: FloatArray | float) -> FloatArray:
+    """w·value, with a zero weight switching the term off entirely (no 0·inf = NaN)."""
+    arr = np.asarray(value, dtype=float)
+    return np.zeros_like(arr) if w == 0 else w * arr
+
+
+def check_points_cost(values: object, shape: tuple[int, ...], name: str) -> FloatArray:
+    """Validate what a user-supplied ObstacleDistance / HazardCost returned."""
+    a = np.asarray(values, dtype=float)
+    if a.shape != shape:
+        raise ValueError(f"{name}: returned shape {a.shape}, expected {shape}")
+    if np.any(np.isnan(a)):
+        raise ValueError(f"{name}: returned NaN values")
+    return a
+
+
+@dataclass(frozen=True)
+class Feasibility:
+    """Why primitives are infeasible, all (P,): collision, altitude, forbidden
+    (hazard ``inf``); the raw per-sample hazard (P, K) (None without a hazard term)
+    and the smallest obstacle distance (P,) [m] (exact below the collision limit,
+    a lower bound at or above it: see :mod:`dfm2.planning.clearance`)."""
+
+    collision: BoolArray
+    altitude: BoolArray
+    forbidden: BoolArray
+    hazard: FloatArray | None
+    min_clearance_m: FloatArray
+
+
+def check_feasibility(
+    points_m: FloatArray,
+    start_m: FloatArray,
+    weights: CostWeights,
+    obstacles: ObstacleDistance | None = None,
+    hazard: HazardCost | None = None,
+) -> Feasibility:
+    """Hard constraints on future samples (P, K, 3) [m] of trajectories that start
+    at the robot's position ``start_m`` (3,) (see module doc)."""
+    P, K, _ = points_m.shape
+    if obstacles is None:
+        clear, d0 = np.full((P, K), np.inf), np.inf
+    else:
+        clear, d0 = sample_clearance(points_m, start_m, obstacles, weights.clearance_m)
+    min_clear = clear.min(axis=1)
+    collision = min_clear < min(weights.clearance_m, d0)
+    z, z0 = points_m[..., 2], start_m[2]
+    low = (z < weights.min_altitude_m) & (z < z0)
+    high = (z > weights.max_altitude_m) & (z > z0)
+    altitude = np.any(low | high, axis=1)
+    if hazard is None:
+        return Feasibility(collision, altitude, np.zeros(P, bool), None, min_clear)
+    h = check_points_cost(hazard.cost(points_m), (P, K), "hazard")
+    if np.any(h < 0):
+        raise ValueError("hazard: returned negative costs (must be >= 0)")
+    return Feasibility(collision, altitude, np.any(np.isinf(h), axis=1), h, min_clear)
+
+
+def evaluate_rollout(
+    rollout: Rollout,
+    reference: ReferencePath,
+    u_prev_mps: FloatArray,
+    weights: CostWeights,
+    max_speed_mps: float,
+    obstacles: ObstacleDistance | None = None,
+    hazard: HazardCost | None = None,
+) -> CostTable:
+    """Score all P primitives of ``rollout`` (started at rollout.positions_m[0, 0]).
+
+    u_prev_mps: (3,) setpoint being flown [m/s]; max_speed_mps: the library's largest
+    speed (normalises progress and smoothness).
+    """
+    X = rollout.positions_m
+    P = X.shape[0]
+    start, future = X[0, 0], X[:, 1:]  # future: (P, T-1, 3)
+    horizon = float(rollout.times_s[-1])
+    f = check_feasibility(future, start, weights, obstacles, hazard)
+    # Following the reference.
+    s0 = float(reference.closest(start)[0])
+    reach = float(np.sqrt(np.max(np.sum((future - start) ** 2, axis=2))))
+    s_f, dist_f = reference.closest(future, (s0 - reach, s0 + reach))
+    deviation = dist_f.mean(axis=1)
+    progress = -(s_f[:, -1] - s0) / (max_speed_mps * horizon)
+    smoothness = np.linalg.norm(rollout.commands_mps[:, 0] - u_prev_mps, axis=1) / max_speed_mps
+    # The method-specific term.
+    if f.hazard is None:
+        haz = np.zeros(P)
+    else:
+        finite_mean = np.where(np.isinf(f.hazard), 0.0, f.hazard).mean(axis=1)
+        haz = np.where(f.forbidden, np.inf, finite_mean)
+    total = (
+        _weighted(weights.w_deviation, deviation)
+        + _weighted(weights.w_progress, progress)
+        + _weighted(weights.w_smoothness, smoothness)
+        + _weighted(weights.w_hazard, haz)
+    )
+    return CostTable(
+        f.collision, f.altitude, f.forbidden, f.min_clearance_m,
+        deviation, progress, smoothness, haz, total,
+    )  # fmt: skip
