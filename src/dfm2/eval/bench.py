@@ -1,0 +1,272 @@
+"""The warehouse benchmark (§VI, Table III): every method on the same random trials.
+
+One trial = one freshly generated warehouse (seed = ``first_seed + trial``) whose
+mission traverses one aisle end to end (start in the open area, goal 1 m before the
+rack ends, ≈ 30 m). For each method the agent first flies the calibration flight
+in the same world with its hazards switched off (§III-A), then the mission. Every
+method sees the same seeds. Trials run in worker processes.
+
+Metrics (docs/bench.md):
+* survival (%): trials that reached the goal without a collision or timeout;
+* on successful trials — arrival time T_arr (s), path length L_path (m),
+  cumulative disturbance D = ∫ ν(t) dt, with ν the distance from the plan position
+  the agent committed to (reported in m: metre-seconds of being off-plan, the sum
+  of once-per-second ν samples), and normalised cumulative disturbance D / T_arr
+  in cm (the mean distance off-plan).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+DEFAULT_METHODS = (
+    "droan-gl",
+    "pro-active",
+    "pro-active-avoid",
+    "dfm2-avoid-1.5",
+    "dfm2-avoid-2.5",
+    "dfm2",
+)
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """trials: random warehouses; methods: registered agent names; first_seed: seed
+    of trial 0 (≥ 1); workers: processes; resolution: camera (width, height) [px];
+    scenario_file: fly this scenario instead of generated warehouses (its seed
+    varies per trial); calibration_s: calibration flight length; library_mode:
+    "fresh" (every trial starts with an empty library) or "carry" (a method's
+    library carries over its trials in order, within one worker)."""
+
+    trials: int = 25
+    methods: tuple[str, ...] = DEFAULT_METHODS
+    first_seed: int = 1
+    workers: int = max(1, os.cpu_count() or 1)
+    resolution: tuple[int, int] = (240, 180)
+    scenario_file: str | None = None
+    calibration_s: float = 10.0
+    library_mode: str = "fresh"
+
+    def __post_init__(self) -> None:
+        if self.trials < 1:
+            raise ValueError(f"trials: must be >= 1, got {self.trials}")
+        if self.first_seed < 1:
+            raise ValueError(
+                f"first_seed: must be >= 1 (PyFlyt treats 0 as none), got {self.first_seed}"
+            )
+        if self.library_mode not in ("fresh", "carry"):
+            raise ValueError(f"library_mode: 'fresh' or 'carry', got {self.library_mode!r}")
+        if not self.methods:
+            raise ValueError("methods: need at least one method")
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """One method on one trial."""
+
+    method: str
+    trial: int
+    seed: int
+    outcome: str
+    arrival_time_s: float
+    path_length_m: float
+    cum_disturbance_m: float
+    norm_cum_disturbance_cm: float
+    crash_label: str | None
+    wall_time_s: float
+    events: int = 0
+    library_entries: int = 0
+    trajectory_xy: list[list[float]] = field(default_factory=list)
+    error: str | None = None
+
+    @property
+    def success(self) -> bool:
+        """Reached the goal."""
+        return self.outcome == "goal"
+
+
+def trial_scenario(config: BenchConfig, trial: int):
+    """The scenario of one trial (a generated warehouse, or the given file)."""
+    from dfm2.sim.scenario_io import load_scenario
+    from dfm2.sim.warehouse import generate
+
+    seed = config.first_seed + trial
+    scenario = load_scenario(config.scenario_file) if config.scenario_file else generate(seed)
+    w, h = config.resolution
+    return replace(scenario, camera=replace(scenario.camera, width_px=w, height_px=h)), seed
+
+
+def run_trial(method: str, trial: int, config: BenchConfig) -> TrialResult:
+    """Calibrate, then fly the mission of ``trial`` with ``method``."""
+    from dfm2.agent.base import MissionSpec
+    from dfm2.agent.methods import make_agent
+    from dfm2.eval.flight import mission_waypoints
+    from dfm2.sim.world import DroneWorld
+
+    t0 = time.perf_counter()
+    scenario, seed = trial_scenario(config, trial)
+    world = DroneWorld()
+    try:
+        agent = make_agent(method)
+        mission = MissionSpec(
+            reference_waypoints_m=mission_waypoints(scenario),
+            goal_m=np.asarray(scenario.robot.goal_m, dtype=float),
+            robot_radius_m=scenario.robot.radius_m,
+            max_speed_mps=scenario.robot.max_speed_mps,
+            calibration_s=config.calibration_s,
+        )
+        # Calibration in the same world with every hazard switched off (same objects,
+        # same instance ids, no wind): the nominal, anomaly-free space of §III-A.
+        nominal = replace(
+            scenario, hazards=tuple(replace(h, strength_mps=0.0) for h in scenario.hazards)
+        )
+        obs = world.reset(nominal, seed=seed)
+        agent.reset(replace(mission, label_names=dict(world.label_names)))
+        while not agent.calibrated and not obs.done:
+            obs = world.step(agent.act(obs))
+        obs = world.reset(scenario, seed=seed)
+        agent.start_mission(obs)
+        nus, dts, xy, last_t = [], [], [], obs.t_s
+        while not obs.done:
+            obs = world.step(agent.act(obs))
+            nu = agent.tracking_error_m
+            nus.append(0.0 if nu is None else float(nu))
+            dts.append(obs.t_s - last_t)
+            last_t = obs.t_s
+            xy.append([round(float(v), 3) for v in obs.state.position_m[:2]])
+        res = world.result
+        assert res is not None
+        cum = float(np.dot(nus, dts))
+        summary = agent.summary()
+        return TrialResult(
+            method=method,
+            trial=trial,
+            seed=seed,
+            outcome=res.outcome,
+            arrival_time_s=res.duration_s,
+            path_length_m=res.path_length_m,
+            cum_disturbance_m=cum,
+            norm_cum_disturbance_cm=100.0 * cum / max(res.duration_s, 1e-9),
+            crash_label=res.crash_label,
+            wall_time_s=time.perf_counter() - t0,
+            events=len(summary.get("events", [])),
+            library_entries=len(summary.get("library", [])),
+            trajectory_xy=xy[::5],
+        )
+    except Exception as exc:  # a broken trial is reported, never hides the others
+        return TrialResult(
+            method,
+            trial,
+            seed,
+            "error",
+            np.nan,
+            np.nan,
+            np.nan,
+            np.nan,
+            None,
+            time.perf_counter() - t0,
+            error=f"{type(exc).__name__}: {exc}",
+        )
+    finally:
+        world.close()
+
+
+def _run_trial_job(args: tuple[str, int, BenchConfig]) -> TrialResult:
+    return run_trial(*args)
+
+
+def run_bench(
+    config: BenchConfig, progress: Callable[[TrialResult], None] | None = None
+) -> list[TrialResult]:
+    """All (method, trial) pairs, in parallel worker processes when workers > 1."""
+    jobs = [(m, t, config) for t in range(config.trials) for m in config.methods]
+    results: list[TrialResult] = []
+    if config.workers <= 1:
+        for job in jobs:
+            results.append(_run_trial_job(job))
+            if progress:
+                progress(results[-1])
+    else:
+        with ProcessPoolExecutor(max_workers=config.workers) as pool:
+            futures = [pool.submit(_run_trial_job, job) for job in jobs]
+            for fut in as_completed(futures):
+                results.append(fut.result())
+                if progress:
+                    progress(results[-1])
+    order = {m: i for i, m in enumerate(config.methods)}
+    return sorted(results, key=lambda r: (order[r.method], r.trial))
+
+
+def _stat(values: Sequence[float]) -> dict[str, float]:
+    v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return {"mean": float("nan"), "std": float("nan")}
+    return {"mean": float(v.mean()), "std": float(v.std())}
+
+
+def summarise(
+    results: Sequence[TrialResult], config: BenchConfig, wall_time_s: float
+) -> dict[str, Any]:
+    """The JSON summary: per method survival and metrics on successful trials."""
+    methods: dict[str, Any] = {}
+    for m in config.methods:
+        rs = [r for r in results if r.method == m]
+        ok = [r for r in rs if r.success]
+        methods[m] = {
+            "survival_pct": 100.0 * len(ok) / max(len(rs), 1),
+            "arrival_time_s": _stat([r.arrival_time_s for r in ok]),
+            "path_length_m": _stat([r.path_length_m for r in ok]),
+            "cum_disturbance_m": _stat([r.cum_disturbance_m for r in ok]),
+            "norm_cum_disturbance_cm": _stat([r.norm_cum_disturbance_cm for r in ok]),
+            "trials": len(rs),
+            "crashes": sum(r.outcome == "crash" for r in rs),
+            "errors": sum(r.outcome == "error" for r in rs),
+        }
+    return {
+        "suite": "warehouse",
+        "trials": config.trials,
+        "wall_time_s": wall_time_s,
+        "methods": methods,
+        "config": asdict(config),
+    }
+
+
+def write_run(directory: Path, results: Sequence[TrialResult], summary: dict[str, Any]) -> Path:
+    """Write summary.json, trials.json, table.md and figures into ``directory``."""
+    directory.mkdir(parents=True, exist_ok=True)
+    (directory / "summary.json").write_text(json.dumps(summary, indent=2))
+    (directory / "trials.json").write_text(json.dumps([asdict(r) for r in results], indent=1))
+    (directory / "table.md").write_text(markdown_table(summary))
+    from dfm2.eval.bench_figures import plot_bench
+
+    plot_bench(directory, results, summary)
+    return directory
+
+
+def markdown_table(summary: dict[str, Any]) -> str:
+    """Table III as Markdown (mean ± std on successful trials)."""
+    head = (
+        "| Method | Arrival T (s) ↓ | Path L (m) ↓ | Survival (%) ↑ | Cum. dist. (m) ↓ "
+        "| Norm. cum. dist. (cm) ↓ |\n|---|---|---|---|---|---|\n"
+    )
+    rows = []
+    for m, s in summary["methods"].items():
+        cells = [
+            f"{s[k]['mean']:.2f} ± {s[k]['std']:.2f}" for k in ("arrival_time_s", "path_length_m")
+        ]
+        cells.append(f"{s['survival_pct']:.1f}")
+        cells += [
+            f"{s[k]['mean']:.2f} ± {s[k]['std']:.2f}"
+            for k in ("cum_disturbance_m", "norm_cum_disturbance_cm")
+        ]
+        rows.append(f"| {m} | " + " | ".join(cells) + " |")
+    return head + "\n".join(rows) + "\n"
