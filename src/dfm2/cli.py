@@ -18,6 +18,7 @@ _COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
     ("dfm2.eval.synthetic_demo", "register"),
     ("dfm2.library.cli", "register"),
     ("dfm2.sim.cli", "register"),
+    ("dfm2.eval.attribution_cli", "register"),
 )
 
 

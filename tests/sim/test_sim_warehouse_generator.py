@@ -165,7 +165,7 @@ def test_mission_starts_in_the_open_area_and_ends_down_an_aisle(scenarios) -> No
         i = _aisle_of(s, r.goal_m[1])
         assert i is not None and r.goal_m[1] == s.world.aisles[i].start_m[1]
         assert r.goal_m[0] == s.world.aisles[i].end_m[0] - 1.0
-        assert r.max_speed_mps == 1.5 and s.time_limit_s > 30.0
+        assert r.max_speed_mps == 2.5 and s.time_limit_s > 30.0
         goal_aisles.add(i)
         # the straight line start → goal is collision-free (a geometry-only planner's path)
         line = _polyline([r.start_m, r.goal_m])

@@ -75,7 +75,7 @@ def test_many_hazards_and_points_are_vectorised() -> None:
     total = field(0.0, pts)
     assert total.shape == (1000, 3)
     parts = sum(HazardWindField([h])(0.0, pts) for h in hazards)
-    np.testing.assert_allclose(total, parts, atol=1e-12)
+    np.testing.assert_allclose(total, parts, atol=1e-7)  # values < 1e-9 are flushed to 0
     assert HazardWindField([])(0.0, pts).shape == (1000, 3)
     with pytest.raises(ValueError, match="^hazards:"):
         HazardWindField([HazardSpec("tornado", "x", (0.0, 0.0, 0.0))])

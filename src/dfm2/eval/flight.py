@@ -41,7 +41,11 @@ from dfm2.types import VelocityCommand
 @dataclass(frozen=True)
 class PathFollowerConfig:
     """speed_mps: reference speed; ramp_s: time to reach it; position_gain: feedback
-    gain on x_ref − x_obs [1/s]; max_correction_mps: cap of the feedback term."""
+    gain on x_ref − x_obs [1/s]; max_correction_mps: cap of the feedback term.
+
+    The robot's speed limit must exceed ``speed_mps`` (the generated warehouses
+    allow 2.5 m/s): a robot pushed behind its plan can only catch up if it may fly
+    faster than the plan moves, else an event never ends."""
 
     speed_mps: float = 1.5
     ramp_s: float = 4.0

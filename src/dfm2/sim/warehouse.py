@@ -120,7 +120,7 @@ class WarehouseConfig:
     min_hazard_spacing_m: float = 4.0
     n_decoys: int = 3
     cruise_altitude_m: float = 1.5
-    max_speed_mps: float = 1.5
+    max_speed_mps: float = 2.5
     time_limit_s: float = 90.0
     camera: CameraSpec = field(default_factory=CameraSpec)
 

@@ -194,6 +194,9 @@ class HazardWindField:
             wind += self._jets(p)
         if self._windows is not None:
             wind += self._windows(float(t_s), p)
+        # Far off a jet the Gaussian underflows to denormals (~1e-158 m/s and below),
+        # which PyFlyt's drag model turns into NaN motor commands: flush them to 0.
+        wind[np.abs(wind) < 1e-9] = 0.0
         return wind
 
 

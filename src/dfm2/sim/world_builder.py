@@ -12,6 +12,7 @@ from dfm2.sim.geometry import BoxSet
 from dfm2.sim.scenario import HazardSpec, Scenario
 
 WALL_THICKNESS_M = 0.2
+LINKS_PER_BODY = 120  # pybullet keeps at most 127 links in one multibody
 _STATIC_GROUP, _DYNAMIC_MASK = 2, 1  # pybullet collision filter: statics meet group 1 only
 _FIXED_COLORS = {
     "floor": (0.55, 0.55, 0.52, 1.0),
@@ -24,17 +25,17 @@ _FIXED_COLORS = {
 class BuiltWorld:
     """What :func:`build_world` made.
 
-    label_names: instance id → label (0 = nothing, 1 = floor); floor_body: pybullet
-    id of the floor; static_body: id of the multibody holding every box (−1 if
-    none); link_instance: instance id of each link of the static multibody
-    (one link per obstacle box, same order); obstacles: every solid box the drone
-    can hit; obstacle_labels: label of each obstacle box.
+    label_names: instance id → label (0 = nothing, 1 = floor; box i has id i + 2);
+    floor_body: pybullet id of the floor; body_first_instance / body_link_count:
+    indexed by pybullet body id, the instance id of link 0 of each static
+    multibody (−1 if the body holds no boxes) and its number of links;
+    obstacles: every solid box the drone can hit; obstacle_labels: label of each obstacle box.
     """
 
     label_names: dict[int, str]
     floor_body: int
-    static_body: int
-    link_instance: NDArray[np.int32]
+    body_first_instance: NDArray[np.int64]
+    body_link_count: NDArray[np.int64]
     obstacles: BoxSet
     obstacle_labels: tuple[str, ...]
 
@@ -68,10 +69,11 @@ def build_world(client: object, scenario: Scenario) -> BuiltWorld:
     """Create the scenario's bodies in pybullet ``client`` (PyFlyt's plane is the floor).
 
     Every static box (walls, racks, clutter, hazard housings) becomes one link of a
-    single fixed multibody: pybullet steps ~3× faster than with hundreds of separate
-    bodies and renders ~3× faster, while the segmentation mask still tells objects
-    apart by link index. Each object gets its own instance id; ``label_names`` maps
-    instance ids to labels (0 = nothing, 1 = floor).
+    fixed multibody (120 links each: pybullet's limit is 127): pybullet steps ~3×
+    faster than with hundreds of separate bodies and renders ~3× faster, while the
+    segmentation mask still tells objects apart by link index. Each object gets its
+    own instance id; ``label_names`` maps instance ids to labels (0 = nothing,
+    1 = floor).
     """
     import pybullet as pb
 
@@ -103,25 +105,29 @@ def build_world(client: object, scenario: Scenario) -> BuiltWorld:
         center, size = hazard_body(h)
         add_box(h.label, center, size, h.yaw_rad if h.kind != "vent" else 0.0)
 
-    link_instance = []
-    static_body = -1
-    if boxes:
+    # pybullet keeps at most 127 links per multibody: chunk the boxes.
+    body_first: dict[int, int] = {}
+    body_count: dict[int, int] = {}
+    for start in range(0, len(boxes), LINKS_PER_BODY):
+        chunk = range(start, min(start + LINKS_PER_BODY, len(boxes)))
         cols, viss = [], []
-        for (_, size, _), label in zip(boxes, box_labels, strict=True):
-            half = [max(v, 1e-3) / 2.0 for v in size]
+        for i in chunk:
+            half = [max(v, 1e-3) / 2.0 for v in boxes[i][1]]
             cols.append(p.createCollisionShape(pb.GEOM_BOX, halfExtents=half))
             viss.append(
-                p.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=label_color(label))
+                p.createVisualShape(
+                    pb.GEOM_BOX, halfExtents=half, rgbaColor=label_color(box_labels[i])
+                )
             )
-        n = len(boxes)
-        static_body = p.createMultiBody(
+        n = len(chunk)
+        body = p.createMultiBody(
             baseMass=0.0,
             basePosition=[0.0, 0.0, 0.0],
             linkMasses=[0.0] * n,
             linkCollisionShapeIndices=cols,
             linkVisualShapeIndices=viss,
-            linkPositions=[list(c) for c, _, _ in boxes],
-            linkOrientations=[pb.getQuaternionFromEuler([0.0, 0.0, y]) for _, _, y in boxes],
+            linkPositions=[list(boxes[i][0]) for i in chunk],
+            linkOrientations=[pb.getQuaternionFromEuler([0.0, 0.0, boxes[i][2]]) for i in chunk],
             linkInertialFramePositions=[[0.0, 0.0, 0.0]] * n,
             linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]] * n,
             linkParentIndices=[0] * n,
@@ -132,16 +138,21 @@ def build_world(client: object, scenario: Scenario) -> BuiltWorld:
         # finds ~170 static-static contacts (racks on the floor, back-to-back racks)
         # at every physics step, which PyFlyt then loops over in Python.
         for link in range(-1, n):
-            p.setCollisionFilterGroupMask(static_body, link, _STATIC_GROUP, _DYNAMIC_MASK)
-        for label in box_labels:
-            inst = len(label_names) + 1
-            label_names[inst] = label
-            link_instance.append(inst)
+            p.setCollisionFilterGroupMask(body, link, _STATIC_GROUP, _DYNAMIC_MASK)
+        body_first[int(body)] = start + 2  # instance ids: 0 nothing, 1 floor, then boxes
+        body_count[int(body)] = n
+    for i, label in enumerate(box_labels):
+        label_names[i + 2] = label
+    size = max([int(p.planeId), *body_first]) + 1
+    first = np.full(size, -1, dtype=np.int64)
+    count = np.zeros(size, dtype=np.int64)
+    for body, f in body_first.items():
+        first[body], count[body] = f, body_count[body]
     return BuiltWorld(
         label_names=label_names,
         floor_body=int(p.planeId),
-        static_body=int(static_body),
-        link_instance=np.array(link_instance, dtype=np.int32),
+        body_first_instance=first,
+        body_link_count=count,
         obstacles=BoxSet.from_boxes(boxes),
         obstacle_labels=tuple(box_labels),
     )
@@ -151,8 +162,11 @@ def instance_image(seg: NDArray[np.int64], world: BuiltWorld) -> NDArray[np.int3
     """Per-pixel instance ids (H, W) from pybullet's object-and-link segmentation."""
     body = np.where(seg >= 0, seg & ((1 << 24) - 1), -1)
     link = np.where(seg >= 0, (seg >> 24) - 1, -1)
-    out = np.zeros(seg.shape, dtype=np.int32)
+    known = (body >= 0) & (body < len(world.body_first_instance))
+    b = np.where(known, body, 0)
+    first = np.where(known, world.body_first_instance[b], -1)
+    count = np.where(known, world.body_link_count[b], 0)
+    on_box = (first >= 0) & (link >= 0) & (link < count)
+    out = np.where(on_box, first + link, 0).astype(np.int32)
     out[body == world.floor_body] = 1
-    on_static = (body == world.static_body) & (link >= 0) & (link < len(world.link_instance))
-    out[on_static] = world.link_instance[link[on_static]]
     return out
