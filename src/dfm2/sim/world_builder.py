@@ -68,10 +68,13 @@ def hazard_body(h: HazardSpec) -> tuple[tuple[float, float, float], tuple[float,
 def build_world(client: object, scenario: Scenario) -> BuiltWorld:
     """Create the scenario's bodies in pybullet ``client`` (PyFlyt's plane is the floor).
 
-    Every static box (walls, racks, clutter, hazard housings) becomes one link of a
-    fixed multibody (120 links each: pybullet's limit is 127): pybullet steps ~3×
-    faster than with hundreds of separate bodies and renders ~3× faster, while the
-    segmentation mask still tells objects apart by link index. Each object gets its
+    Every static box (walls, racks, clutter, hazard housings) becomes one visual link
+    of a fixed multibody (120 links each: pybullet's limit is 127), which renders
+    faster than hundreds of separate bodies while the segmentation mask still tells
+    objects apart by link index. The boxes carry no pybullet collision shapes: a
+    crash is declared when the collision envelope (a sphere larger than the airframe)
+    touches a box, before the physical body could, so pybullet only collides the
+    drone with the floor. Each object gets its
     own instance id; ``label_names`` maps instance ids to labels (0 = nothing,
     1 = floor).
     """
@@ -80,6 +83,8 @@ def build_world(client: object, scenario: Scenario) -> BuiltWorld:
     p = client
     label_names: dict[int, str] = {1: "floor"}
     p.setCollisionFilterGroupMask(p.planeId, -1, _STATIC_GROUP, _DYNAMIC_MASK)
+    # A plain concrete-grey floor: texture sampling costs ~10 % of a CPU render.
+    p.changeVisualShape(p.planeId, -1, textureUniqueId=-1, rgbaColor=label_color("floor"))
     boxes: list[tuple[tuple[float, float, float], tuple[float, float, float], float]] = []
     box_labels: list[str] = []
 
@@ -110,10 +115,9 @@ def build_world(client: object, scenario: Scenario) -> BuiltWorld:
     body_count: dict[int, int] = {}
     for start in range(0, len(boxes), LINKS_PER_BODY):
         chunk = range(start, min(start + LINKS_PER_BODY, len(boxes)))
-        cols, viss = [], []
+        viss = []
         for i in chunk:
             half = [max(v, 1e-3) / 2.0 for v in boxes[i][1]]
-            cols.append(p.createCollisionShape(pb.GEOM_BOX, halfExtents=half))
             viss.append(
                 p.createVisualShape(
                     pb.GEOM_BOX, halfExtents=half, rgbaColor=label_color(box_labels[i])
@@ -124,7 +128,7 @@ def build_world(client: object, scenario: Scenario) -> BuiltWorld:
             baseMass=0.0,
             basePosition=[0.0, 0.0, 0.0],
             linkMasses=[0.0] * n,
-            linkCollisionShapeIndices=cols,
+            linkCollisionShapeIndices=[-1] * n,
             linkVisualShapeIndices=viss,
             linkPositions=[list(boxes[i][0]) for i in chunk],
             linkOrientations=[pb.getQuaternionFromEuler([0.0, 0.0, boxes[i][2]]) for i in chunk],
@@ -134,11 +138,6 @@ def build_world(client: object, scenario: Scenario) -> BuiltWorld:
             linkJointTypes=[pb.JOINT_FIXED] * n,
             linkJointAxis=[[0.0, 0.0, 1.0]] * n,
         )
-        # Static geometry collides with the drone only: without this filter pybullet
-        # finds ~170 static-static contacts (racks on the floor, back-to-back racks)
-        # at every physics step, which PyFlyt then loops over in Python.
-        for link in range(-1, n):
-            p.setCollisionFilterGroupMask(body, link, _STATIC_GROUP, _DYNAMIC_MASK)
         body_first[int(body)] = start + 2  # instance ids: 0 nothing, 1 floor, then boxes
         body_count[int(body)] = n
     for i, label in enumerate(box_labels):
