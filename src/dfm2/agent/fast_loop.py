@@ -1,0 +1,238 @@
+"""The fast loop (paper §IV-A, §V-B): perception → map → hazard term → planner command.
+
+Per camera frame: depth into the occupancy map (every ``occupancy_pixel_stride``-th
+pixel); every ``perception_every``-th frame the dense encoder's features, a hotspot
+search against the danger library's embeddings, and the hot pixels into the
+semantic voxel map (:class:`~dfm2.agent.hazard_map.HazardVoxelMap`); the pro-active
+baselines ground their listed hazards the same way
+(:class:`~dfm2.agent.anticipative.AnticipativeHazards`). Every ``instances_every``
+encoded frames the instances are re-extracted and the method's hazard term is
+rebuilt (:mod:`dfm2.agent.hazard_terms`). Every control tick the shared
+trajectory-library planner steps with the reference from the mission spec.
+
+ν: :meth:`FastLoop.tracking_error` is ‖x_obs(t) − x_plan(t)‖ with x_plan the
+position the planner's *committed* plan prescribes at t, evaluated before this
+tick's planner step, i.e. against the plan the robot was flying (a new plan starts
+at x_obs, so evaluating after a switch would always give 0).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dfm2.agent.anticipative import AnticipativeHazards
+from dfm2.agent.config import AgentConfig
+from dfm2.agent.hazard_map import HazardVoxelMap, InstanceTrack
+from dfm2.agent.hazard_terms import field_cost, gaussian_cost, sphere_cost
+from dfm2.agent.instance_fields import InstanceFields
+from dfm2.library import DangerLibrary
+from dfm2.mapping import OccupancyMap, OccupancyMapConfig
+from dfm2.monitor.buffer import Frame
+from dfm2.perception import DenseFeatures, DenseLanguageEncoder
+from dfm2.planning import (
+    HazardCost,
+    ReferencePath,
+    TrajectoryLibraryConfig,
+    TrajectoryLibraryPlanner,
+)
+from dfm2.reasoning.base import HazardLister
+from dfm2.types import RobotState, VelocityCommand
+
+
+class FastLoop:
+    """Occupancy, semantic hazard map, hazard term and planner of one agent."""
+
+    def __init__(
+        self,
+        config: AgentConfig,
+        library: DangerLibrary,
+        encoder: DenseLanguageEncoder | None,
+        lister: HazardLister | None = None,
+    ) -> None:
+        self.config, self.library, self.encoder = config, library, encoder
+        dim = library.embedding_dim
+        c = config
+        self.hazard_map = HazardVoxelMap(
+            dim,
+            voxel_size_m=c.voxel_size_m,
+            threshold=c.match_threshold,
+            pixel_stride=c.semantic_pixel_stride,
+            min_voxels=c.min_instance_voxels,
+            track_radius_m=c.track_radius_m,
+            max_range_m=c.max_range_m,
+        )
+        self.fields = InstanceFields(
+            library,
+            online=c.online_learning,
+            radius_m=c.online_radius_m,
+            writeback_samples=c.online_writeback_samples,
+        )
+        self.anticipative: AnticipativeHazards | None = None
+        if c.anticipative and encoder is not None and lister is not None:
+            amap = HazardVoxelMap(
+                dim,
+                voxel_size_m=c.voxel_size_m,
+                threshold=c.match_threshold,
+                pixel_stride=c.semantic_pixel_stride,
+                min_voxels=c.min_instance_voxels,
+                track_radius_m=c.track_radius_m,
+                max_range_m=c.max_range_m,
+            )
+            self.anticipative = AnticipativeHazards(
+                encoder,
+                lister,
+                amap,
+                period_s=c.anticipative_period_s,
+                latency_s=c.lister_latency_s,
+                robot=c.robot,
+            )
+        self.planner = TrajectoryLibraryPlanner(config=TrajectoryLibraryConfig(w_hazard=c.w_hazard))
+        self.reference: ReferencePath | None = None
+        self.reset(None, perceive=False)
+
+    # ------------------------------------------------------------------ lifecycle
+    def reset(
+        self,
+        reference: ReferencePath | None,
+        *,
+        perceive: bool,
+        robot_radius_m: float = 0.25,
+        label_names: dict[int, str] | None = None,
+    ) -> None:
+        """Fresh maps and plan; ``perceive`` switches semantic perception on (mission)."""
+        c = self.config
+        if robot_radius_m != self.planner.config.robot_radius_m:
+            cfg = TrajectoryLibraryConfig(robot_radius_m=robot_radius_m, w_hazard=c.w_hazard)
+            self.planner = TrajectoryLibraryPlanner(config=cfg)
+        self.planner.reset()
+        self.reference = reference
+        self.occupancy = OccupancyMap(
+            OccupancyMapConfig(voxel_size_m=c.voxel_size_m, max_range_m=c.max_range_m)
+        )
+        self.hazard_map.reset(len(self.library))
+        self.fields.reset()
+        if self.anticipative is not None:
+            self.anticipative.reset(label_names)
+        self.perceive_on = bool(perceive) and self.encoder is not None and c.needs_perception
+        self._frames = 0
+        self._encoded = 0
+        self._hazard: HazardCost | None = None
+        self._hazard_dirty = True
+        self.last_nu: float | None = None
+        self.ms: dict[str, list[float]] = defaultdict(list)
+
+    # ------------------------------------------------------------------ perception
+    def on_frame(self, frame: Frame) -> DenseFeatures | None:
+        """Integrate one camera frame; returns its dense features if it was encoded."""
+        c = self.config
+        t0 = time.perf_counter()
+        self.occupancy.integrate_depth(
+            frame.depth_m, frame.K, frame.T_world_cam, pixel_stride=c.occupancy_pixel_stride
+        )
+        t1 = time.perf_counter()
+        self.ms["occupancy"].append(1e3 * (t1 - t0))
+        self._frames += 1
+        if not self.perceive_on or (self._frames - 1) % c.perception_every:
+            return None
+        assert self.encoder is not None
+        feats = self.encoder.encode_frame(frame)
+        t2 = time.perf_counter()
+        if c.hazard_term in ("field", "sphere") or c.slow_loop:
+            self.hazard_map.integrate(feats, frame, self.library.embeddings())
+        if self.anticipative is not None:
+            self.anticipative.on_frame(float(frame.t_s), frame, feats)
+        self._encoded += 1
+        if self._encoded % c.instances_every == 0:
+            self._hazard_dirty = True
+        t3 = time.perf_counter()
+        self.ms["encode"].append(1e3 * (t2 - t1))
+        self.ms["semantic"].append(1e3 * (t3 - t2))
+        return feats
+
+    def seed_cause(self, entry_id: str, centers_m: NDArray[np.float64], t_s: float) -> None:
+        """Put a freshly learned cause's voxels into the hazard map (column of
+        ``entry_id``) so it is an instance at once."""
+        column = self.library.entry_ids.index(entry_id)
+        emb = self.library.get(entry_id).embedding
+        self.hazard_map.seed(centers_m, emb, column, t_s)
+        self._hazard_dirty = True
+
+    def mark_dirty(self) -> None:
+        """The library changed: rebuild the hazard term at the next tick."""
+        self._hazard_dirty = True
+
+    # ------------------------------------------------------------------ hazards
+    @property
+    def tracks(self) -> list[InstanceTrack]:
+        """Instances of library entries found so far (as of the last refresh)."""
+        return self.hazard_map.tracks
+
+    def hazard(self, t_s: float) -> HazardCost | None:
+        """The method's hazard term, rebuilt when new instances or entries arrived."""
+        if not self._hazard_dirty:
+            return self._hazard
+        t0 = time.perf_counter()
+        self._hazard_dirty = False
+        c = self.config
+        term = c.hazard_term
+        cost: HazardCost | None = None
+        if term in ("field", "sphere") or (c.slow_loop and self.perceive_on):
+            tracks = self.hazard_map.refresh(t_s)
+            if term == "field":
+                cost = field_cost(self.fields.fields_for(tracks), c.kappa)
+            elif term == "sphere":
+                cost = sphere_cost(tracks, c.sphere_radius_m, c.sphere_cell_m)
+        elif self.anticipative is not None:
+            tracks = self.anticipative.tracks(t_s)
+            listed = self.anticipative.entries
+            clear = [listed[tr.entry_index].clearance_m for tr in tracks]
+            if term == "anticipative-sphere":
+                cost = sphere_cost(tracks, clear, c.sphere_cell_m)
+            else:
+                sig = [c.gaussian_sigma_per_clearance * r for r in clear]
+                w = [c.gaussian_weight * listed[tr.entry_index].confidence for tr in tracks]
+                cost = gaussian_cost(tracks, sig, w)
+        self._hazard = cost
+        self.ms["hazard_build"].append(1e3 * (time.perf_counter() - t0))
+        return cost
+
+    # ------------------------------------------------------------------ control
+    def tracking_error(
+        self, state: RobotState, t_s: float
+    ) -> tuple[float | None, NDArray[np.float64]]:
+        """(ν, x_plan): distance from the committed plan's position at ``t_s`` (None
+        before the first plan, x_plan = x_obs then)."""
+        x = np.asarray(state.position_m, dtype=float)
+        plan = self.planner.committed
+        if plan is None:
+            self.last_nu = None
+            return None, x.copy()
+        x_plan = plan.position_at(t_s)
+        self.last_nu = float(np.linalg.norm(x - x_plan))
+        return self.last_nu, x_plan
+
+    def step(self, state: RobotState, t_s: float, hazard: HazardCost | None) -> VelocityCommand:
+        """One planner tick along the mission reference (hover without one)."""
+        if self.reference is None:
+            return VelocityCommand()
+        t0 = time.perf_counter()
+        cmd = self.planner.step(state, t_s, self.reference, self.occupancy, hazard)
+        self.ms["planner"].append(1e3 * (time.perf_counter() - t0))
+        return cmd
+
+    def timings(self) -> dict[str, Any]:
+        """Mean and max wall time [ms] of each fast-loop stage (per call)."""
+        return {
+            k: {
+                "mean_ms": round(float(np.mean(v)), 3),
+                "max_ms": round(float(np.max(v)), 3),
+                "calls": len(v),
+            }
+            for k, v in self.ms.items()
+            if v
+        }

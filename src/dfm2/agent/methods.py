@@ -1,0 +1,75 @@
+"""The method registry: the six rows of Table I as named :class:`AgentConfig` s.
+
+| name | hazard knowledge | hazard term | slow loop |
+|---|---|---|---|
+| ``droan-gl`` | none (geometry only) | — | off |
+| ``pro-active`` | lister every 4 s on the labels in view | Gaussians at listed hazards | off |
+| ``pro-active-avoid`` | same listing + clearance radius | keep-out spheres (clearance) | off |
+| ``dfm2-avoid-1.5``, ``-2.5`` | experience library | keep-out spheres, R = 1.5 / 2.5 m | on |
+| ``dfm2`` | experience-driven library | learned fields w·(μ + κσ) | on |
+
+``make_agent(name, **overrides)`` builds an :class:`ExperienceAgent` from the named
+config with fields replaced (``make_agent("dfm2", kappa=2.0)``); components (an
+encoder, a library, a reasoner, a lister, shape priors) go in ``components``.
+``register_method(name, factory)`` adds a method: ``factory()`` returns an
+:class:`AgentConfig` (its ``method`` is set to ``name``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import replace
+from functools import partial
+from typing import Any
+
+from dfm2.agent.base import Agent
+from dfm2.agent.config import AgentConfig
+from dfm2.agent.dfm2_agent import ExperienceAgent
+
+ConfigFactory = Callable[[], AgentConfig]
+
+
+def _config(method: str, hazard_term: str, slow_loop: bool, **extra: Any) -> AgentConfig:
+    return AgentConfig(method=method, hazard_term=hazard_term, slow_loop=slow_loop, **extra)
+
+
+METHODS: dict[str, ConfigFactory] = {
+    "droan-gl": partial(_config, "droan-gl", "none", False),
+    "pro-active": partial(_config, "pro-active", "anticipative-gaussian", False),
+    "pro-active-avoid": partial(_config, "pro-active-avoid", "anticipative-sphere", False),
+    "dfm2-avoid-1.5": partial(_config, "dfm2-avoid-1.5", "sphere", True, sphere_radius_m=1.5),
+    "dfm2-avoid-2.5": partial(_config, "dfm2-avoid-2.5", "sphere", True, sphere_radius_m=2.5),
+    "dfm2": partial(_config, "dfm2", "field", True),
+}
+
+
+def register_method(name: str, config_factory: ConfigFactory, *, overwrite: bool = False) -> None:
+    """Make a method constructible by name; refuses to replace one unless ``overwrite``."""
+    if not isinstance(name, str) or not name.strip():
+        raise ValueError(f"name: must be a non-empty string, got {name!r}")
+    if not callable(config_factory):
+        raise ValueError(f"config_factory: must be callable, got {config_factory!r}")
+    if name in METHODS and not overwrite:
+        raise ValueError(f"method: {name!r} is already registered (pass overwrite=True)")
+    METHODS[name] = config_factory
+
+
+def method_config(name: str, **overrides: Any) -> AgentConfig:
+    """The resolved config of a registered method with ``overrides`` applied."""
+    if name not in METHODS:
+        raise ValueError(f"method: unknown {name!r}; known: {sorted(METHODS)}")
+    config = METHODS[name]()
+    if not isinstance(config, AgentConfig):
+        raise ValueError(
+            f"method: the factory of {name!r} returned {type(config).__name__}, not an AgentConfig"
+        )
+    return replace(config, method=name).with_overrides(**overrides)
+
+
+def make_agent(
+    name: str, *, components: Mapping[str, Any] | None = None, **overrides: Any
+) -> Agent:
+    """An :class:`ExperienceAgent` for method ``name`` with config ``overrides``;
+    ``components`` are passed to its constructor (encoder, library, reasoner,
+    lister, shape_priors)."""
+    return ExperienceAgent(method_config(name, **overrides), **dict(components or {}))

@@ -1,0 +1,141 @@
+"""Checked stages of the slow loop: cause localisation and field acceptance.
+
+Each stage raises :class:`StageError` naming itself when its result must not enter
+the danger library; :class:`~dfm2.agent.slow_loop.SlowLoop` records the message in
+the event's record and carries on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from dfm2.agent.config import AgentConfig
+from dfm2.agent.hazard_map import cell_consistent_depth
+from dfm2.disturbance import VoxelKernelField
+from dfm2.monitor.buffer import Frame
+from dfm2.monitor.events import AdversityEvent
+from dfm2.perception import DenseFeatures
+from dfm2.perception.localisation import CauseLocalisation, LocalisationConfig, localise_cause
+from dfm2.reasoning.base import Attribution
+
+
+class StageError(Exception):
+    """A slow-loop stage refused its result; ``stage`` names it (``"skip"``: the
+    event was deliberately not processed, which is not a failure)."""
+
+    def __init__(self, stage: str, message: str) -> None:
+        super().__init__(message)
+        self.stage = stage
+
+
+def attribution_record(att: Attribution) -> dict[str, Any]:
+    """JSON-able form of a reasoner's answer."""
+    return {
+        "backend": att.backend,
+        "ok": bool(att.ok),
+        "latency_s": float(att.latency_s),
+        "error": att.error,
+        "causes": [
+            {"description": rc.description, "confidence": round(rc.confidence, 4)}
+            for rc in att.causes
+        ],
+    }
+
+
+def _consistent(features: DenseFeatures, frame: Frame) -> tuple[DenseFeatures, Frame]:
+    """The frame with silhouette-smearing pixels invalidated (:func:`cell_consistent_depth`)."""
+    depth = cell_consistent_depth(frame.depth_m, features.stride_px)
+    return features, Frame(frame.t_s, frame.rgb, depth, frame.K, frame.T_world_cam, frame.labels)
+
+
+def localise_event(
+    description: str,
+    text_embedding: NDArray[np.float32],
+    keyframes: Sequence[tuple[DenseFeatures, Frame]],
+    event: AdversityEvent,
+    onset_position_m: NDArray[np.float64] | None,
+    config: AgentConfig,
+    rec: dict[str, Any],
+) -> CauseLocalisation:
+    """Eq. 2 localisation of ``description`` on the event's keyframes, checked.
+
+    Depth is restricted to each cell's majority surface; the s_p threshold is
+    max(``localisation_threshold``, ``localisation_relative`` × best cell s_p). The
+    cause voxels are refused when absent, wider than ``max_cause_extent_m`` or
+    farther than ``max_cause_distance_m`` from every position of the event.
+    Facts go into ``rec["localisation"]``.
+    """
+    c = config
+    pairs = [_consistent(f, fr) for f, fr in keyframes]
+    x_obs = event.samples.x_obs
+    onset = x_obs[0] if x_obs is not None else onset_position_m
+    if onset is None:
+        raise StageError("localise", "the event has no position to localise around")
+    best = max(float(np.max(f.features @ text_embedding)) for f, _ in pairs)
+    thr = min(max(c.localisation_threshold, c.localisation_relative * best), 0.99)
+    loc_cfg = LocalisationConfig(thr, c.voxel_size_m, max_range_m=c.max_range_m)
+    loc = localise_cause(text_embedding, pairs, np.asarray(onset, dtype=float), loc_cfg)
+    info: dict[str, Any] = {
+        "threshold": round(thr, 4),
+        "n_pixels": loc.n_pixels,
+        "n_voxels": len(loc.voxel_centers_m),
+        "n_clusters": loc.n_clusters,
+        "mean_similarity": round(loc.mean_similarity, 4),
+    }
+    rec["localisation"] = info
+    if not loc.ok:
+        raise StageError("localise", f"no cause voxels for {description!r} in the event frames")
+    V = loc.voxel_centers_m
+    extent = float(np.max(np.ptp(V[:, :2], axis=0)))
+    info["extent_m"] = round(extent, 3)
+    if extent > c.max_cause_extent_m:
+        raise StageError(
+            "localise",
+            f"the {description!r} found spans {extent:.1f} m (> max_cause_extent_m="
+            f"{c.max_cause_extent_m}): structure, not a localisable hazard",
+        )
+    path = x_obs if x_obs is not None else np.asarray(onset, dtype=float)[None]
+    gap = float(np.min(np.linalg.norm(V[:, None] - path[None], axis=2)))
+    info["distance_m"] = round(gap, 3)
+    if gap > c.max_cause_distance_m:
+        raise StageError(
+            "localise",
+            f"the {description!r} found is {gap:.1f} m from the event "
+            f"(> max_cause_distance_m={c.max_cause_distance_m})",
+        )
+    return loc
+
+
+def check_field(
+    description: str,
+    field: VoxelKernelField,
+    X_m: NDArray[np.float64],
+    theta: float,
+    config: AgentConfig,
+    rec: dict[str, Any],
+) -> None:
+    """Refuse a field that does not explain the breach: A ≤ 0, its largest excess
+    over its floor on the event's samples X (N, 3) below ``min_field_excess`` × θ,
+    or a floor b below −max(``min_field_excess`` × θ, half that excess): ν ≥ 0, so
+    a clearly negative floor means no sample lies outside the field's reach and
+    nothing was localised (measured: a wrongly blamed cable reel, b = −0.41 against
+    an excess of 0.77, ℓxy = 3.9 m; a real fan, b = −0.14 against 0.70, R² 0.83)."""
+    k = config.min_field_excess
+    excess = float(np.max(field.predict(X_m)) - field.offset_)
+    rec.setdefault("fit", {})["peak_excess"] = excess
+    if field.offset_ < -max(k * theta, 0.5 * excess):
+        raise StageError(
+            "fit",
+            f"the field fitted to {description!r} has a negative floor b={field.offset_:.3f}: "
+            "no sample lies outside its influence, so it is not localised",
+        )
+    if not field.intensity_ > 0 or excess < k * theta:
+        raise StageError(
+            "fit",
+            f"the field fitted to {description!r} predicts at most {excess:.3f} above its "
+            f"floor at the event (A={field.intensity_:.3g}): it does not explain a breach",
+        )

@@ -1,0 +1,180 @@
+"""End to end in the embedded simulator: the agent calibrates, flies, learns a fan from
+one event, re-identifies fans on sight (later in the flight and in the next mission
+with the carried library) and survives a broken reasoner.
+
+The aisle: 3 m wide between two 4 m racks, flown along +x at 1.5 m. Fans stand on
+the aisle's edge (housing against the rack face, outlet at y = 3.9) and blow across
+it (+y) at the flight height; a little clutter sits along the racks.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from dfm2.agent import ExperienceAgent, MissionSpec, make_agent
+from dfm2.reasoning.base import Attribution, CauseReasoner, Experience
+from dfm2.sim.scenario import ClutterSpec, HazardSpec, RackSpec, RobotSpec, Scenario, WorldSpec
+from dfm2.sim.world import DroneWorld
+
+pytestmark = pytest.mark.slow
+
+AISLE_Y = 5.0
+FAN_Y = 3.9  # outlet of a fan whose housing stands against the rack face (y = 3.5)
+FAN = "industrial floor fan"
+RACKS = (RackSpec((15.0, 3.0, 2.0), (30.0, 1.0, 4.0)), RackSpec((15.0, 7.0, 2.0), (30.0, 1.0, 4.0)))
+CLUTTER = (
+    ClutterSpec("cardboard box", (6.0, 3.2, 0.3), (0.5, 0.5, 0.5)),
+    ClutterSpec("wooden crate", (15.0, 6.8, 0.4), (0.6, 0.6, 0.6)),
+    ClutterSpec("fire extinguisher", (12.0, 3.3, 0.3), (0.2, 0.2, 0.6)),
+)
+CALIBRATION_S = 6.0
+LATENCY_S = 1.0  # simulated VLM latency: results act 1 s (sim time) after the event closes
+
+
+def fan(x: float, size_m: float, strength_mps: float = 7.0) -> HazardSpec:
+    return HazardSpec(
+        "fan", FAN, (x, FAN_Y, 1.5), yaw_rad=np.pi / 2, strength_mps=strength_mps, size_m=size_m
+    )
+
+
+def aisle(hazards=(), goal_x: float = 29.0) -> Scenario:
+    return Scenario(
+        name="agent-aisle",
+        world=WorldSpec(size_m=(30.0, 10.0, 6.0), racks=RACKS),
+        robot=RobotSpec(start_m=(1.0, AISLE_Y, 1.5), goal_m=(goal_x, AISLE_Y, 1.5)),
+        hazards=tuple(hazards),
+        clutter=CLUTTER,
+        time_limit_s=40.0,
+    )
+
+
+TWO_FANS = aisle([fan(9.0, 1.0), fan(21.0, 1.3)])  # the second one is larger
+
+
+def fly(world: DroneWorld, agent: ExperienceAgent, scenario: Scenario, seed: int = 1):
+    """Calibrate in the hazard-free copy, then fly the mission; (x (N, 3), ν (N,), obs)."""
+    nominal = replace(
+        scenario, hazards=tuple(replace(h, strength_mps=0.0) for h in scenario.hazards)
+    )
+    obs = world.reset(nominal, seed=seed)
+    r = scenario.robot
+    agent.reset(
+        MissionSpec(
+            np.array([r.start_m, r.goal_m]),
+            np.array(r.goal_m),
+            label_names=dict(world.label_names),
+            calibration_s=CALIBRATION_S,
+        )
+    )
+    while not agent.calibrated and not obs.done:
+        obs = world.step(agent.act(obs))
+    obs = world.reset(scenario, seed=seed)
+    agent.start_mission(obs)
+    xs, nus = [], []
+    while not obs.done:
+        obs = world.step(agent.act(obs))
+        xs.append(obs.state.position_m)
+        nus.append(agent.tracking_error_m or 0.0)
+    return np.array(xs), np.array(nus), obs
+
+
+def peak_near(xs: np.ndarray, nus: np.ndarray, x0: float, half_m: float = 3.0) -> float:
+    near = np.abs(xs[:, 0] - x0) < half_m
+    return float(nus[near].max())
+
+
+@pytest.fixture(scope="module")
+def world() -> DroneWorld:
+    w = DroneWorld()
+    yield w
+    w.close()
+
+
+@pytest.fixture(scope="module")
+def dfm2_run(world):
+    agent = make_agent("dfm2", library_mode="carry", reasoner_latency_s=LATENCY_S)
+    xs, nus, obs = fly(world, agent, TWO_FANS)
+    return agent, xs, nus, obs, agent.summary()
+
+
+def test_droan_gl_flies_the_cluttered_aisle(world) -> None:
+    agent = make_agent("droan-gl")
+    xs, _nus, obs = fly(world, agent, aisle())
+    s = agent.summary()
+    assert obs.outcome == "goal", obs.outcome
+    assert np.abs(xs[:, 1] - AISLE_Y).max() < 0.3 and s["events"] == [] and s["library"] == []
+    assert 0 < s["theta_m"] < 0.3 and s["calibration_error"] is None
+    assert s["timings"]["agent_step_ms"] < 25.0  # 50 ms ticks: far below real time
+    json.dumps(s)
+
+
+def test_dfm2_learns_the_fan_from_its_first_event(dfm2_run) -> None:
+    agent, _xs, _nus, _obs, s = dfm2_run
+    json.dumps(s)
+    first = s["events"][0]
+    assert first["peak_nu"] > 3 * s["theta_m"]
+    assert abs(first["onset_s"] - 5.5) < 1.5  # entering the first fan's jet
+    assert first["attribution"]["causes"][0]["description"] == FAN
+    assert first["ok"] and first["applied_at_s"] >= first["closed_at_s"] + LATENCY_S - 1e-6
+    (entry,) = s["library"]
+    field = entry["field"]
+    assert entry["description"] == FAN and entry["n_voxels"] > 10
+    assert np.isfinite(field["length_scale_xy_m"]) and np.isfinite(field["length_scale_z_m"])
+    assert field["A"] > 0 and field["std_A"] > 0 and field["n_samples"] > 50
+    lib_entry = next(iter(agent.library))
+    assert np.all(np.abs(lib_entry.cause_centers_m[:, 1] - 3.7) < 0.5)  # on the fan's face
+    assert np.all(np.abs(lib_entry.cause_centers_m[:, 0] - 9.0) < 1.5)
+
+
+def test_dfm2_reidentifies_the_larger_second_fan_and_is_not_fooled_twice(dfm2_run) -> None:
+    _agent, xs, nus, obs, s = dfm2_run
+    entry_id = s["library"][0]["entry_id"]
+    second = [
+        i
+        for i in s["reidentified"]["instances"]
+        if i["entry_id"] == entry_id and abs(i["centroid_m"][0] - 21.0) < 1.5
+    ]
+    assert second, s["reidentified"]
+    assert min(i["first_seen_s"] for i in second) < 11.0  # seen well before reaching it
+    assert s["online"]["samples"] > 0
+    assert obs.outcome == "goal", obs.outcome
+    first_peak, second_peak = peak_near(xs, nus, 10.0), peak_near(xs, nus, 22.0)
+    assert second_peak < 0.6 * first_peak, (first_peak, second_peak)
+    assert s["timings"]["fast_loop_step_ms"] < 40.0
+
+
+def test_the_carried_library_recognises_a_new_fan_in_the_next_mission(world, dfm2_run) -> None:
+    agent = dfm2_run[0]
+    n_before = agent.library.get(dfm2_run[4]["library"][0]["entry_id"]).field.n_samples
+    _xs, _nus, obs = fly(world, agent, aisle([fan(14.0, 0.8, 6.0)], goal_x=22.0), seed=2)
+    s = agent.summary()
+    assert len(s["library"]) >= 1 and s["library"][0]["description"] == FAN
+    reid = [i for i in s["reidentified"]["instances"] if abs(i["centroid_m"][0] - 14.0) < 1.5]
+    assert reid and min(i["first_seen_s"] for i in reid) < 6.0  # before the robot gets there
+    assert agent.library.get(s["library"][0]["entry_id"]).field.n_samples > n_before
+    assert obs.outcome in ("goal", "crash", "timeout")
+
+
+class RaisingReasoner(CauseReasoner):
+    name = "raising"
+
+    def infer(self, experience: Experience) -> Attribution:
+        raise RuntimeError("VLM endpoint exploded")
+
+
+def test_a_failing_reasoner_is_recorded_and_the_agent_keeps_flying(world) -> None:
+    agent = make_agent(
+        "dfm2", reasoner_latency_s=LATENCY_S, components={"reasoner": RaisingReasoner()}
+    )
+    xs, _nus, obs = fly(world, agent, aisle([fan(9.0, 1.0)], goal_x=16.0))
+    s = agent.summary()
+    assert obs.outcome == "goal" and xs[-1, 0] > 15.0
+    assert s["events"] and s["library"] == []
+    fail = s["events"][0]["failure"]
+    assert fail["stage"] == "reason" and "VLM endpoint exploded" in fail["error"]
+    assert any(f["stage"] == "reason" for f in s["failures"])
+    json.dumps(s)

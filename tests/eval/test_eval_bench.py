@@ -1,0 +1,80 @@
+"""The warehouse benchmark: metric aggregation, the table, and a tiny end-to-end run."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from dfm2.cli import main
+from dfm2.eval.bench import BenchConfig, TrialResult, markdown_table, summarise
+
+
+def _trial(method: str, trial: int, outcome: str, t: float, d: float) -> TrialResult:
+    return TrialResult(
+        method, trial, trial + 1, outcome, t, 30.0 + trial, d, 100 * d / t, None, 1.0
+    )
+
+
+def test_summary_counts_survival_over_all_trials_and_metrics_over_successes() -> None:
+    cfg = BenchConfig(trials=3, methods=("a", "b"), workers=1)
+    results = [
+        _trial("a", 0, "goal", 30.0, 3.0),
+        _trial("a", 1, "goal", 32.0, 5.0),
+        _trial("a", 2, "crash", 10.0, 9.0),
+        _trial("b", 0, "crash", 5.0, 1.0),
+        _trial("b", 1, "timeout", 90.0, 1.0),
+        _trial("b", 2, "goal", 31.0, 2.0),
+    ]
+    s = summarise(results, cfg, wall_time_s=12.0)
+    a, b = s["methods"]["a"], s["methods"]["b"]
+    assert a["survival_pct"] == pytest.approx(200 / 3) and b["survival_pct"] == pytest.approx(
+        100 / 3
+    )
+    assert a["arrival_time_s"]["mean"] == pytest.approx(31.0)
+    assert a["cum_disturbance_m"]["std"] == pytest.approx(1.0)
+    assert a["crashes"] == 1 and b["crashes"] == 1
+    table = markdown_table(s)
+    assert "| a | 31.00 ± 1.00 |" in table and "| b |" in table
+    json.dumps(s)
+
+
+def test_bad_configs_name_the_field() -> None:
+    with pytest.raises(ValueError, match="^first_seed:"):
+        BenchConfig(first_seed=0)
+    with pytest.raises(ValueError, match="^library_mode:"):
+        BenchConfig(library_mode="sometimes")
+
+
+@pytest.mark.slow
+def test_tiny_end_to_end_bench_gives_finite_metrics_and_a_table(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "run"
+    methods = "droan-gl,pro-active,pro-active-avoid,dfm2-avoid-1.5,dfm2-avoid-2.5,dfm2"
+    code = main(
+        [
+            "bench",
+            "--trials",
+            "1",
+            "--methods",
+            methods,
+            "--resolution",
+            "96x72",
+            "--workers",
+            "2",
+            "--out",
+            str(out),
+            "--json",
+        ]
+    )
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["suite"] == "warehouse" and summary["trials"] == 1
+    assert set(summary["methods"]) == set(methods.split(","))
+    trials = json.loads((out / "trials.json").read_text())
+    assert all(t["error"] is None for t in trials), [t["error"] for t in trials]
+    for t in trials:
+        assert math.isfinite(t["path_length_m"]) and math.isfinite(t["cum_disturbance_m"])
+    assert "| dfm2 |" in (out / "table.md").read_text()
+    assert (out / "metrics.png").stat().st_size > 1000
