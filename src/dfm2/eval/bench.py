@@ -18,6 +18,7 @@ Metrics (docs/bench.md):
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -196,7 +197,10 @@ def run_bench(
             if progress:
                 progress(results[-1])
     else:
-        with ProcessPoolExecutor(max_workers=config.workers) as pool:
+        # "spawn", not fork: the parent may already hold torch / OpenMP threads (the
+        # MiniLM encoder), and a forked child of a threaded process can deadlock.
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=config.workers, mp_context=context) as pool:
             futures = [pool.submit(_run_trial_job, job) for job in jobs]
             for fut in as_completed(futures):
                 results.append(fut.result())
