@@ -57,24 +57,9 @@ class FastLoop:
         self.config, self.library, self.encoder = config, library, encoder
         dim = library.embedding_dim
         c = config
-        self.hazard_map = HazardVoxelMap(
-            dim,
-            voxel_size_m=c.voxel_size_m,
-            threshold=c.match_threshold,
-            pixel_stride=c.semantic_pixel_stride,
-            min_voxels=c.min_instance_voxels,
-            track_radius_m=c.track_radius_m,
-            max_range_m=c.max_range_m,
-        )
-        self.fields = InstanceFields(
-            library,
-            online=c.online_learning,
-            radius_m=c.online_radius_m,
-            writeback_samples=c.online_writeback_samples,
-        )
-        self.anticipative: AnticipativeHazards | None = None
-        if c.anticipative and encoder is not None and lister is not None:
-            amap = HazardVoxelMap(
+
+        def new_map() -> HazardVoxelMap:
+            return HazardVoxelMap(
                 dim,
                 voxel_size_m=c.voxel_size_m,
                 threshold=c.match_threshold,
@@ -83,6 +68,17 @@ class FastLoop:
                 track_radius_m=c.track_radius_m,
                 max_range_m=c.max_range_m,
             )
+
+        self.hazard_map = new_map()
+        self.fields = InstanceFields(
+            library,
+            online=c.online_learning,
+            radius_m=c.online_radius_m,
+            writeback_samples=c.online_writeback_samples,
+        )
+        self.anticipative: AnticipativeHazards | None = None
+        if c.anticipative and encoder is not None and lister is not None:
+            amap = new_map()
             self.anticipative = AnticipativeHazards(
                 encoder,
                 lister,
