@@ -12,6 +12,7 @@ from PIL import Image
 from vlm_fake_server import (
     FakeVlmServer,
     anthropic_reply,
+    local_network_only,
     tiny_experience,
     tiny_frame,
 )
@@ -25,10 +26,7 @@ GOOD = {"causes": [{"description": "industrial floor fan", "confidence": 0.8, "r
 
 @pytest.fixture(autouse=True)
 def _local_only(monkeypatch: pytest.MonkeyPatch) -> None:
-    for var in ("HTTP_PROXY", "HTTPS_PROXY", "ALL_PROXY", "http_proxy", "https_proxy", "all_proxy"):
-        monkeypatch.delenv(var, raising=False)
-    monkeypatch.setenv("NO_PROXY", "127.0.0.1,localhost")
-    monkeypatch.setenv(KEY_ENV, "sk-ant-local")
+    local_network_only(monkeypatch, KEY_ENV, "sk-ant-local")
 
 
 _OPEN: list[AnthropicReasoner] = []

@@ -19,6 +19,7 @@ from vlm_fake_server import (
     Reply,
     answer_reply,
     error_reply,
+    local_network_only,
     tiny_experience,
     tiny_frame,
 )
@@ -59,10 +60,7 @@ SDK_CALLS = {
 
 @pytest.fixture(autouse=True)
 def _local_only(monkeypatch: pytest.MonkeyPatch) -> None:
-    for var in ("HTTP_PROXY", "HTTPS_PROXY", "ALL_PROXY", "http_proxy", "https_proxy", "all_proxy"):
-        monkeypatch.delenv(var, raising=False)
-    monkeypatch.setenv("NO_PROXY", "127.0.0.1,localhost")
-    monkeypatch.setenv(KEY_ENV, "test-key")
+    local_network_only(monkeypatch, KEY_ENV, "test-key")
 
 
 _OPEN: list[VlmBackend] = []

@@ -13,6 +13,7 @@ from vlm_fake_server import (
     FakeVlmServer,
     Reply,
     gemini_reply,
+    local_network_only,
     tiny_experience,
     tiny_frame,
 )
@@ -25,12 +26,9 @@ GOOD = {"causes": [{"description": "industrial floor fan", "confidence": 0.8, "r
 
 @pytest.fixture(autouse=True)
 def _local_only(monkeypatch: pytest.MonkeyPatch) -> None:
-    for var in ("HTTP_PROXY", "HTTPS_PROXY", "ALL_PROXY", "http_proxy", "https_proxy", "all_proxy"):
-        monkeypatch.delenv(var, raising=False)
-    monkeypatch.setenv("NO_PROXY", "127.0.0.1,localhost")
+    local_network_only(monkeypatch, "GOOGLE_API_KEY", "g-local")  # the fallback variable
     monkeypatch.setenv("GOOGLE_GENAI_USE_VERTEXAI", "true")  # must be ignored
     monkeypatch.delenv("GEMINI_API_KEY", raising=False)
-    monkeypatch.setenv("GOOGLE_API_KEY", "g-local")  # the fallback variable
 
 
 _OPEN: list[GeminiReasoner] = []

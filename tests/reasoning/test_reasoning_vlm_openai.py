@@ -9,7 +9,13 @@ from collections.abc import Iterator
 
 import pytest
 from PIL import Image
-from vlm_fake_server import FakeVlmServer, openai_reply, tiny_experience, tiny_frame
+from vlm_fake_server import (
+    FakeVlmServer,
+    local_network_only,
+    openai_reply,
+    tiny_experience,
+    tiny_frame,
+)
 
 from dfm2.reasoning import prompts
 from dfm2.reasoning.vlm_common import VlmConfig
@@ -21,10 +27,7 @@ GOOD = {"causes": [{"description": "industrial floor fan", "confidence": 0.8, "r
 
 @pytest.fixture(autouse=True)
 def _local_only(monkeypatch: pytest.MonkeyPatch) -> None:
-    for var in ("HTTP_PROXY", "HTTPS_PROXY", "ALL_PROXY", "http_proxy", "https_proxy", "all_proxy"):
-        monkeypatch.delenv(var, raising=False)
-    monkeypatch.setenv("NO_PROXY", "127.0.0.1,localhost")
-    monkeypatch.setenv(KEY_ENV, "sk-local")
+    local_network_only(monkeypatch, KEY_ENV, "sk-local")
 
 
 _OPEN: list[OpenAIReasoner] = []

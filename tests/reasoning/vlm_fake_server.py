@@ -256,3 +256,11 @@ class FakeVlmServer:
                 pass
 
         return Handler
+
+
+def local_network_only(monkeypatch, key_env: str, key: str) -> None:
+    """Make the SDKs talk to 127.0.0.1 directly (no proxy) and set a dummy API key."""
+    for var in ("HTTP_PROXY", "HTTPS_PROXY", "ALL_PROXY", "http_proxy", "https_proxy", "all_proxy"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv("NO_PROXY", "127.0.0.1,localhost")
+    monkeypatch.setenv(key_env, key)
