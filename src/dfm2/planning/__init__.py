@@ -10,11 +10,14 @@ methods differ in.
 * Hazard terms: :class:`FieldHazardCost` (dfm2), :class:`SphereKeepOutCost`
   (dfm2-avoid-R, pro-active-avoid), :class:`GaussianHazardCost` (pro-active),
   :class:`SumCost`.
+* :class:`DWAPlanner` — Dynamic Window Approach for the differential-drive ground
+  robot (§VII), taking the same hazard terms; :func:`scan_to_points` (docs/dwa.md).
 
 See docs/planning.md for the primitives, cost terms, commitment rule and ν.
 """
 
 from dfm2.planning.base import KEEP_OUT_COST, HazardCost, ObstacleDistance, Plan, Planner
+from dfm2.planning.dwa import DWAConfig, DWAPlan, DWAPlanner, scan_to_points
 from dfm2.planning.hazard_costs import (
     FieldHazardCost,
     GaussianHazardCost,
@@ -32,6 +35,9 @@ __all__ = [
     "BoxObstacles",
     "CostTable",
     "CostWeights",
+    "DWAConfig",
+    "DWAPlan",
+    "DWAPlanner",
     "FieldHazardCost",
     "GaussianHazardCost",
     "HazardCost",
@@ -49,4 +55,5 @@ __all__ = [
     "TrajectoryLibraryPlanner",
     "check_feasibility",
     "evaluate_rollout",
+    "scan_to_points",
 ]
