@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from dfm2.monitor.buffer import Frame
 
-__all__ = ["Frame", "Observation", "RobotState", "VelocityCommand"]
+__all__ = ["Frame", "LaserScan", "Observation", "RobotState", "VelocityCommand"]
 
 
 @dataclass(frozen=True)
@@ -24,12 +24,16 @@ class RobotState:
 
     position_m: (3,) world ENU; velocity_mps: (3,) world frame; attitude_rpy_rad:
     (roll, pitch, yaw); angular_velocity_radps: (3,) body frame.
+    pose_covariance: the state estimator's covariance of the pose it reports, (k, k)
+    (the ground robot: k = 3 over (x [m], y [m], yaw [rad])); None when the backend
+    reports ground truth (the drone simulator) or no covariance.
     """
 
     position_m: NDArray[np.float64]
     velocity_mps: NDArray[np.float64]
     attitude_rpy_rad: NDArray[np.float64]
     angular_velocity_radps: NDArray[np.float64]
+    pose_covariance: NDArray[np.float64] | None = None
 
     @property
     def yaw_rad(self) -> float:
@@ -66,13 +70,31 @@ class VelocityCommand:
 
 
 @dataclass(frozen=True)
+class LaserScan:
+    """A planar range scan, as ROS ``sensor_msgs/LaserScan``.
+
+    ranges_m: (R,) [m], +inf where a beam returned nothing within max_range_m;
+    angles_rad: (R,) beam angles in the robot frame (0 = forward, counter-clockwise);
+    max_range_m: the sensor's range [m]; t_s: time of the scan [s].
+    """
+
+    ranges_m: NDArray[np.float64]
+    angles_rad: NDArray[np.float64]
+    max_range_m: float
+    t_s: float = 0.0
+
+
+@dataclass(frozen=True)
 class Observation:
     """What the robot reports after each step.
 
     t_s: time since reset [s]; state: robot state; frame: a camera frame when one
     was captured this step, else None; done: the episode ended; crashed: it ended
-    in a collision; outcome: "running", "goal", "crash", "out_of_bounds" or
-    "timeout"; info: extra, backend-specific facts (never needed by an agent).
+    in a collision; outcome: "running", "goal", "crash", "out_of_bounds",
+    "timeout" (or "lost" for the ground robot: it stopped where it believed the goal
+    was, but was not there); info: extra, backend-specific facts, ground truth
+    included (never needed by an agent); scan: a range scan when the robot has a
+    range sensor, else None.
     """
 
     t_s: float
@@ -82,3 +104,4 @@ class Observation:
     crashed: bool = False
     outcome: str = "running"
     info: dict[str, Any] = field(default_factory=dict)
+    scan: LaserScan | None = None

@@ -299,6 +299,26 @@ def _check_geometry(s: Scenario) -> None:
             raise ScenarioError(f"robot.{key}", problem)
 
 
+def register_rules(rules: Mapping[tuple[type, str], Any]) -> None:
+    """Add range rules (same forms as ``_RULES``) for the dataclasses of another
+    scenario schema (the corridor's, :mod:`dfm2.sim.corridor_io`)."""
+    _RULES.update(rules)
+
+
+def table_from_dict(cls: type, data: Any) -> Any:
+    """Build dataclass ``cls`` from nested plain data (types checked, no range rules);
+    problems are :class:`ScenarioError` s naming the key path."""
+    return _coerce_table(cls, data, "", None)
+
+
+def check_table(obj: Any) -> list[tuple[str, Any]]:
+    """Check a dataclass instance's types and range rules; returns the (key path,
+    point) pairs its ``"world"`` rules collected, for the caller's bounds check."""
+    points: _Points = []
+    _coerce_table(type(obj), obj, "", points)
+    return points
+
+
 def validate_scenario(scenario: Scenario) -> None:
     """Raise :class:`ScenarioError` naming the key path of the first problem found.
 
