@@ -15,6 +15,7 @@ from rich.console import Console
 
 # (module, attribute) pairs: each attribute is ``register(subparsers) -> None``.
 _COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
+    ("dfm2.eval.mission_demo", "register"),
     ("dfm2.eval.synthetic_demo", "register"),
     ("dfm2.library.cli", "register"),
     ("dfm2.sim.cli", "register"),

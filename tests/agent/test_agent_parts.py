@@ -59,13 +59,16 @@ def test_forward_peak_hold_matches_a_brute_force_window_and_streams_identically(
         peak_hold(t, nu[:-1], 1.0)
 
 
-def test_cell_consistent_depth_keeps_each_cells_majority_surface() -> None:
-    depth = np.full((16, 16), 6.0, dtype=np.float32)
+def test_cell_consistent_depth_keeps_each_cells_nearest_substantial_surface() -> None:
+    depth = np.full((16, 24), 6.0, dtype=np.float32)
     depth[:, :6] = 3.0  # cell columns 0-7: 6 px near, 2 px far → far pixels dropped
     depth[0, 12] = np.inf
+    depth[:, 16:19] = 2.0  # cell columns 16-23: an object on 3/8 of the cell, in front
+    depth[0, 23] = 0.5  # one stray near pixel is no surface
     out = cell_consistent_depth(depth, 8)
     assert np.all(out[:, :6] == 3.0) and np.all(np.isnan(out[:, 6:8]))
     assert np.all(out[:, 8:12] == 6.0) and np.isnan(out[0, 12])
+    assert np.all(out[:, 16:19] == 2.0) and np.all(np.isnan(out[:, 19:]))
 
 
 def test_thin_points_and_spheres_around_voxels() -> None:

@@ -23,6 +23,7 @@ import time
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from dfm2.agent.base import Agent, MissionSpec
 from dfm2.agent.config import AgentConfig
@@ -30,11 +31,11 @@ from dfm2.agent.fast_loop import FastLoop
 from dfm2.agent.slow_loop import PendingResult, SlowLoop
 from dfm2.agent.summary import GEOMETRY_ONLY_SPACE, build_summary
 from dfm2.agent.targets import PeakHoldStream
-from dfm2.disturbance import ShapePriorTable
+from dfm2.disturbance import ShapePriorTable, VoxelKernelField
 from dfm2.library import DangerLibrary
 from dfm2.monitor import Calibration, calibrate
 from dfm2.perception import DenseLanguageEncoder, make_encoder
-from dfm2.planning import ReferencePath
+from dfm2.planning import HazardCost, ReferencePath
 from dfm2.reasoning.base import CauseReasoner, HazardLister
 from dfm2.reasoning.vlm_registry import make_hazard_lister, make_reasoner
 from dfm2.types import Observation, VelocityCommand
@@ -187,7 +188,7 @@ class ExperienceAgent(Agent):
         t = float(obs.t_s)
         if obs.frame is not None:
             self._guarded("perception", t, self.fast.on_frame, obs.frame)
-        nu, _ = self.fast.tracking_error(obs.state, t)
+        nu, _ = self._signal(obs)
         if self._cal_t0 is None:
             self._cal_t0 = t
         if nu is not None and t - self._cal_t0 >= self.config.calibration_warmup_s:
@@ -196,7 +197,7 @@ class ExperienceAgent(Agent):
         if t - self._cal_t0 >= self.mission.calibration_s or obs.done:
             self._calibrate()
             return VelocityCommand()
-        return self.fast.step(obs.state, t, None)
+        return self._control(obs, None)
 
     def _calibrate(self) -> None:
         try:
@@ -214,7 +215,7 @@ class ExperienceAgent(Agent):
             feats = self._guarded("perception", t, fast.on_frame, obs.frame)
         if slow is not None and obs.frame is not None:
             self._guarded("buffer", t, slow.push_frame, obs.frame, feats)
-        nu, x_plan = fast.tracking_error(state, t)
+        nu, x_plan = self._signal(obs)
         if slow is not None and nu is not None:
             t0 = time.perf_counter()
             slow.observe(t, state.position_m, x_plan, nu)
@@ -233,12 +234,22 @@ class ExperienceAgent(Agent):
                 released = [(np.asarray(x_fit, dtype=float), nu)]
             for x_s, d_s in released:
                 fast.fields.observe(x_s, d_s, fast.tracks)
-        cmd = fast.step(state, t, hazard)
+        cmd = self._control(obs, hazard)
         if obs.done:
             t0 = time.perf_counter()
             self._finish(t)
             self._slow_s += time.perf_counter() - t0
         return cmd
+
+    # ------------------------------------------------------------------ embodiment hooks
+    def _signal(self, obs: Observation) -> tuple[float | None, NDArray[np.float64]]:
+        """(ν, x_plan) of this tick: the quadrotor's tracking error against its committed
+        plan. Another embodiment overrides this (the ground robot: ν = Tr(Σ_pose))."""
+        return self.fast.tracking_error(obs.state, float(obs.t_s))
+
+    def _control(self, obs: Observation, hazard: HazardCost | None) -> VelocityCommand:
+        """The command of this tick: the shared trajectory-library planner's step."""
+        return self.fast.step(obs.state, float(obs.t_s), hazard)
 
     def _guarded(self, stage: str, t_s: float, fn: Any, *args: Any) -> Any:
         """``fn(*args)``, or None after recording the error: a bad frame or a broken
@@ -288,6 +299,10 @@ class ExperienceAgent(Agent):
             self.fast.fields.write_back()
         except Exception as exc:
             self._errors.append({"stage": "write_back", "error": f"{type(exc).__name__}: {exc}"})
+
+    def hazard_fields(self) -> list[VoxelKernelField]:
+        """The transferred field of every hazard instance on the current map (plots)."""
+        return self.fast.fields.fields_for(self.fast.tracks)
 
     # ------------------------------------------------------------------ summary
     def summary(self) -> dict[str, Any]:

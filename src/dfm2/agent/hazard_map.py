@@ -5,7 +5,7 @@ of query embeddings (the danger library's entries for the DFM2 methods, the list
 hazards' text embeddings for the pro-active baselines; column k = embedding row k).
 Per encoded frame, :meth:`HazardVoxelMap.integrate` runs the hotspot search at patch
 resolution, back-projects the hot pixels (every ``pixel_stride``-th, only those on
-their cell's majority surface: :func:`cell_consistent_depth`) and folds them into
+their cell's nearest substantial surface: :func:`cell_consistent_depth`) and folds them into
 the map with their per-entry similarities. :meth:`HazardVoxelMap.refresh`
 splits the matched voxels into connected instances and keeps them as
 :class:`InstanceTrack` s: an instance of the same entry within ``track_radius_m`` of a
@@ -30,16 +30,25 @@ FloatArray = NDArray[np.float64]
 
 
 def cell_consistent_depth(
-    depth_m: NDArray[np.floating], stride_px: int, tol_m: float = 0.25, rel_tol: float = 0.1
+    depth_m: NDArray[np.floating],
+    stride_px: int,
+    tol_m: float = 0.25,
+    rel_tol: float = 0.1,
+    surface_quantile: float = 0.15,
 ) -> NDArray[np.float32]:
-    """(H, W) depth with NaN where a pixel is off its feature cell's median depth by
-    more than max(tol_m, rel_tol · median) (invalid depths count as +inf).
+    """(H, W) depth with NaN where a pixel is off its feature cell's reference
+    surface by more than max(tol_m, rel_tol · reference) (invalid depths count as
+    +inf). The reference is the cell's ``surface_quantile`` depth: the nearest
+    surface that covers at least that fraction of the cell.
 
     A feature cell on an object's silhouette mixes the object with whatever lies
-    behind it; its similarity is the object's, but back-projecting *all* its pixels
-    smears the background pixels into the map — at a grazing angle along a rack
-    face by a metre or more. Keeping the cell's majority surface keeps what made
-    the cell hot. One ``np.partition`` over (h, w, s²) cell blocks.
+    behind it; its similarity is the object's (a cell ~40 % fan, 60 % rack is still
+    "fan" at a 0.6 threshold), but back-projecting *all* its pixels smears the
+    background into the map — at a grazing angle along a rack face by metres.
+    Objects stand in front of their background, so keeping the cell's nearest
+    substantial surface keeps what made the cell hot (measured on the demo aisle:
+    with the cell median instead, a second fan's hotspots smeared 1–8 m along the
+    rack behind it). One ``np.partition`` over (h, w, s²) cell blocks.
     """
     D = np.asarray(depth_m, dtype=np.float32)
     H, W = D.shape
@@ -48,8 +57,9 @@ def cell_consistent_depth(
     pad = np.full((h * s, w * s), np.inf, dtype=np.float32)
     pad[:H, :W] = np.where(np.isfinite(D) & (D > 0), D, np.inf)
     blocks = pad.reshape(h, s, w, s).transpose(0, 2, 1, 3).reshape(h, w, s * s)
-    med = np.partition(blocks, (s * s) // 2, axis=2)[:, :, (s * s) // 2]  # (h, w)
-    full = np.repeat(np.repeat(med, s, axis=0), s, axis=1)[:H, :W]
+    k = min(int(surface_quantile * s * s), s * s - 1)
+    ref = np.partition(blocks, k, axis=2)[:, :, k]  # (h, w)
+    full = np.repeat(np.repeat(ref, s, axis=0), s, axis=1)[:H, :W]
     with np.errstate(invalid="ignore"):
         ok = np.abs(D - full) <= np.maximum(tol_m, rel_tol * full)
     return np.where(ok, D, np.nan).astype(np.float32)

@@ -43,8 +43,9 @@ def thin_points(points_m: FloatArray, cell_m: float) -> FloatArray:
 
 
 def field_cost(fields: Sequence[VoxelKernelField], kappa: float) -> HazardCost | None:
-    """dfm2's term over the given fitted fields (None when there are none)."""
-    return FieldHazardCost(list(fields), kappa=kappa) if fields else None
+    """dfm2's term over the given fitted fields (None when there are none); they
+    model tracking error, a displacement, so the planner keeps room for the push."""
+    return FieldHazardCost(list(fields), kappa=kappa, displaces=True) if fields else None
 
 
 def sphere_cost(

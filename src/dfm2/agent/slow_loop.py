@@ -71,7 +71,13 @@ class PendingResult:
 
 
 class SlowLoop:
-    """Detector, ring buffer, (x, ν) history and the event → entry pipeline."""
+    """Detector, ring buffer, (x, ν) history and the event → entry pipeline.
+
+    ``signal_kind`` names the monitored signal in narratives and library entries
+    (``"tracking_error"``; the ground robot's agent sets ``"cov_trace"``).
+    """
+
+    signal_kind: str = SIGNAL_KIND
 
     def __init__(
         self,
@@ -196,7 +202,7 @@ class SlowLoop:
             raise StageError("experience", "no frames in the ring buffer around the event")
         exp = build_experience(
             event,
-            SIGNAL_KIND,
+            self.signal_kind,
             frames,
             self.label_names,
             event_id=f"event-{rec['index']}",
@@ -208,6 +214,7 @@ class SlowLoop:
                 frames[:: c.candidate_stride], self.label_names, exp.onset_position_m, heading
             )
             exp = replace(exp, candidates=tuple(cands))
+        rec["narration"] = exp.narrative
         rec["candidates"] = [cd.label for cd in exp.candidates]
 
         rec["stage"] = "reason"
@@ -249,7 +256,7 @@ class SlowLoop:
             self.library,
             self.priors,
             c,
-            SIGNAL_KIND,
+            self.signal_kind,
         )
         rec["fit"] = {**info, **(field_summary(field) or {})}
         check_field(description, field, X, theta, c, rec)
@@ -259,7 +266,7 @@ class SlowLoop:
             description=description,
             embedding=loc.embedding,
             encoder_id=self.encoder.encoder_id,
-            signal_kind=SIGNAL_KIND,
+            signal_kind=self.signal_kind,
             field=field.to_params(),
             cause_centers_m=loc.voxel_centers_m,
             label=description,

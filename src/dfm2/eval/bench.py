@@ -22,7 +22,7 @@ import multiprocessing
 import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -86,6 +86,7 @@ class TrialResult:
     wall_time_s: float
     events: int = 0
     library_entries: int = 0
+    library: list[str] = field(default_factory=list)
     trajectory_xy: list[list[float]] = field(default_factory=list)
     error: str | None = None
 
@@ -106,47 +107,28 @@ def trial_scenario(config: BenchConfig, trial: int):
     return replace(scenario, camera=replace(scenario.camera, width_px=w, height_px=h)), seed
 
 
-def run_trial(method: str, trial: int, config: BenchConfig) -> TrialResult:
-    """Calibrate, then fly the mission of ``trial`` with ``method``."""
-    from dfm2.agent.base import MissionSpec
+def run_trial(
+    method: str,
+    trial: int,
+    config: BenchConfig,
+    *,
+    agent: Any = None,
+    world: Any = None,
+) -> TrialResult:
+    """Calibrate, then fly the mission of ``trial`` with ``method`` (a given agent
+    keeps its danger library from earlier trials; a given world is reused)."""
     from dfm2.agent.methods import make_agent
-    from dfm2.eval.flight import mission_waypoints
+    from dfm2.eval.mission import fly_mission
     from dfm2.sim.world import DroneWorld
 
     t0 = time.perf_counter()
     scenario, seed = trial_scenario(config, trial)
-    world = DroneWorld()
+    own_world = world is None
+    world = DroneWorld() if own_world else world
     try:
-        agent = make_agent(method)
-        mission = MissionSpec(
-            reference_waypoints_m=mission_waypoints(scenario),
-            goal_m=np.asarray(scenario.robot.goal_m, dtype=float),
-            robot_radius_m=scenario.robot.radius_m,
-            max_speed_mps=scenario.robot.max_speed_mps,
-            calibration_s=config.calibration_s,
-        )
-        # Calibration in the same world with every hazard switched off (same objects,
-        # same instance ids, no wind): the nominal, anomaly-free space of §III-A.
-        nominal = replace(
-            scenario, hazards=tuple(replace(h, strength_mps=0.0) for h in scenario.hazards)
-        )
-        obs = world.reset(nominal, seed=seed)
-        agent.reset(replace(mission, label_names=dict(world.label_names)))
-        while not agent.calibrated and not obs.done:
-            obs = world.step(agent.act(obs))
-        obs = world.reset(scenario, seed=seed)
-        agent.start_mission(obs)
-        nus, dts, xy, last_t = [], [], [], obs.t_s
-        while not obs.done:
-            obs = world.step(agent.act(obs))
-            nu = agent.tracking_error_m
-            nus.append(0.0 if nu is None else float(nu))
-            dts.append(obs.t_s - last_t)
-            last_t = obs.t_s
-            xy.append([round(float(v), 3) for v in obs.state.position_m[:2]])
-        res = world.result
-        assert res is not None
-        cum = float(np.dot(nus, dts))
+        agent = agent if agent is not None else make_agent(method)
+        run = fly_mission(world, agent, scenario, seed, config.calibration_s)
+        res = run.result
         summary = agent.summary()
         return TrialResult(
             method=method,
@@ -155,13 +137,14 @@ def run_trial(method: str, trial: int, config: BenchConfig) -> TrialResult:
             outcome=res.outcome,
             arrival_time_s=res.duration_s,
             path_length_m=res.path_length_m,
-            cum_disturbance_m=cum,
-            norm_cum_disturbance_cm=100.0 * cum / max(res.duration_s, 1e-9),
+            cum_disturbance_m=run.cum_disturbance_m,
+            norm_cum_disturbance_cm=100.0 * run.cum_disturbance_m / max(res.duration_s, 1e-9),
             crash_label=res.crash_label,
             wall_time_s=time.perf_counter() - t0,
             events=len(summary.get("events", [])),
             library_entries=len(summary.get("library", [])),
-            trajectory_xy=xy[::5],
+            library=[e["description"] for e in summary.get("library", [])],
+            trajectory_xy=np.round(run.position_m[1::5, :2], 3).tolist(),
         )
     except Exception as exc:  # a broken trial is reported, never hides the others
         return TrialResult(
@@ -178,36 +161,88 @@ def run_trial(method: str, trial: int, config: BenchConfig) -> TrialResult:
             error=f"{type(exc).__name__}: {exc}",
         )
     finally:
+        if own_world:
+            world.close()
+
+
+def run_trials(
+    method: str,
+    trials: Sequence[int],
+    config: BenchConfig,
+    report: Callable[[TrialResult], None] | None = None,
+) -> list[TrialResult]:
+    """``method`` on ``trials`` in order, in one world. With ``library_mode="carry"``
+    one agent flies them all, so its danger library grows from trial to trial;
+    with ``"fresh"`` every trial gets a new agent."""
+    from dfm2.agent.methods import make_agent
+    from dfm2.sim.world import DroneWorld
+
+    world = DroneWorld()
+    carry = config.library_mode == "carry"
+    agent = make_agent(method, library_mode="carry") if carry else None
+    out = []
+    try:
+        for t in trials:
+            out.append(run_trial(method, t, config, agent=agent, world=world))
+            if report is not None:
+                report(out[-1])
+    finally:
         world.close()
+    return out
 
 
-def _run_trial_job(args: tuple[str, int, BenchConfig]) -> TrialResult:
-    return run_trial(*args)
+def _run_job(args: tuple[str, tuple[int, ...], BenchConfig, Any]) -> list[TrialResult]:
+    method, trials, config, queue = args
+    return run_trials(method, trials, config, report=queue.put)
+
+
+def bench_jobs(config: BenchConfig) -> list[tuple[str, tuple[int, ...]]]:
+    """The work units: with a carried library each method's trials run in order in
+    one job (deterministic growth of its library); else one job per (method, trial)."""
+    trials = tuple(range(config.trials))
+    if config.library_mode == "carry":
+        return [(m, trials) for m in config.methods]
+    return [(m, (t,)) for t in trials for m in config.methods]
 
 
 def run_bench(
     config: BenchConfig, progress: Callable[[TrialResult], None] | None = None
 ) -> list[TrialResult]:
-    """All (method, trial) pairs, in parallel worker processes when workers > 1."""
-    jobs = [(m, t, config) for t in range(config.trials) for m in config.methods]
+    """Every (method, trial) pair, in parallel worker processes when workers > 1;
+    ``progress`` is called once per finished trial."""
+    jobs = bench_jobs(config)
     results: list[TrialResult] = []
     if config.workers <= 1:
-        for job in jobs:
-            results.append(_run_trial_job(job))
-            if progress:
-                progress(results[-1])
+        for method, trials in jobs:
+            results += run_trials(method, trials, config, report=progress)
     else:
         # "spawn", not fork: the parent may already hold torch / OpenMP threads (the
         # MiniLM encoder), and a forked child of a threaded process can deadlock.
         context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=config.workers, mp_context=context) as pool:
-            futures = [pool.submit(_run_trial_job, job) for job in jobs]
-            for fut in as_completed(futures):
-                results.append(fut.result())
-                if progress:
-                    progress(results[-1])
+        with (
+            context.Manager() as manager,
+            ProcessPoolExecutor(
+                max_workers=min(config.workers, len(jobs)), mp_context=context
+            ) as pool,
+        ):
+            queue = manager.Queue()
+            futures = [pool.submit(_run_job, (m, ts, config, queue)) for m, ts in jobs]
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                _drain(queue, progress)
+                for fut in done:
+                    results += fut.result()
+            _drain(queue, progress)
     order = {m: i for i, m in enumerate(config.methods)}
     return sorted(results, key=lambda r: (order[r.method], r.trial))
+
+
+def _drain(queue: Any, progress: Callable[[TrialResult], None] | None) -> None:
+    while not queue.empty():
+        r = queue.get()
+        if progress is not None:
+            progress(r)
 
 
 def _stat(values: Sequence[float]) -> dict[str, float]:

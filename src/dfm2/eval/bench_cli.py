@@ -29,7 +29,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run)
 
 
-def _parse_resolution(text: str) -> tuple[int, int]:
+def parse_resolution(text: str) -> tuple[int, int]:
+    """``"240x180"`` → (240, 180); a clear error naming ``--resolution`` otherwise."""
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
@@ -53,7 +54,7 @@ def _run(args: argparse.Namespace) -> int:
         methods=methods,
         first_seed=args.first_seed,
         workers=args.workers,
-        resolution=_parse_resolution(args.resolution),
+        resolution=parse_resolution(args.resolution),
         scenario_file=args.scenario,
         library_mode=args.library_mode,
     )

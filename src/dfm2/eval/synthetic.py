@@ -1,6 +1,6 @@
 """A built-in synthetic disturbance with known parameters, sampled along straight passes.
 
-Used by ``dfm2 demo`` (until the simulator exists), by the field-recovery tests and
+Used by ``dfm2 characterise``, by the field-recovery tests and
 by ``benchmarks/bench_disturbance.py``. The ground truth is itself a voxel kernel
 field, so fitted parameters can be compared against known values.
 """

@@ -1,7 +1,7 @@
-"""``dfm2 demo``: characterise a synthetic fan-like disturbance with the math core.
+"""``dfm2 characterise``: characterise a synthetic fan-like disturbance with the math core.
 
-Until the simulator and agent land, the demo exercises the slow loop's learning
-step on a known ground truth: a fan face of voxels disturbs the robot, the robot
+No simulator needed: this exercises the slow loop's learning step on a known
+ground truth in about a second: a fan face of voxels disturbs the robot, the robot
 flies two straight passes past it, and the :class:`VoxelKernelField` recovers the
 shape (ℓxy, ℓz), the intensity (A, b) and their uncertainty from those samples.
 It then transfers the learned field to a second fan instance and refines it online
@@ -38,14 +38,16 @@ SECOND_FAN_SHIFT_M = np.array([0.0, 6.0, 0.0])
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``dfm2 demo`` to the CLI."""
+    """Add ``dfm2 characterise`` to the CLI."""
     p = subparsers.add_parser(
-        "demo",
+        "characterise",
         help="characterise a synthetic fan-like disturbance (fit, uncertainty, transfer)",
         description=__doc__.split("\n\n")[0] if __doc__ else None,
     )
     p.add_argument("--seed", type=int, default=1, help="random seed (>= 1)")
-    p.add_argument("--out", type=Path, default=Path("dfm2-out/demo"), help="output directory")
+    p.add_argument(
+        "--out", type=Path, default=Path("dfm2-out/characterise"), help="output directory"
+    )
     p.add_argument("--noise-std", type=float, default=DEMO_FAN.noise_std, help="noise std [m]")
     p.add_argument(
         "--samples-per-pass", type=int, default=DEMO_FAN.samples_per_pass, help="samples per pass"

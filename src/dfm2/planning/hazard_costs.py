@@ -51,7 +51,10 @@ class FieldHazardCost:
     each learned field's floor.
 
     fields: fitted disturbance fields (any number, also none); kappa: κ ≥ 0, the
-    weight of the predictive std; baseline: remove each field's floor.
+    weight of the predictive std; baseline: remove each field's floor; displaces:
+    the fields model a displacement of the robot [m] (tracking error), so the cost
+    at x is also how far the robot may be pushed there — the trajectory-library
+    planner then keeps room for that push next to obstacles (its squeeze term).
 
     The floor is what a field predicts far from all its voxels (φ_ker = 0): the mean
     b = ``offset_`` (the signal's noise floor) and the std σ0 = √(σ_n² + Σ_w[b, b]).
@@ -67,7 +70,11 @@ class FieldHazardCost:
     """
 
     def __init__(
-        self, fields: Sequence[VoxelKernelField], kappa: float = 1.0, baseline: bool = True
+        self,
+        fields: Sequence[VoxelKernelField],
+        kappa: float = 1.0,
+        baseline: bool = True,
+        displaces: bool = False,
     ) -> None:
         fields = list(fields)
         for i, f in enumerate(fields):
@@ -76,6 +83,7 @@ class FieldHazardCost:
         self.fields = fields
         self.kappa = check_positive(kappa, "kappa", allow_zero=True)
         self.baseline = bool(baseline)
+        self.displaces_m = bool(displaces)
 
     def cost(self, points: ArrayLike) -> FloatArray:
         """(...) non-negative cost of points (..., 3) [m, world]."""

@@ -22,9 +22,16 @@ For the future samples k = 1 … T−1 of each primitive (t = 0 is the robot its
   setpoint differs from the setpoint being flown (the committed plan's, or the
   robot's velocity when there is none).
 * **hazard** — mean of the hazard term over the samples (signal units).
+* **squeeze** [m] — only for hazard terms that *displace* the robot (a field of
+  tracking error: its value at x is how far the robot is expected to be pushed
+  there, ``hazard.displaces_m = True``): the largest amount by which that push
+  could carry a sample inside the collision envelope, max over samples of
+  (clearance limit + push(x) − clearance(x))⁺. A cross-aisle jet pushes toward the
+  far rack: dodging to the far side lowers the push but leaves no room for it,
+  so this term prefers passing where the push has room (or above the jet).
 
 total = w_deviation·deviation + w_progress·progress + w_smoothness·smoothness
-+ w_hazard·hazard (``inf`` where hazard-forbidden).
++ w_hazard·hazard + w_squeeze·squeeze (``inf`` where hazard-forbidden).
 """
 
 from __future__ import annotations
@@ -44,7 +51,7 @@ BoolArray = NDArray[np.bool_]
 
 __all__ = ["CostTable", "CostWeights", "Feasibility", "check_feasibility", "evaluate_rollout"]
 
-TERMS = ("deviation", "progress", "smoothness", "hazard")
+TERMS = ("deviation", "progress", "smoothness", "hazard", "squeeze")
 
 
 @dataclass(frozen=True)
@@ -58,6 +65,7 @@ class CostWeights:
     w_progress: float
     w_smoothness: float
     w_hazard: float
+    w_squeeze: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -67,7 +75,8 @@ class CostTable:
     collision, altitude, forbidden: infeasibility reasons; feasible: none of them;
     min_clearance_m: smallest obstacle distance over the samples [m] (exact below
         the collision limit, a lower bound above it);
-    deviation, progress, smoothness, hazard: unweighted terms; total: weighted sum.
+    deviation, progress, smoothness, hazard, squeeze: unweighted terms; total:
+    weighted sum.
     """
 
     collision: BoolArray
@@ -78,6 +87,7 @@ class CostTable:
     progress: FloatArray
     smoothness: FloatArray
     hazard: FloatArray
+    squeeze: FloatArray
     total: FloatArray
 
     @property
@@ -118,15 +128,17 @@ def check_points_cost(values: object, shape: tuple[int, ...], name: str) -> Floa
 @dataclass(frozen=True)
 class Feasibility:
     """Why primitives are infeasible, all (P,): collision, altitude, forbidden
-    (hazard ``inf``); the raw per-sample hazard (P, K) (None without a hazard term)
-    and the smallest obstacle distance (P,) [m] (exact below the collision limit,
-    a lower bound at or above it: see :mod:`dfm2.planning.clearance`)."""
+    (hazard ``inf``); the raw per-sample hazard (P, K) (None without a hazard term),
+    the smallest obstacle distance (P,) [m] (exact below the collision limit, a
+    lower bound at or above it: see :mod:`dfm2.planning.clearance`) and the squeeze
+    (P,) [m] (zeros unless the hazard displaces the robot; module doc)."""
 
     collision: BoolArray
     altitude: BoolArray
     forbidden: BoolArray
     hazard: FloatArray | None
     min_clearance_m: FloatArray
+    squeeze: FloatArray
 
 
 def check_feasibility(
@@ -139,22 +151,34 @@ def check_feasibility(
     """Hard constraints on future samples (P, K, 3) [m] of trajectories that start
     at the robot's position ``start_m`` (3,) (see module doc)."""
     P, K, _ = points_m.shape
+    h = None
+    if hazard is not None:
+        h = check_points_cost(hazard.cost(points_m), (P, K), "hazard")
+        if np.any(h < 0):
+            raise ValueError("hazard: returned negative costs (must be >= 0)")
+    push = None
+    if h is not None and weights.w_squeeze > 0 and getattr(hazard, "displaces_m", False):
+        push = np.where(np.isinf(h), 0.0, h)
     if obstacles is None:
         clear, d0 = np.full((P, K), np.inf), np.inf
     else:
-        clear, d0 = sample_clearance(points_m, start_m, obstacles, weights.clearance_m)
+        limit = weights.clearance_m + (0.0 if push is None else float(push.max(initial=0.0)))
+        clear, d0 = sample_clearance(points_m, start_m, obstacles, limit)
     min_clear = clear.min(axis=1)
     collision = min_clear < min(weights.clearance_m, d0)
     z, z0 = points_m[..., 2], start_m[2]
     low = (z < weights.min_altitude_m) & (z < z0)
     high = (z > weights.max_altitude_m) & (z > z0)
     altitude = np.any(low | high, axis=1)
-    if hazard is None:
-        return Feasibility(collision, altitude, np.zeros(P, bool), None, min_clear)
-    h = check_points_cost(hazard.cost(points_m), (P, K), "hazard")
-    if np.any(h < 0):
-        raise ValueError("hazard: returned negative costs (must be >= 0)")
-    return Feasibility(collision, altitude, np.any(np.isinf(h), axis=1), h, min_clear)
+    squeeze = np.zeros(P)
+    if push is not None and np.isfinite(d0):
+        # Exact clearance up to the limit; a sample already as close as the start
+        # is judged from where it is (like the collision rule).
+        room = np.minimum(clear, limit) - min(weights.clearance_m, d0)
+        squeeze = np.maximum(push - room, 0.0).max(axis=1)
+    if h is None:
+        return Feasibility(collision, altitude, np.zeros(P, bool), None, min_clear, squeeze)
+    return Feasibility(collision, altitude, np.any(np.isinf(h), axis=1), h, min_clear, squeeze)
 
 
 def evaluate_rollout(
@@ -194,8 +218,9 @@ def evaluate_rollout(
         + _weighted(weights.w_progress, progress)
         + _weighted(weights.w_smoothness, smoothness)
         + _weighted(weights.w_hazard, haz)
+        + _weighted(weights.w_squeeze, f.squeeze)
     )
     return CostTable(
         f.collision, f.altitude, f.forbidden, f.min_clearance_m,
-        deviation, progress, smoothness, haz, total,
+        deviation, progress, smoothness, haz, f.squeeze, total,
     )  # fmt: skip

@@ -50,7 +50,8 @@ class TrajectoryLibraryConfig:
     """Settings of :class:`TrajectoryLibraryPlanner` (same for every method).
 
     robot_radius_m, safety_margin_m: collision envelope and extra clearance [m].
-    w_deviation, w_progress, w_smoothness, w_hazard: cost weights (≥ 0).
+    w_deviation, w_progress, w_smoothness, w_hazard, w_squeeze: cost weights (≥ 0;
+        squeeze: see :mod:`dfm2.planning.library_costs`).
     replan_hz: how often the committed plan is re-checked [Hz].
     commit_s: minimum time a plan is flown unless it becomes infeasible [s].
     min_altitude_m, max_altitude_m: allowed altitude band [m].
@@ -68,6 +69,7 @@ class TrajectoryLibraryConfig:
     w_progress: float = 2.0
     w_smoothness: float = 0.2
     w_hazard: float = 1.0
+    w_squeeze: float = 10.0
     replan_hz: float = 5.0
     commit_s: float = 1.0
     min_altitude_m: float = 0.5
@@ -81,7 +83,7 @@ class TrajectoryLibraryConfig:
     def __post_init__(self) -> None:
         check_positive(self.robot_radius_m, "robot_radius_m")
         for name in ("safety_margin_m", "w_deviation", "w_progress", "w_smoothness", "w_hazard",
-                     "commit_s", "position_gain_per_s", "yaw_gain_per_s"):  # fmt: skip
+                     "w_squeeze", "commit_s", "position_gain_per_s", "yaw_gain_per_s"):  # fmt: skip
             check_positive(getattr(self, name), name, allow_zero=True)
         for name in ("replan_hz", "max_command_speed_mps", "max_tracking_error_m"):
             check_positive(getattr(self, name), name)
@@ -98,6 +100,7 @@ class TrajectoryLibraryConfig:
         return CostWeights(
             self.robot_radius_m + self.safety_margin_m, self.min_altitude_m, self.max_altitude_m,
             self.w_deviation, self.w_progress, self.w_smoothness, self.w_hazard,
+            self.w_squeeze,
         )  # fmt: skip
 
 

@@ -1,4 +1,4 @@
-"""`dfm2 demo`: the synthetic characterisation runs end to end from the CLI."""
+"""`dfm2 characterise`: the synthetic characterisation runs end to end from the CLI."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from dfm2.cli import main
 @pytest.mark.slow
 def test_demo_writes_results_and_figure_and_recovers_truth(tmp_path: Path, capsys) -> None:
     out = tmp_path / "demo"
-    assert main(["demo", "--seed", "3", "--out", str(out)]) == 0
+    assert main(["characterise", "--seed", "3", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "length_scale_xy_m" in printed and "recognised on sight" in printed
     result = json.loads((out / "results.json").read_text())
@@ -33,5 +33,5 @@ def test_demo_writes_results_and_figure_and_recovers_truth(tmp_path: Path, capsy
     [(["--seed", "0"], "--seed"), (["--noise-std", "-1"], "--noise-std")],
 )
 def test_demo_rejects_bad_arguments(tmp_path: Path, capsys, args, message) -> None:
-    assert main(["demo", "--out", str(tmp_path), "--no-figure", *args]) == 2
+    assert main(["characterise", "--out", str(tmp_path), "--no-figure", *args]) == 2
     assert message in capsys.readouterr().err
