@@ -27,9 +27,9 @@ def test_issue_case_recovers_shape_and_intensity_within_15_percent() -> None:
     assert np.sqrt(field.noise_var_) == pytest.approx(0.05, rel=0.35)
 
 
-@pytest.mark.parametrize("seed", range(1, 11))
+@pytest.mark.parametrize("seed", range(1, 31))
 def test_recovery_at_realistic_magnitude(seed: int) -> None:
-    """A fan peaking near 0.8 m of tracking error with 2 cm noise, ten seeds."""
+    """A fan peaking near 0.8 m of tracking error with 2 cm noise, thirty seeds."""
     cfg = SyntheticFanConfig(intensity=0.06, noise_std=0.02)
     field, _ = _fit(cfg, seed)
     assert field.length_scale_xy_ == pytest.approx(0.7, rel=0.15)

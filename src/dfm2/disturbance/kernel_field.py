@@ -11,31 +11,28 @@ instance of the same class with different voxels (:meth:`VoxelKernelField.transf
 
 Fitting (:meth:`VoxelKernelField.fit`)
     For fixed ℓ the model is linear in w = [A, b], so the shape is found by variable
-    projection: ``scipy.optimize.minimize`` (SLSQP, bounded) over log ℓ of the
-    residual of the linear solve, with the exact VarPro gradient, started from the
-    best point of a small log-spaced grid. Bounds keep ℓ physical with few samples.
+    projection over θ = log ℓ. The best point of a small log-spaced grid (all
+    candidates in one batched evaluation) starts ``scipy.optimize.leastsq`` (MINPACK
+    Levenberg–Marquardt) on the residual vector of the linear solve, with its exact
+    Jacobian. Sample–voxel offsets are computed once (:class:`KernelPairs`), so an
+    iteration costs one exp per pair. Should the unconstrained optimum lie outside
+    ``length_scale_bounds_m`` (which keep ℓ physical with few samples), bounded SLSQP
+    from there finishes the search.
 
 Uncertainty (:attr:`VoxelKernelField.weight_cov_`)
     With the shape fixed, w has the conjugate Gaussian posterior of Bayesian linear
-    regression on φ(x) = [φ_ker(x), 1]:
-
-        P   = ΦᵀΦ + Λ0,        m = P⁻¹ (Φᵀd + Λ0 m0),       Σ_w = σ_n² P⁻¹,
-        σ_n² = (ν0 s0² + ‖d − Φm‖² + (m − m0)ᵀ Λ0 (m − m0)) / (ν0 + max(N − 2, 0)),
-        σ²(x*) = σ_n² + φ(x*)ᵀ Σ_w φ(x*).
-
-    The prior w ~ N(m0, σ_n² Λ0⁻¹) with a small diagonal Λ0 (default 0.01, i.e. one
-    hundredth of an observation at φ = 1) is what few samples need: when every
-    sample sees nearly the same φ_ker (all inside the plume, or none near it) A and
-    b are not separately identifiable, ΦᵀΦ is singular and the paper's Σ_w =
-    σ_n²(ΦᵀΦ)⁻¹ does not exist. The weak prior keeps P invertible, shrinks nothing
-    measurably once data exist, and leaves the uncertainty of A large (≈ 10 σ_n per
-    unit φ) where the template predicts disturbance but no data were taken — the
-    behaviour §IV-D asks for. ν0, s0² form a weak scaled-inverse-χ² prior on σ_n²
-    so that it is defined from the first sample on.
-
-    All of this depends on the data only through (ΦᵀΦ, Φᵀd, Σd², N), so
-    :meth:`VoxelKernelField.partial_fit` is an exact recursive update: it adds one
-    batch's statistics, and streaming samples gives the batch posterior.
+    regression on φ(x) = [φ_ker(x), 1] (formulas in :mod:`.posterior`), and
+    σ²(x*) = σ_n² + φ(x*)ᵀ Σ_w φ(x*). The prior w ~ N(m0, σ_n² Λ0⁻¹) with a small
+    diagonal Λ0 (default 0.01, one hundredth of an observation at φ = 1) is what few
+    samples need: when every sample sees nearly the same φ_ker (all inside the plume,
+    or none near it) A and b are not separately identifiable and the paper's
+    Σ_w = σ_n²(ΦᵀΦ)⁻¹ does not exist. The weak prior keeps the posterior proper,
+    shrinks nothing measurably once data exist, and leaves std(A) large (≈ 10 σ_n
+    per unit φ) where the template predicts disturbance but no data were taken — the
+    behaviour §IV-D asks for. ν0, s0² (a weak scaled-inverse-χ² prior) define σ_n²
+    from the first sample on. The posterior depends on the data only through
+    (ΦᵀΦ, Φᵀd, Σd², N), so :meth:`VoxelKernelField.partial_fit` is an exact
+    recursive update: streaming samples gives the batch posterior.
 
 Cut-off
     Kernel contributions with Q_ℓ > cutoff_sigmas² are dropped everywhere (fit and
@@ -48,16 +45,17 @@ Cut-off
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import minimize
+from scipy.optimize import leastsq, minimize
 
 from dfm2._checks import as_float_array, as_points, check_same_length
 from dfm2.disturbance.base import FieldParams
-from dfm2.disturbance.kernel import DEFAULT_CUTOFF_SIGMAS, KernelTemplate
-from dfm2.disturbance.posterior import IntensityPosterior, solve_sym2
+from dfm2.disturbance.kernel import DEFAULT_CUTOFF_SIGMAS, KernelPairs, KernelTemplate
+from dfm2.disturbance.posterior import IntensityPosterior, IntensityProfile
 
 FloatArray = NDArray[np.float64]
 
@@ -84,7 +82,7 @@ class KernelFieldConfig:
     prior_mean: tuple[float, float] = (0.0, 0.0)
     prior_noise_var: float = 1e-4
     prior_noise_dof: float = 1.0
-    init_grid: int = 3
+    init_grid: int = 4
 
     def __post_init__(self) -> None:
         lo, hi = self.length_scale_bounds_m
@@ -156,12 +154,13 @@ class VoxelKernelField:
                     "d: is constant, so the disturbance shape cannot be identified "
                     "(give fixed_length_scales_m or collect more varied samples)"
                 )
-            ls = self._fit_shape(C, X, d)
+            ls, phi = self._fit_shape(C, X, d)
+            self._set_shape(C, ls)
         else:
-            ls = self.fixed_length_scales_m
-        self._set_shape(C, ls)
+            self._set_shape(C, self.fixed_length_scales_m)
+            phi = self._template(X)
         self._post = IntensityPosterior()
-        self._post.add(self._template(X), d)
+        self._post.add(phi, d)
         self._refresh()
         return self
 
@@ -190,52 +189,55 @@ class VoxelKernelField:
         self._refresh()
         return self
 
-    def _fit_shape(self, C: FloatArray, X: FloatArray, d: FloatArray) -> tuple[float, float]:
+    def _fit_shape(
+        self, C: FloatArray, X: FloatArray, d: FloatArray
+    ) -> tuple[tuple[float, float], FloatArray]:
+        """(ℓxy, ℓz) [m] minimising the VarPro cost, and φ_ker (N,) at X for that shape."""
         cfg = self.config
-        delta = X[:, None, :] - C[None, :, :]  # (N, V, 3)
-        dxy2 = delta[..., 0] ** 2 + delta[..., 1] ** 2
-        dz2 = delta[..., 2] ** 2
-        cut2 = cfg.cutoff_sigmas**2
-        lam_a, lam_b = cfg.prior_precision
-        m0_a, m0_b = cfg.prior_mean
-        n, sd = float(len(d)), float(d.sum())
-        # Scale-free objective (1 = no better than a constant), so the optimizer's
-        # tolerances mean the same for metres, m² or any other signal unit.
-        scale = 1.0 / float(((d - d.mean()) ** 2).sum())
+        lo, hi = (float(np.log(v)) for v in cfg.length_scale_bounds_m)
+        pairs = KernelPairs(X, C, cfg.length_scale_bounds_m[1], cfg.cutoff_sigmas)
+        profile = IntensityProfile(d, cfg.prior_precision, cfg.prior_mean)
+        # Start from the best point of a small log-spaced grid, evaluated in one batch.
+        starts = _start_grid(lo, hi, cfg.init_grid)
+        start = starts[np.argmin(profile.cost(pairs.phi(starts)))]
+        reach_lo, reach_hi = lo - 20.0, hi + 20.0  # beyond: flat to round-off, exp overflows
+        cache: dict[bytes, tuple[FloatArray, FloatArray]] = {}
 
-        def objective(log_ls: FloatArray) -> tuple[float, FloatArray]:
-            """Penalised residual of the optimal linear [A, b] at (log ℓxy, log ℓz),
-            and its gradient."""
-            inv_xy2, inv_z2 = np.exp(-2.0 * log_ls)
-            q = dxy2 * inv_xy2 + dz2 * inv_z2
-            k = np.exp(-0.5 * q)
-            k[q > cut2] = 0.0
-            phi = k.sum(axis=1)
-            a, b = solve_sym2(
-                phi @ phi + lam_a, phi.sum(), n + lam_b, phi @ d + lam_a * m0_a, sd + lam_b * m0_b
+        def residual(theta: FloatArray) -> tuple[FloatArray, FloatArray]:
+            """Scaled ρ (N + 2,) and ∂ρ/∂θ (2, N + 2) at θ = log ℓ, cached for one θ
+            (leastsq asks for both at each accepted point)."""
+            key = theta.tobytes()
+            if key not in cache:
+                cache.clear()
+                t_xy, t_z = theta.tolist()
+                wild = not (reach_lo <= t_xy <= reach_hi and reach_lo <= t_z <= reach_hi)
+                inside = np.clip(theta, reach_lo, reach_hi) if wild else theta
+                pairs.phi_and_grad(inside, out=profile.features)
+                rho, jac_t = profile.residual()
+                if wild:  # a wild trial step: no slope where θ was clipped
+                    jac_t[inside != theta] = 0.0
+                cache[key] = (rho, jac_t)
+            return cache[key]
+
+        # Levenberg–Marquardt on ρ with its exact Jacobian (∂ρ/∂θ as rows: col_deriv);
+        # the first step stays within ‖θ0‖ log units of the start (diag = 1, factor = 1).
+        lm = {"col_deriv": True, "xtol": 1e-4, "factor": 1.0, "diag": (1.0, 1.0)}
+        theta = leastsq(lambda t: residual(t)[0], start, Dfun=lambda t: residual(t)[1], **lm)[0]
+        if not np.all((theta >= lo) & (theta <= hi)):
+            # The unconstrained optimum lies beyond a bound (or is flat out there, as
+            # with ℓz when every sample sits at one height): search the box instead.
+            def cost(t: FloatArray) -> tuple[float, FloatArray]:
+                rho, jac_t = residual(t)
+                return float(rho @ rho), 2.0 * (jac_t @ rho)
+
+            x0 = np.clip(theta, lo, hi) if np.all(np.isfinite(theta)) else start
+            res = minimize(
+                cost, x0, jac=True, method="SLSQP", bounds=[(lo, hi)] * 2, options={"ftol": 1e-8}
             )
-            r = d - a * phi - b
-            # VarPro: at the optimal [A, b] the gradient is the partial derivative in ℓ alone.
-            g_xy = (k * dxy2).sum(axis=1) @ r * inv_xy2
-            g_z = (k * dz2).sum(axis=1) @ r * inv_z2
-            J = r @ r + lam_a * (a - m0_a) ** 2 + lam_b * (b - m0_b) ** 2
-            return float(J) * scale, np.array([-2.0 * a * g_xy, -2.0 * a * g_z]) * scale
-
-        # Start from the best point of a small log-spaced grid.
-        lo, hi = np.log(cfg.length_scale_bounds_m)
-        axis = np.linspace(lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo), cfg.init_grid)
-        starts = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1).reshape(-1, 2)
-        start = starts[np.argmin([objective(s)[0] for s in starts])]
-        res = minimize(
-            objective,
-            start,
-            jac=True,
-            method="SLSQP",
-            bounds=[(lo, hi)] * 2,
-            options={"ftol": 1e-8},
-        )
-        best = res.x if np.all(np.isfinite(res.x)) else start
-        return float(np.exp(best[0])), float(np.exp(best[1]))
+            theta = np.clip(res.x, lo, hi) if np.all(np.isfinite(res.x)) else start
+        ls_min, ls_max = cfg.length_scale_bounds_m  # exp(log(bound)) may round past it
+        ls = tuple(min(max(float(v), ls_min), ls_max) for v in np.exp(theta))
+        return (ls[0], ls[1]), pairs.phi(np.log(ls))[0]
 
     # --------------------------------------------------------------- prediction
     def predict(
@@ -390,6 +392,16 @@ class VoxelKernelField:
             f"ℓz={self.length_scale_z_:.3g} m, A={self.intensity_:.3g}, b={self.offset_:.3g}, "
             f"σn={np.sqrt(self.noise_var_):.3g}, N={self.n_samples_})"
         )
+
+
+@lru_cache(maxsize=8)
+def _start_grid(lo: float, hi: float, n: int) -> FloatArray:
+    """(n², 2) log-spaced starting shapes over the inner 80 % of [lo, hi] [log m]
+    (cached, read-only)."""
+    axis = np.linspace(lo + 0.1 * (hi - lo), hi - 0.1 * (hi - lo), n)
+    grid = np.column_stack([np.repeat(axis, n), np.tile(axis, n)])
+    grid.flags.writeable = False
+    return grid
 
 
 def _config_to_dict(cfg: KernelFieldConfig) -> dict[str, Any]:
