@@ -83,15 +83,12 @@ def ten_fields(rng: np.random.Generator) -> list[VoxelKernelField]:
     return out
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--repeats", type=int, default=50)
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
-    args = parser.parse_args()
+def measure(repeats: int) -> dict[str, float]:
+    """Median cycle times [ms] of the planner set-ups in the module docstring."""
     rng = np.random.default_rng(0)
     occ = shelf_map()
     fields = ten_fields(rng)
-    dfm2_cost = FieldHazardCost(fields, kappa=1.0)
+    dfm2_cost = FieldHazardCost(fields, kappa=1.0, displaces=True)  # as the agent builds it
     spheres = SphereKeepOutCost(np.array([f.centers_.mean(axis=0) for f in fields]), 1.5)
     reference = ReferencePath([[0.0, 0.0, Z_M], [40.0, 0.0, Z_M]])
     planner = TrajectoryLibraryPlanner()
@@ -115,48 +112,59 @@ def main() -> None:
         "samples_per_primitive": float(T),
         "occupied_voxels": float(len(occ.occupied_centers())),
         "hazard_fields": float(len(fields)),
-        "droan_gl_cycle_ms": median_time_s(cycle(None), args.repeats) * 1e3,
-        "dfm2_cycle_ms": median_time_s(cycle(dfm2_cost), args.repeats) * 1e3,
-        "pro_active_avoid_cycle_ms": median_time_s(cycle(spheres), args.repeats) * 1e3,
+        "droan_gl_cycle_ms": median_time_s(cycle(None), repeats) * 1e3,
+        "dfm2_cycle_ms": median_time_s(cycle(dfm2_cost), repeats) * 1e3,
+        "pro_active_avoid_cycle_ms": median_time_s(cycle(spheres), repeats) * 1e3,
         "dfm2_near_shelf_cycle_ms": median_time_s(
-            lambda: planner.plan(near_shelf, 0.0, reference, occ, dfm2_cost), args.repeats
+            lambda: planner.plan(near_shelf, 0.0, reference, occ, dfm2_cost), repeats
         )
         * 1e3,
         "part_rollout_ms": median_time_s(
             lambda: planner.library.rollout(state.position_m, state.velocity_mps, 0.0),
-            args.repeats,
+            repeats,
         )
         * 1e3,
         "part_clearance_pruned_ms": median_time_s(
-            lambda: sample_clearance(pts, state.position_m, occ, 0.4), args.repeats
+            lambda: sample_clearance(pts, state.position_m, occ, 0.4), repeats
         )
         * 1e3,
         "part_clearance_bruteforce_ms": median_time_s(
-            lambda: occ.distance_to_nearest(pts.reshape(-1, 3)), args.repeats
+            lambda: occ.distance_to_nearest(pts.reshape(-1, 3)), repeats
         )
         * 1e3,
-        "part_reference_ms": median_time_s(lambda: reference.closest(pts), args.repeats) * 1e3,
-        "part_field_cost_ms": median_time_s(lambda: dfm2_cost.cost(pts), args.repeats) * 1e3,
+        "part_reference_ms": median_time_s(lambda: reference.closest(pts), repeats) * 1e3,
+        "part_field_cost_ms": median_time_s(lambda: dfm2_cost.cost(pts), repeats) * 1e3,
     }
     res["dfm2_rate_hz"] = 1e3 / res["dfm2_cycle_ms"]
+    return res
+
+
+TARGETS = {"dfm2_cycle_ms": ("<=", 20.0), "dfm2_rate_hz": (">=", 50.0), "primitives": (">=", 100)}
+
+
+def target_text(key: str, value: float) -> str:
+    """ "<= 20 ok" / ">= 50 MISSED" for a measure with a target, else ""."""
+    if key not in TARGETS:
+        return ""
+    op, bound = TARGETS[key]
+    ok = value <= bound if op == "<=" else value >= bound
+    return f"{op} {bound:g} {'ok' if ok else 'MISSED'}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repeats", type=int, default=50)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args()
+    res = measure(args.repeats)
     if args.json:
         print(json.dumps(res, indent=2))
         return
     table = Table(title=f"dfm2.planning benchmark (medians of {args.repeats})")
     for col in ("measure", "value", "target"):
         table.add_column(col, justify="left" if col == "measure" else "right")
-    targets = {
-        "dfm2_cycle_ms": ("<=", 20.0),
-        "dfm2_rate_hz": (">=", 50.0),
-        "primitives": (">=", 100),
-    }
     for key, value in res.items():
-        target = ""
-        if key in targets:
-            op, bound = targets[key]
-            ok = value <= bound if op == "<=" else value >= bound
-            target = f"{op} {bound:g} {'ok' if ok else 'MISSED'}"
-        table.add_row(key, f"{value:.4g}", target)
+        table.add_row(key, f"{value:.4g}", target_text(key, value))
     Console().print(table)
 
 

@@ -41,6 +41,15 @@ def test_summary_counts_survival_over_all_trials_and_metrics_over_successes() ->
     json.dumps(s)
 
 
+def test_a_carried_library_runs_each_methods_trials_in_order_in_one_job() -> None:
+    from dfm2.eval.bench import bench_jobs
+
+    carry = BenchConfig(trials=3, methods=("a", "b"), workers=2, library_mode="carry")
+    assert bench_jobs(carry) == [("a", (0, 1, 2)), ("b", (0, 1, 2))]
+    fresh = BenchConfig(trials=2, methods=("a", "b"), workers=2)
+    assert bench_jobs(fresh) == [("a", (0,)), ("b", (0,)), ("a", (1,)), ("b", (1,))]
+
+
 def test_bad_configs_name_the_field() -> None:
     with pytest.raises(ValueError, match="^first_seed:"):
         BenchConfig(first_seed=0)
@@ -56,7 +65,7 @@ def test_tiny_end_to_end_bench_gives_finite_metrics_and_a_table(tmp_path: Path, 
         [
             "bench",
             "--trials",
-            "1",
+            "2",
             "--methods",
             methods,
             "--resolution",
@@ -70,9 +79,12 @@ def test_tiny_end_to_end_bench_gives_finite_metrics_and_a_table(tmp_path: Path, 
     )
     assert code == 0
     summary = json.loads(capsys.readouterr().out)
-    assert summary["suite"] == "warehouse" and summary["trials"] == 1
+    assert summary["suite"] == "warehouse" and summary["trials"] == 2
     assert set(summary["methods"]) == set(methods.split(","))
     trials = json.loads((out / "trials.json").read_text())
+    assert sorted((t["method"], t["trial"]) for t in trials) == sorted(
+        (m, i) for m in methods.split(",") for i in (0, 1)
+    )
     assert all(t["error"] is None for t in trials), [t["error"] for t in trials]
     for t in trials:
         assert math.isfinite(t["path_length_m"]) and math.isfinite(t["cum_disturbance_m"])

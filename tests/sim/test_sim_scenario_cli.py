@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import dfm2.cli
@@ -89,3 +90,24 @@ def test_generate_refuses_seed_zero_and_bad_outputs(tmp_path: Path, capsys) -> N
     missing = tmp_path / "no" / "w.toml"
     assert dfm2.cli.main(["scenario", "generate", "-o", str(missing)]) == 2
     assert "cannot write" in " ".join(capsys.readouterr().err.split())
+
+
+def test_show_writes_a_top_down_png_with_the_jet_footprints(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "layout.png"
+    src = SCENARIOS / "single_fan_aisle.toml"
+    assert dfm2.cli.main(["scenario", "show", str(src), "-o", str(out), "--height", "1.2"]) == 0
+    png = out.read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+    assert str(out) in capsys.readouterr().out
+    from dfm2.sim.layout import wind_speed_grid
+
+    xs, ys, speed = wind_speed_grid(load_scenario(src), 1.2)
+    assert speed.shape == (len(ys), len(xs)) and speed.max() > 3.0  # the fan's jet is drawn
+    j = int(np.argmin(np.abs(xs - 15.0)))
+    assert speed[ys < 2.0, j].max() < 0.5  # nothing behind the fan (in the rack)
+
+
+def test_show_rejects_a_height_outside_the_world(tmp_path: Path, capsys) -> None:
+    src = SCENARIOS / "single_fan_aisle.toml"
+    assert dfm2.cli.main(["scenario", "show", str(src), "--height", "9", "-o", "x.png"]) == 2
+    assert "--height" in capsys.readouterr().err

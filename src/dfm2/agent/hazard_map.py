@@ -34,7 +34,7 @@ def cell_consistent_depth(
     stride_px: int,
     tol_m: float = 0.25,
     rel_tol: float = 0.1,
-    surface_quantile: float = 0.15,
+    surface_quantile: float = 0.25,
 ) -> NDArray[np.float32]:
     """(H, W) depth with NaN where a pixel is off its feature cell's reference
     surface by more than max(tol_m, rel_tol · reference) (invalid depths count as

@@ -2,6 +2,8 @@
 
 dfm2 scenario generate [--seed N] [-o FILE]   (TOML to stdout without -o; summary to stderr)
 dfm2 scenario validate FILE                   (OK + summary, or the error and exit code 2)
+dfm2 scenario show FILE [-o PNG] [--height Z] (top-down PNG: racks, clutter, hazards,
+                                               jet footprints at height Z, start, goal)
 """
 
 from __future__ import annotations
@@ -41,6 +43,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     val.add_argument("file", type=Path, metavar="FILE")
     val.set_defaults(func=_cmd_validate)
+    show = actions.add_parser(
+        "show",
+        help="draw a scenario top-down as a PNG",
+        description="Draw racks, clutter, hazards with their wind footprint, start and goal.",
+    )
+    show.add_argument("file", type=Path, metavar="FILE")
+    show.add_argument("-o", "--output", type=Path, metavar="PNG", help="default FILE.png")
+    show.add_argument("--height", type=float, default=None, help="wind slice z [m] (start z)")
+    show.set_defaults(func=_cmd_show)
 
 
 def _n(count: int, noun: str) -> str:
@@ -79,4 +90,32 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.file)
     out = Console(soft_wrap=True, highlight=False)
     out.print(Text.assemble(("OK ", "bold green"), f"{args.file}: ", scenario_summary(scenario)))
+    return 0
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dfm2.sim.layout import plot_layout
+
+    scenario = load_scenario(args.file)
+    if args.height is not None and not 0.0 <= args.height <= scenario.world.size_m[2]:
+        raise ValueError(
+            f"--height: must be within the world's height [0, {scenario.world.size_m[2]:g}] m, "
+            f"got {args.height:g}"
+        )
+    out = args.output or args.file.with_suffix(".png")
+    sx, sy, _ = scenario.world.size_m
+    fig, ax = plt.subplots(figsize=(min(4 + sx / 4, 24), min(2 + sy / 4, 18)))
+    plot_layout(ax, scenario, height_m=args.height)
+    ax.set_title(scenario_summary(scenario).split(";")[0], fontsize=9)
+    ax.legend(loc="upper right", fontsize=7)
+    fig.savefig(out, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    Console(soft_wrap=True, highlight=False).print(
+        Text.assemble(("wrote ", "bold green"), str(out))
+    )
     return 0
