@@ -3,11 +3,13 @@
 Flies 30 s of simulated time through the seed-1 warehouse (the mission aisle,
 re-spawning if an episode ends early) with the camera at 240×180 @ 10 Hz and at
 the paper's 480×360 @ 10 Hz, and without a camera, and prints the real-time factor
-(simulated seconds per wall second; targets ≥ 3× and ≥ 1×). Importing PyFlyt and
-the first reset (numba's JIT compilation of PyFlyt's controllers) are timed
-separately from a warm reset.
+(simulated seconds per wall second; targets ≥ 3× and ≥ 1×) and, beside it, the
+simulated seconds per CPU second of this process (the same number on an idle
+machine; steadier than wall time on a shared one). ``--repeats N`` flies each case
+N times and reports medians. Importing PyFlyt and the first reset (numba's JIT
+compilation of PyFlyt's controllers) are timed separately from a warm reset.
 
-Run:  .venv/bin/python benchmarks/bench_sim.py [--sim-seconds 30] [--json]
+Run:  .venv/bin/python benchmarks/bench_sim.py [--sim-seconds 30] [--repeats 1] [--json]
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ def mission_waypoints(scenario: Scenario) -> list[np.ndarray]:
 def flight_rtf(world: DroneWorld, scenario: Scenario, sim_seconds: float) -> dict[str, float]:
     """Fly ``sim_seconds`` of simulated time and return RTF, frames and resets."""
     sim_t, frames, resets, seed = 0.0, 0, 0, 1
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     obs = world.reset(scenario, seed=seed)
     waypoints = mission_waypoints(scenario)
     while sim_t < sim_seconds:
@@ -59,13 +61,20 @@ def flight_rtf(world: DroneWorld, scenario: Scenario, sim_seconds: float) -> dic
         obs = world.step(_towards_goal(pos, waypoints[0], scenario.robot.max_speed_mps))
         frames += obs.frame is not None
         sim_t += 1.0 / world.config.step_hz
-    wall = time.perf_counter() - wall0
-    return {"rtf": sim_t / wall, "wall_s": wall, "frames": frames, "resets": resets}
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    return {
+        "rtf": sim_t / wall,
+        "cpu_rtf": sim_t / cpu,
+        "wall_s": wall,
+        "frames": frames,
+        "resets": resets,
+    }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sim-seconds", type=float, default=30.0)
+    parser.add_argument("--repeats", type=int, default=1, help="flights per case (median)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
 
@@ -93,11 +102,15 @@ def main() -> None:
         "camera_480x360_10hz": replace(base.camera, width_px=480, height_px=360, rate_hz=10.0),
         "camera_off": replace(base.camera, rate_hz=1e-3),
     }
-    for name, camera in cases.items():
-        stats = flight_rtf(world, replace(base, camera=camera), args.sim_seconds)
-        results[f"rtf_{name}"] = stats["rtf"]
-        results[f"frames_{name}"] = stats["frames"]
-        results[f"resets_{name}"] = stats["resets"]
+    runs: dict[str, list[dict[str, float]]] = {name: [] for name in cases}
+    for _ in range(max(1, args.repeats)):  # interleaved, so load drift hits every case
+        for name, camera in cases.items():
+            runs[name].append(flight_rtf(world, replace(base, camera=camera), args.sim_seconds))
+    for name, stats in runs.items():
+        results[f"rtf_{name}"] = float(np.median([s["rtf"] for s in stats]))
+        results[f"cpu_rtf_{name}"] = float(np.median([s["cpu_rtf"] for s in stats]))
+        results[f"frames_{name}"] = stats[0]["frames"]
+        results[f"resets_{name}"] = stats[0]["resets"]
     world.close()
     if args.json:
         print(json.dumps(results, indent=2))

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from dfm2.sim.camera import camera_pose, render
+from dfm2.sim.camera import ViewCuller, camera_pose, render, take_over_floor
 from dfm2.sim.episode import EpisodeLog, EpisodeResult
 from dfm2.sim.geometry import BoxSet
 from dfm2.sim.scenario import Scenario
@@ -35,7 +35,7 @@ from dfm2.sim.vehicle import (
     quiet_native_output,
 )
 from dfm2.sim.wind import HazardWindField
-from dfm2.sim.world_builder import build_world, instance_image
+from dfm2.sim.world_builder import BoxVisibility, build_world, instance_image
 from dfm2.types import Frame, Observation, RobotState, VelocityCommand
 
 _ALTITUDE_HOLD_MODE = 8  # PyFlyt custom controller id (must be > 7), on base mode 6
@@ -49,12 +49,17 @@ class DroneWorldConfig:
     settle_s: hover time before t = 0 so that every episode starts steady.
     floor_contact_m: the body counts as touching the floor below this height.
     takeoff_height_m: floor contact only counts once the drone has been this high.
+    fast_render: render each frame with only the boxes that can show in it
+        (:class:`dfm2.sim.camera.ViewCuller`) and the floor drawn in closed form
+        (:class:`dfm2.sim.camera.FloorPlane`); False lets pybullet render every box
+        and the floor plane (the same image, slower; see docs/simulator.md).
     """
 
     step_hz: float = 20.0
     settle_s: float = 1.0
     floor_contact_m: float = 0.05
     takeoff_height_m: float = 0.3
+    fast_render: bool = True
     quadrotor: QuadrotorConfig = field(default_factory=QuadrotorConfig)
 
 
@@ -71,6 +76,7 @@ class DroneWorld:
             )
         self._substeps = round(ratio)
         self._env = None
+        self._scene = None  # render-only pybullet client holding the static boxes
         self.scenario: Scenario | None = None
 
     # ------------------------------------------------------------------ episode
@@ -95,8 +101,8 @@ class DroneWorld:
                 ),
                 seed=int(seed),
             )
-            built = build_world(env, scenario)
-            env.register_all_new_bodies()
+            self._scene = scene = _scene_client()
+            built = build_world(scene, scenario)
         self._env = env
         self.scenario = scenario
         self.label_names: dict[int, str] = built.label_names
@@ -107,6 +113,11 @@ class DroneWorld:
             scenario.hazards, rng=np.random.default_rng(seed), obstacles=built.obstacles
         )
         env.register_wind_field_function(self.wind)
+        self._culler = ViewCuller(built.obstacles)
+        self._visibility = BoxVisibility(scene, built)
+        self._floor = None
+        if cfg.fast_render:
+            self._floor = take_over_floor(scene, built.floor_body, built.obstacles)
 
         period = 1.0 / cfg.quadrotor.control_hz
         env.drones[0].register_controller(
@@ -154,11 +165,12 @@ class DroneWorld:
         return self._observe(cmd, crash_label)
 
     def close(self) -> None:
-        """Disconnect the pybullet client (also done by the next reset)."""
-        if self._env is not None:
-            with quiet_native_output():
-                self._env.disconnect()
-            self._env = None
+        """Disconnect the pybullet clients (also done by the next reset)."""
+        with quiet_native_output():
+            for client in (self._env, self._scene):
+                if client is not None:
+                    client.disconnect()
+        self._env = self._scene = None
 
     def __del__(self) -> None:
         with contextlib.suppress(Exception):  # the interpreter may be shutting down
@@ -237,10 +249,32 @@ class DroneWorld:
 
     def _capture(self, t: float, state: RobotState) -> Frame:
         assert self._env is not None and self.scenario is not None
-        T = camera_pose(state.position_m, state.yaw_rad, self.scenario.camera)
-        img = render(self._env, self.scenario.camera, T)
+        spec = self.scenario.camera
+        T = camera_pose(state.position_m, state.yaw_rad, spec)
+        if self.config.fast_render:
+            self._visibility.apply(self._culler.visible(spec, T))
+        img = render(self._scene, spec, T, floor=self._floor)
         labels = instance_image(img.segmentation, self._built)
         return Frame(t, img.rgb, img.depth_m, img.K, img.T_world_cam, labels)
+
+
+def _scene_client() -> object:
+    """A second pybullet client (DIRECT) with a floor plane, for the static scene.
+
+    The boxes live here, not in PyFlyt's physics client: pybullet steps every
+    multibody at 240 Hz even when it is fixed, massless and has no collision shape
+    (≈ 0.3 ms per step for the warehouse's 387 boxes), and nothing in the physics
+    touches them (the crash check is geometric). This client is never stepped; it
+    only renders. The airframe is not in it: it sits behind its own camera.
+    """
+    import pybullet as pb
+    import pybullet_data
+    from pybullet_utils import bullet_client
+
+    client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
+    client.setAdditionalSearchPath(pybullet_data.getDataPath())
+    client.planeId = client.loadURDF("plane.urdf", useFixedBase=True)
+    return client
 
 
 def _rotation_rpy(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -13,6 +14,7 @@ from dfm2.sim.scenario import HazardSpec, Scenario
 
 WALL_THICKNESS_M = 0.2
 LINKS_PER_BODY = 120  # pybullet keeps at most 127 links in one multibody
+_LINK_SLOTS = 129  # values of (segmentation >> 24) = link index + 1 that pybullet can write
 _STATIC_GROUP, _DYNAMIC_MASK = 2, 1  # pybullet collision filter: statics meet group 1 only
 _FIXED_COLORS = {
     "floor": (0.55, 0.55, 0.52, 1.0),
@@ -93,6 +95,7 @@ def build_world(client: object, scenario: Scenario) -> BuiltWorld:
         box_labels.append(label)
 
     sx, sy, sz = scenario.world.size_m
+    groups = [0]  # boxes [groups[k], groups[k + 1]) are walls, racks, then the rest
     if scenario.world.walls:
         t = WALL_THICKNESS_M
         for center, size in (
@@ -102,19 +105,30 @@ def build_world(client: object, scenario: Scenario) -> BuiltWorld:
             ((sx + t / 2, sy / 2, sz / 2), (t, sy, sz)),
         ):
             add_box("wall", center, size, 0.0)
+    groups.append(len(boxes))
     for rack in scenario.world.racks:
         add_box(rack.label, rack.center_m, rack.size_m, rack.yaw_rad)
+    groups.append(len(boxes))
     for item in scenario.clutter:
         add_box(item.label, item.center_m, item.size_m, item.yaw_rad)
     for h in scenario.hazards:
         center, size = hazard_body(h)
         add_box(h.label, center, size, h.yaw_rad if h.kind != "vent" else 0.0)
 
-    # pybullet keeps at most 127 links per multibody: chunk the boxes.
+    groups.append(len(boxes))
+    # pybullet keeps at most 127 links per multibody: chunk the boxes. TinyRenderer
+    # draws bodies in creation order and shades a pixel only if it passes the depth
+    # test then, so what stands in front (clutter, hazard bodies) is made first,
+    # racks next and the walls, which hide nothing, last.
+    chunks = [
+        range(start, min(start + LINKS_PER_BODY, end))
+        for begin, end in reversed(list(itertools.pairwise(groups)))
+        for start in range(begin, end, LINKS_PER_BODY)
+    ]
     body_first: dict[int, int] = {}
     body_count: dict[int, int] = {}
-    for start in range(0, len(boxes), LINKS_PER_BODY):
-        chunk = range(start, min(start + LINKS_PER_BODY, len(boxes)))
+    for chunk in chunks:
+        start = chunk.start
         viss = []
         for i in chunk:
             half = [max(v, 1e-3) / 2.0 for v in boxes[i][1]]
@@ -157,15 +171,62 @@ def build_world(client: object, scenario: Scenario) -> BuiltWorld:
     )
 
 
+class BoxVisibility:
+    """Show or hide each box of a built world in pybullet's renderer, per frame.
+
+    Hiding sets a box link's alpha to 0, which pybullet's TinyRenderer skips before
+    touching a triangle or a pixel (it does not skip a link outside the view: it
+    still scans the screen-space bounding box of every triangle in front of the
+    camera). Showing restores the colour the link had when this object was made
+    (read back from pybullet, so colours set after :func:`build_world` are kept).
+    """
+
+    def __init__(self, client: object, world: BuiltWorld) -> None:
+        self._client = client
+        n = len(world.obstacle_labels)
+        self.body = np.full(n, -1, dtype=np.int64)
+        self.link = np.full(n, -1, dtype=np.int64)
+        colors: dict[tuple[int, int], tuple[float, ...]] = {}
+        for body, first in enumerate(world.body_first_instance):
+            count = int(world.body_link_count[body])
+            if first < 0 or count == 0:
+                continue
+            box = np.arange(count) + int(first) - 2
+            self.body[box], self.link[box] = body, np.arange(count)
+            for shape in client.getVisualShapeData(body):  # type: ignore[attr-defined]
+                colors[(int(shape[0]), int(shape[1]))] = tuple(float(v) for v in shape[7])
+        self._rgba = [
+            colors.get((int(b), int(k)), (1.0, 1.0, 1.0, 1.0))
+            for b, k in zip(self.body, self.link, strict=True)
+        ]
+        self.shown = np.ones(n, dtype=bool)
+
+    def apply(self, visible: NDArray[np.bool_]) -> None:
+        """Show the boxes where ``visible`` (B,) is True, hide the others."""
+        visible = np.asarray(visible, dtype=bool)
+        for i in np.flatnonzero(visible != self.shown):
+            rgba = self._rgba[i] if visible[i] else (*self._rgba[i][:3], 0.0)
+            self._client.changeVisualShape(  # type: ignore[attr-defined]
+                int(self.body[i]), int(self.link[i]), rgbaColor=rgba
+            )
+        self.shown = visible.copy()
+
+
 def instance_image(seg: NDArray[np.int64], world: BuiltWorld) -> NDArray[np.int32]:
-    """Per-pixel instance ids (H, W) from pybullet's object-and-link segmentation."""
-    body = np.where(seg >= 0, seg & ((1 << 24) - 1), -1)
-    link = np.where(seg >= 0, (seg >> 24) - 1, -1)
-    known = (body >= 0) & (body < len(world.body_first_instance))
-    b = np.where(known, body, 0)
-    first = np.where(known, world.body_first_instance[b], -1)
-    count = np.where(known, world.body_link_count[b], 0)
-    on_box = (first >= 0) & (link >= 0) & (link < count)
-    out = np.where(on_box, first + link, 0).astype(np.int32)
-    out[body == world.floor_body] = 1
-    return out
+    """Per-pixel instance ids (H, W) from pybullet's object-and-link segmentation.
+
+    One table look-up per pixel: pybullet writes body + (link + 1) << 24, −1 for none.
+    """
+    seg = np.asarray(seg, dtype=np.int64)
+    slots = _LINK_SLOTS
+    n_bodies = max(len(world.body_first_instance), world.floor_body + 1)
+    table = np.zeros(n_bodies * slots + 1, dtype=np.int32)  # last entry: not a box
+    for body in np.flatnonzero(world.body_first_instance >= 0):
+        count = min(int(world.body_link_count[body]), slots - 1)
+        start = body * slots + 1  # link 0
+        table[start : start + count] = world.body_first_instance[body] + np.arange(count)
+    if world.floor_body >= 0:
+        table[world.floor_body * slots : (world.floor_body + 1) * slots] = 1
+    body, slot = seg & ((1 << 24) - 1), seg >> 24
+    known = (seg >= 0) & (body < n_bodies) & (slot < slots)
+    return table[np.where(known, body * slots + slot, len(table) - 1)]
