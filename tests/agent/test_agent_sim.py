@@ -159,6 +159,23 @@ def test_the_carried_library_recognises_a_new_fan_in_the_next_mission(world, dfm
     assert obs.outcome in ("goal", "crash", "timeout")
 
 
+STRONG_FAN_AISLE = aisle([fan(14.0, 1.3, 7.5)], goal_x=24.0)  # one strong, large fan
+
+
+def test_one_strong_fan_crashes_droan_gl_but_not_dfm2_that_met_a_fan_before(
+    world, dfm2_run
+) -> None:
+    """Fixed seed: the geometry-only planner is blown into the rack; dfm2, carrying
+    the library from the two-fan mission, recognises the fan and climbs over its jet."""
+    _xs, _nus, obs = fly(world, make_agent("droan-gl"), STRONG_FAN_AISLE, seed=2)
+    assert obs.outcome == "crash", obs.outcome
+    agent = dfm2_run[0]
+    xs, nus, obs = fly(world, agent, STRONG_FAN_AISLE, seed=2)
+    assert obs.outcome == "goal", obs.outcome
+    assert peak_near(xs, nus, 14.0) < 0.4
+    assert xs[np.abs(xs[:, 0] - 14.0) < 0.5, 2].min() > 2.5  # over the jet, not beside it
+
+
 class RaisingReasoner(CauseReasoner):
     name = "raising"
 

@@ -41,13 +41,13 @@ def test_summary_counts_survival_over_all_trials_and_metrics_over_successes() ->
     json.dumps(s)
 
 
-def test_a_carried_library_runs_each_methods_trials_in_order_in_one_job() -> None:
+def test_jobs_carry_a_methods_trials_in_order_or_share_a_trials_calibration() -> None:
     from dfm2.eval.bench import bench_jobs
 
     carry = BenchConfig(trials=3, methods=("a", "b"), workers=2, library_mode="carry")
-    assert bench_jobs(carry) == [("a", (0, 1, 2)), ("b", (0, 1, 2))]
+    assert bench_jobs(carry) == [(("a",), (0, 1, 2)), (("b",), (0, 1, 2))]
     fresh = BenchConfig(trials=2, methods=("a", "b"), workers=2)
-    assert bench_jobs(fresh) == [("a", (0,)), ("b", (0,)), ("a", (1,)), ("b", (1,))]
+    assert bench_jobs(fresh) == [(("a", "b"), (0,)), (("a", "b"), (1,))]
 
 
 def test_bad_configs_name_the_field() -> None:

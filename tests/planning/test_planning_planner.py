@@ -13,6 +13,7 @@ from dfm2.planning import (
     TrajectoryLibraryConfig,
     TrajectoryLibraryPlanner,
 )
+from dfm2.planning.library_costs import LOOKAHEAD_SAMPLES
 from dfm2.types import RobotState
 
 Z = 1.5
@@ -150,7 +151,12 @@ def test_cost_is_vectorised_same_as_a_per_primitive_loop() -> None:
         assert costs.progress[p] == pytest.approx(-(s[-1] - s0) / (vmax * horizon))
         du = rollout.commands_mps[p, 0] - st.velocity_mps
         assert costs.smoothness[p] == pytest.approx(np.linalg.norm(du) / vmax)
-        h = hazard.cost(X[None])[0].mean()
+        step = REF.point_at(s[-1] + cfg.hazard_lookahead_m) - REF.point_at(s[-1])
+        dt = rollout.times_s[1] - rollout.times_s[0]
+        step[2] += (X[-1, 2] - X[-2, 2]) / dt * cfg.hazard_lookahead_m / vmax  # keeps climbing
+        line = X[-1] + np.linspace(0.0, 1.0, LOOKAHEAD_SAMPLES + 1)[1:, None] * step  # to come
+        line[:, 2] = np.clip(line[:, 2], cfg.min_altitude_m, cfg.max_altitude_m)
+        h = np.concatenate([hazard.cost(X[None])[0], hazard.cost(line[None])[0]]).mean()
         assert costs.hazard[p] == pytest.approx(h)
         total = dist.mean() - 2.0 * (s[-1] - s0) / (vmax * horizon)
         total += 0.2 * np.linalg.norm(du) / vmax + h

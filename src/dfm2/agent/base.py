@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dfm2.monitor import Calibration
 from dfm2.types import Observation, VelocityCommand
 
 
@@ -35,7 +36,10 @@ class MissionSpec:
     reference_waypoints_m: (W, 3) global reference path, world ENU [m] (start first);
     goal_m: (3,); robot_radius_m: collision envelope; max_speed_mps: speed limit;
     label_names: instance id → label, for the simulator's label encoder (None on a
-    real robot); calibration_s: length of the calibration flight [s].
+    real robot); calibration_s: length of the calibration flight [s];
+    calibration: a θ calibrated beforehand (e.g. one nominal flight shared by every
+    method of a benchmark trial — the flight does not depend on the method): the
+    agent then starts calibrated and skips its own calibration flight.
     """
 
     reference_waypoints_m: NDArray[np.float64]
@@ -44,6 +48,7 @@ class MissionSpec:
     max_speed_mps: float = 1.5
     label_names: Mapping[int, str] | None = None
     calibration_s: float = 10.0
+    calibration: Calibration | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
 

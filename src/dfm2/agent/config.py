@@ -133,7 +133,11 @@ class AgentConfig:
     min_z_spread_m: samples spanning less height than this fit ℓxy only (ℓz at
         its default): one flight altitude cannot identify ℓz.
     min_reach_ratio: in that ℓxy-only fit, ℓxy ≥ this × the distance from the cause
-        voxels to the nearest strong sample (see :mod:`dfm2.agent.learning`).
+        voxels to the nearest strong sample (see :mod:`dfm2.agent.learning`). One
+        pass sees the field on one side only; a cross-aisle jet pushes as hard on
+        the far side. Measured on the two-fan aisles (tests/agent/test_agent_sim.py,
+        ``dfm2 demo``): with 1.0 and 1.25 the robot dodged to the far side of the
+        second fan's jet and was blown into the rack; 1.5 and 2.0 passed both.
     min_fit_r2: a fitted shape explaining less of the variance falls back to the
         default shape.
     fit_positions: where each ν sample is placed for fitting and online learning —
@@ -192,7 +196,7 @@ class AgentConfig:
     fit_window_pre_s: float = 2.0
     min_free_fit_samples: int = 12
     min_z_spread_m: float = 0.5
-    min_reach_ratio: float = 1.0
+    min_reach_ratio: float = 2.0
     min_fit_r2: float = 0.05
     fit_positions: str = "plan"
     fit_target: str = "peak"

@@ -127,6 +127,13 @@ class ExperienceAgent(Agent):
         if self.slow is not None:
             self.slow.records, self.slow.failures = [], []
         self._start_run()
+        if mission.calibration is not None:
+            if not isinstance(mission.calibration, Calibration):
+                raise ValueError(
+                    "mission.calibration: expected a dfm2.monitor.Calibration, got "
+                    f"{type(mission.calibration).__name__}"
+                )
+            self.calibration, self._calibrated = mission.calibration, True
 
     def _replace_library(self, library: DangerLibrary) -> None:
         self.library = library

@@ -15,7 +15,9 @@
    the free fit ends on a bound of ``length_scale_bounds_m`` (not identified) (a
    robot flying at one altitude cannot tell how tall the disturbance is): ℓz is
    held at the default and ℓxy is chosen on a log grid (each point an exact linear
-   solve for [A, b]) from ``min_reach_ratio`` × the distance between the cause
+   solve for [A, b]; shapes whose floor b comes out negative — every sample inside
+   the field, nothing to anchor the floor — are skipped) from ``min_reach_ratio`` ×
+   the distance between the cause
    voxels and the nearest sample at ≥ half the strongest target, up to the
    configured maximum. One straight pass
    only measures the profile *along* the path; an isotropic ℓxy fitted to it alone
@@ -88,6 +90,8 @@ def _fit_new(
                 f, mode = VoxelKernelField(config.field).fit(centers_m, X_m, nu), "free"
                 if any(v <= lo * 1.01 or v >= hi * 0.99 for v in f.length_scales_m):
                     f, mode = None, "free-xy"  # a shape at its bounds is not identified
+                elif f.offset_ < 0:
+                    f, mode = None, "free-xy"  # no sample outside its influence
             if f is None:
                 f = _fit_xy(centers_m, X_m, nu, config)
         except ValueError:
@@ -112,15 +116,18 @@ def _fit_xy(
     strong = X_m[nu >= 0.5 * float(np.max(nu))]  # where the disturbance was strong
     reach = float(np.min(np.linalg.norm(strong[:, None] - centers_m[None], axis=2)))
     lo = min(max(lo, config.min_reach_ratio * reach), hi)
-    best, best_rss = None, np.inf
+    best, best_rss, first = None, np.inf, None
     for lxy in np.geomspace(lo, hi, 24):  # 24 exact linear solves, not a loop over data
         f = VoxelKernelField(config.field, fixed_length_scales_m=(float(lxy), lz))
         f.fit(centers_m, X_m, nu)
+        first = first or f
+        if f.offset_ < 0:  # a floor below zero: the field has no outside — not localised
+            continue
         rss = float(np.sum((nu - f.predict(X_m)) ** 2))
         if rss < best_rss:
             best, best_rss = f, rss
-    assert best is not None
-    return best
+    assert first is not None
+    return best if best is not None else first
 
 
 def field_summary(field: Any) -> dict[str, float | int] | None:

@@ -114,9 +114,11 @@ def run_trial(
     *,
     agent: Any = None,
     world: Any = None,
+    calibration: Any = None,
 ) -> TrialResult:
-    """Calibrate, then fly the mission of ``trial`` with ``method`` (a given agent
-    keeps its danger library from earlier trials; a given world is reused)."""
+    """Calibrate (unless ``calibration`` is given), then fly the mission of ``trial``
+    with ``method`` (a given agent keeps its danger library from earlier trials; a
+    given world is reused)."""
     from dfm2.agent.methods import make_agent
     from dfm2.eval.mission import fly_mission
     from dfm2.sim.world import DroneWorld
@@ -127,7 +129,7 @@ def run_trial(
     world = DroneWorld() if own_world else world
     try:
         agent = agent if agent is not None else make_agent(method)
-        run = fly_mission(world, agent, scenario, seed, config.calibration_s)
+        run = fly_mission(world, agent, scenario, seed, config.calibration_s, calibration)
         res = run.result
         summary = agent.summary()
         return TrialResult(
@@ -165,44 +167,58 @@ def run_trial(
             world.close()
 
 
-def run_trials(
-    method: str,
+def run_job(
+    methods: Sequence[str],
     trials: Sequence[int],
     config: BenchConfig,
     report: Callable[[TrialResult], None] | None = None,
 ) -> list[TrialResult]:
-    """``method`` on ``trials`` in order, in one world. With ``library_mode="carry"``
-    one agent flies them all, so its danger library grows from trial to trial;
-    with ``"fresh"`` every trial gets a new agent."""
+    """``methods`` × ``trials`` in one world, trial by trial.
+
+    ``library_mode="fresh"``: each trial's calibration flight is flown once
+    (:func:`~dfm2.eval.mission.calibrate_nominal`) and θ handed to every method,
+    each with a new agent. ``"carry"``: one agent per method flies the trials in
+    order, so its danger library grows from trial to trial, and calibrates itself.
+    """
     from dfm2.agent.methods import make_agent
+    from dfm2.eval.mission import calibrate_nominal
     from dfm2.sim.world import DroneWorld
 
     world = DroneWorld()
     carry = config.library_mode == "carry"
-    agent = make_agent(method, library_mode="carry") if carry else None
+    agents = {m: make_agent(m, library_mode="carry") for m in methods} if carry else {}
     out = []
     try:
         for t in trials:
-            out.append(run_trial(method, t, config, agent=agent, world=world))
-            if report is not None:
-                report(out[-1])
+            calibration = None
+            if not carry:
+                scenario, seed = trial_scenario(config, t)
+                calibration = calibrate_nominal(world, scenario, seed, config.calibration_s)
+            for m in methods:
+                r = run_trial(
+                    m, t, config, agent=agents.get(m), world=world, calibration=calibration
+                )
+                out.append(r)
+                if report is not None:
+                    report(r)
     finally:
         world.close()
     return out
 
 
-def _run_job(args: tuple[str, tuple[int, ...], BenchConfig, Any]) -> list[TrialResult]:
-    method, trials, config, queue = args
-    return run_trials(method, trials, config, report=queue.put)
+def _run_job(args: tuple[tuple[str, ...], tuple[int, ...], BenchConfig, Any]) -> list[TrialResult]:
+    methods, trials, config, queue = args
+    return run_job(methods, trials, config, report=queue.put)
 
 
-def bench_jobs(config: BenchConfig) -> list[tuple[str, tuple[int, ...]]]:
-    """The work units: with a carried library each method's trials run in order in
-    one job (deterministic growth of its library); else one job per (method, trial)."""
+def bench_jobs(config: BenchConfig) -> list[tuple[tuple[str, ...], tuple[int, ...]]]:
+    """The work units (methods, trials): with a carried library each method's trials
+    run in order in one job (deterministic growth of its library); else one job per
+    trial with every method (one shared calibration flight)."""
     trials = tuple(range(config.trials))
     if config.library_mode == "carry":
-        return [(m, trials) for m in config.methods]
-    return [(m, (t,)) for t in trials for m in config.methods]
+        return [((m,), trials) for m in config.methods]
+    return [(tuple(config.methods), (t,)) for t in trials]
 
 
 def run_bench(
@@ -213,8 +229,8 @@ def run_bench(
     jobs = bench_jobs(config)
     results: list[TrialResult] = []
     if config.workers <= 1:
-        for method, trials in jobs:
-            results += run_trials(method, trials, config, report=progress)
+        for methods, trials in jobs:
+            results += run_job(methods, trials, config, report=progress)
     else:
         # "spawn", not fork: the parent may already hold torch / OpenMP threads (the
         # MiniLM encoder), and a forked child of a threaded process can deadlock.

@@ -7,6 +7,10 @@ Used by ``dfm2 demo`` and ``dfm2 bench`` so both fly exactly the same protocol:
    calibration flight there until it has calibrated θ;
 2. the world is reset to the real scenario and the agent flies the mission; every
    step's time, position and ν (distance from the committed plan) is recorded.
+
+The calibration flight does not depend on the method (no hazard term is planned
+with then), so a benchmark flies it once per trial (:func:`calibrate_nominal`) and
+hands θ to every method.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dfm2.agent.base import Agent, MissionSpec
 from dfm2.eval.flight import mission_waypoints
+from dfm2.monitor import Calibration
 from dfm2.sim.episode import EpisodeResult
 from dfm2.sim.scenario import Scenario
 from dfm2.sim.world import DroneWorld
@@ -69,20 +74,42 @@ class MissionRecord:
         return int(np.argmin(d))
 
 
+def calibrate_nominal(
+    world: DroneWorld, scenario: Scenario, seed: int, calibration_s: float = 10.0
+) -> Calibration | None:
+    """θ from one calibration flight in the nominal copy, flown by the geometry-only
+    agent (every method's calibration flight is this flight: the planner has no
+    hazard term then); None when there were too few samples."""
+    from dfm2.agent.methods import make_agent
+
+    agent = make_agent("droan-gl")
+    obs = world.reset(nominal_copy(scenario), seed=seed)
+    agent.reset(replace(mission_spec(scenario, calibration_s), label_names=dict(world.label_names)))
+    while not agent.calibrated and not obs.done:
+        obs = world.step(agent.act(obs))
+    agent.start_mission(obs)  # closes the calibration
+    return agent.calibration  # type: ignore[attr-defined]
+
+
 def fly_mission(
     world: DroneWorld,
     agent: Agent,
     scenario: Scenario,
     seed: int,
     calibration_s: float = 10.0,
+    calibration: Calibration | None = None,
 ) -> MissionRecord:
-    """Calibrate the agent in the nominal copy, then fly the mission; see module doc."""
-    obs = world.reset(nominal_copy(scenario), seed=seed)
-    spec = mission_spec(scenario, calibration_s)
-    agent.reset(replace(spec, label_names=dict(world.label_names)))
-    while not agent.calibrated and not obs.done:
-        obs = world.step(agent.act(obs))
+    """Calibrate the agent in the nominal copy (unless ``calibration`` is given: then
+    it starts calibrated), then fly the mission; see module doc."""
+    spec = replace(mission_spec(scenario, calibration_s), calibration=calibration)
+    if calibration is None:
+        obs = world.reset(nominal_copy(scenario), seed=seed)
+        agent.reset(replace(spec, label_names=dict(world.label_names)))
+        while not agent.calibrated and not obs.done:
+            obs = world.step(agent.act(obs))
     obs = world.reset(scenario, seed=seed)
+    if calibration is not None:
+        agent.reset(replace(spec, label_names=dict(world.label_names)))
     agent.start_mission(obs)
     ts, xs, nus = [obs.t_s], [obs.state.position_m], [0.0]
     while not obs.done:

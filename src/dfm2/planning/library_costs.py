@@ -21,7 +21,15 @@ For the future samples k = 1 … T−1 of each primitive (t = 0 is the robot its
 * **smoothness** — ‖u_p(0) − u_prev‖ / max speed: how much the primitive's first
   setpoint differs from the setpoint being flown (the committed plan's, or the
   robot's velocity when there is none).
-* **hazard** — mean of the hazard term over the samples (signal units).
+* **hazard** — mean of the hazard term over the samples (signal units) and, with
+  ``hazard_lookahead_m`` > 0, over ``LOOKAHEAD_SAMPLES`` points on the segment that
+  continues from the last sample parallel to the reference for that distance
+  (at the library's top speed, keeping the primitive's final climb rate, within
+  the altitude band) — the exposure still to come if the robot keeps its offset. Without
+  it, stopping short of a hazard on the path scores less exposure than passing
+  it, and a robot can wait in front of it for good; continuing *parallel* (not
+  back to the reference) keeps a climb over a jet or a pass on its far side
+  counted as what it is.
 * **squeeze** [m] — only for hazard terms that *displace* the robot (a field of
   tracking error: its value at x is how far the robot is expected to be pushed
   there, ``hazard.displaces_m = True``): the largest amount by which that push
@@ -52,6 +60,7 @@ BoolArray = NDArray[np.bool_]
 __all__ = ["CostTable", "CostWeights", "Feasibility", "check_feasibility", "evaluate_rollout"]
 
 TERMS = ("deviation", "progress", "smoothness", "hazard", "squeeze")
+LOOKAHEAD_SAMPLES = 6
 
 
 @dataclass(frozen=True)
@@ -66,6 +75,7 @@ class CostWeights:
     w_smoothness: float
     w_hazard: float
     w_squeeze: float = 0.0
+    hazard_lookahead_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -211,8 +221,21 @@ def evaluate_rollout(
     if f.hazard is None:
         haz = np.zeros(P)
     else:
-        finite_mean = np.where(np.isinf(f.hazard), 0.0, f.hazard).mean(axis=1)
-        haz = np.where(f.forbidden, np.inf, finite_mean)
+        h = np.where(np.isinf(f.hazard), 0.0, f.hazard)
+        if weights.hazard_lookahead_m > 0 and hazard is not None:
+            s_end = s_f[:, -1]
+            step = reference.point_at(s_end + weights.hazard_lookahead_m)
+            step = step - reference.point_at(s_end)  # (P, 3) along the path from each end
+            # ... while keeping the primitive's climb rate (a climb over a jet goes on)
+            dt = float(rollout.times_s[-1] - rollout.times_s[-2])
+            vz = (future[:, -1, 2] - future[:, -2, 2]) / dt
+            step[:, 2] += vz * weights.hazard_lookahead_m / max_speed_mps
+            a = np.linspace(0.0, 1.0, LOOKAHEAD_SAMPLES + 1)[1:, None]  # (M, 1)
+            line = future[:, -1, None] + a[None] * step[:, None]
+            line[..., 2] = np.clip(line[..., 2], weights.min_altitude_m, weights.max_altitude_m)
+            h_go = check_points_cost(hazard.cost(line), line.shape[:2], "hazard")
+            h = np.concatenate([h, np.where(np.isinf(h_go), 0.0, h_go)], axis=1)
+        haz = np.where(f.forbidden, np.inf, h.mean(axis=1))
     total = (
         _weighted(weights.w_deviation, deviation)
         + _weighted(weights.w_progress, progress)

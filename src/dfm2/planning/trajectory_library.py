@@ -52,6 +52,8 @@ class TrajectoryLibraryConfig:
     robot_radius_m, safety_margin_m: collision envelope and extra clearance [m].
     w_deviation, w_progress, w_smoothness, w_hazard, w_squeeze: cost weights (≥ 0;
         squeeze: see :mod:`dfm2.planning.library_costs`).
+    hazard_lookahead_m: the hazard term also counts the exposure on a segment this
+        long [m] continuing from a primitive's end parallel to the reference (0: off).
     replan_hz: how often the committed plan is re-checked [Hz].
     commit_s: minimum time a plan is flown unless it becomes infeasible [s].
     min_altitude_m, max_altitude_m: allowed altitude band [m].
@@ -70,6 +72,7 @@ class TrajectoryLibraryConfig:
     w_smoothness: float = 0.2
     w_hazard: float = 1.0
     w_squeeze: float = 10.0
+    hazard_lookahead_m: float = 4.0
     replan_hz: float = 5.0
     commit_s: float = 1.0
     min_altitude_m: float = 0.5
@@ -82,8 +85,12 @@ class TrajectoryLibraryConfig:
 
     def __post_init__(self) -> None:
         check_positive(self.robot_radius_m, "robot_radius_m")
-        for name in ("safety_margin_m", "w_deviation", "w_progress", "w_smoothness", "w_hazard",
-                     "w_squeeze", "commit_s", "position_gain_per_s", "yaw_gain_per_s"):  # fmt: skip
+        non_negative = (
+            "safety_margin_m", "w_deviation", "w_progress", "w_smoothness", "w_hazard",
+            "w_squeeze", "hazard_lookahead_m", "commit_s", "position_gain_per_s",
+            "yaw_gain_per_s",
+        )  # fmt: skip
+        for name in non_negative:
             check_positive(getattr(self, name), name, allow_zero=True)
         for name in ("replan_hz", "max_command_speed_mps", "max_tracking_error_m"):
             check_positive(getattr(self, name), name)
@@ -100,7 +107,7 @@ class TrajectoryLibraryConfig:
         return CostWeights(
             self.robot_radius_m + self.safety_margin_m, self.min_altitude_m, self.max_altitude_m,
             self.w_deviation, self.w_progress, self.w_smoothness, self.w_hazard,
-            self.w_squeeze,
+            self.w_squeeze, self.hazard_lookahead_m,
         )  # fmt: skip
 
 
