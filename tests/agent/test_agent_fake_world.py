@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -125,3 +126,22 @@ def test_act_before_reset_is_refused() -> None:
         agent.act(KinematicWorld().reset())
     with pytest.raises(ValueError, match="^mission: expected a MissionSpec"):
         agent.reset({"goal": 1})  # type: ignore[arg-type]
+
+
+def test_a_given_calibration_skips_the_calibration_flight_and_gives_the_same_theta() -> None:
+    own = make_agent("droan-gl", slow_loop=False)
+    obs, _ = run(own, KinematicWorld(gust_mps=0.8))
+    calibration = own.calibration
+    assert calibration is not None
+    shared = make_agent("dfm2", reasoner_latency_s=2.0)
+    shared.reset(replace(MISSION, calibration=calibration))
+    assert shared.calibrated  # no calibration flight
+    world = KinematicWorld(gust_mps=0.8)
+    obs = world.reset()
+    shared.start_mission(obs)
+    while not obs.done:
+        obs = world.step(shared.act(obs))
+    s = shared.summary()
+    assert s["theta_m"] == calibration.threshold and s["events"]
+    with pytest.raises(ValueError, match=r"^mission\.calibration:"):
+        make_agent("droan-gl").reset(replace(MISSION, calibration=0.1))
