@@ -58,6 +58,7 @@ MECHANISM_PHRASES: dict[str, tuple[str, ...]] = {
         "a plain black sheet with no texture",
         "a shiny reflective surface",
         "a bright light shining into the camera",
+        "a torch or flashlight shining into the camera",
     ),
 }
 

@@ -9,9 +9,11 @@ before the last waypoint.
   the outer wall of at least ``min_sheets`` turns — the wall the robot faces while it
   approaches and turns — from the incoming leg's corner 2.4–3.6 m along the outgoing
   leg, 1.5–2.0 m tall: the paper's "textureless bedsheets near turning regions".
-* **Pocket torches** (``n_torches``) stand on a side wall of a later leg at camera
-  height, shining back down the corridor toward the approaching robot (0–10° off the
-  wall line toward the centre, beam half-angle 15–22°, range 8 m): head-on IR exposure.
+* **Pocket torches** (``n_torches``) stand on the outer side wall (relative to the
+  turn it starts with) of a later leg, preferably one that does not start at a
+  sheet's turn, at camera height, shining back down the corridor toward the
+  approaching robot (0–10° off the wall line toward the centre, beam half-angle
+  15–22°, range 8 m): head-on IR exposure.
 * **Objects** (fire extinguishers, doors, notice boards, radiators, bins, posters;
   textured) line the walls of every leg away from the turns.
 * The first leg carries no sheet or torch (a nominal stretch).
@@ -58,7 +60,7 @@ class CorridorGenConfig:
     leg_length_m: tuple[float, float] = (5.0, 7.0)
     width_m: float = 2.5
     min_sheets: int = 2
-    sheet_probability: float = 0.8
+    sheet_probability: float = 0.6
     n_torches: tuple[int, int] = (1, 2)
     objects_per_leg: tuple[int, int] = (2, 4)
     speed_for_time_limit_mps: float = 0.25
@@ -126,7 +128,10 @@ def _torch(rng: np.random.Generator, P: np.ndarray, k: int, half: float) -> Torc
     d = _unit(P[k + 1] - P[k])
     n = np.array([-d[1], d[0]])
     length = float(np.linalg.norm(P[k + 1] - P[k]))
-    side = float(rng.choice([-1.0, 1.0]))
+    # on the outer wall of the turn the leg starts with (left turn → right wall): the
+    # side a robot keeping its distance from a sheet in that turn moves away from
+    turn = np.cross(P[k] - P[k - 1], d) if k > 0 else rng.choice([-1.0, 1.0])
+    side = -1.0 if turn > 0 else 1.0
     s = float(rng.uniform(0.55, 0.8)) * length
     pos = P[k] + s * d + side * (half - 0.1) * n
     off = np.radians(float(rng.uniform(0.0, 10.0)))
@@ -189,7 +194,10 @@ def generate_corridor(seed: int, config: CorridorGenConfig | None = None) -> Cor
         sheets_at.append(k)
     surfaces = tuple(_sheet(rng, P, k, half) for k in sorted(sheets_at))
     n_torch = int(rng.integers(cfg.n_torches[0], cfg.n_torches[1] + 1))
-    legs = rng.permutation(np.arange(1, len(P) - 1))[:n_torch]
+    # legs that do not start at a sheet's turn first: a torch beside a sheet would make
+    # one event with two causes
+    order = rng.permutation(np.arange(1, len(P) - 1))
+    legs = sorted(order, key=lambda k: k in sheets_at)[:n_torch]
     torches = tuple(_torch(rng, P, int(k), half) for k in sorted(legs))
     busy: list = []
     objects: list[ClutterSpec] = []
