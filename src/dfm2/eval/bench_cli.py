@@ -1,4 +1,5 @@
-"""``dfm2 bench``: the warehouse benchmark of Table III from the command line."""
+"""``dfm2 bench``: the warehouse benchmark of Table III from the command line
+(``--suite corridor``: the wheeled-robot benchmark of Table IV, :mod:`dfm2.eval.corridor_cli`)."""
 
 from __future__ import annotations
 
@@ -16,14 +17,21 @@ from dfm2.eval.bench import DEFAULT_METHODS, BenchConfig, run_bench, summarise, 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``dfm2 bench`` to the CLI."""
-    p = subparsers.add_parser("bench", help="warehouse benchmark: the six methods of Table I")
-    p.add_argument("--trials", type=int, default=25, help="random warehouses (default 25)")
-    p.add_argument("--methods", default=",".join(DEFAULT_METHODS), help="comma-separated names")
+    p = subparsers.add_parser(
+        "bench", help="benchmarks: warehouse (six methods of Table I) or corridor (Table IV)"
+    )
+    p.add_argument("--suite", choices=("warehouse", "corridor"), default="warehouse")
+    p.add_argument("--trials", type=int, default=None, help="default 25 (warehouse), 40 (corridor)")
+    p.add_argument("--methods", default=None, help="comma-separated names (default: the suite's)")
     p.add_argument("--workers", type=int, default=BenchConfig.workers, help="processes")
     p.add_argument("--first-seed", type=int, default=1, help="seed of trial 0 (>= 1)")
     p.add_argument("--scenario", default=None, help="fly this scenario file in every trial")
-    p.add_argument("--resolution", default="240x180", help="camera WIDTHxHEIGHT")
-    p.add_argument("--library-mode", choices=("fresh", "carry"), default="fresh")
+    p.add_argument(
+        "--resolution", default=None, help="camera WIDTHxHEIGHT (240x180; corridor 160x120)"
+    )
+    p.add_argument(
+        "--library-mode", choices=("fresh", "carry"), default=None, help="fresh (corridor: carry)"
+    )
     p.add_argument("--out", type=Path, default=None, help="run folder (default runs/bench-<time>)")
     p.add_argument("--json", action="store_true", help="print only the JSON summary")
     p.set_defaults(func=_run)
@@ -45,6 +53,14 @@ def parse_resolution(text: str) -> tuple[int, int]:
 def _run(args: argparse.Namespace) -> int:
     from dfm2.agent.methods import METHODS
 
+    if args.suite == "corridor":
+        from dfm2.eval.corridor_cli import run_corridor_cli
+
+        return run_corridor_cli(args)
+    defaults = {"trials": 25, "methods": ",".join(DEFAULT_METHODS), "resolution": "240x180"}
+    for key, value in {**defaults, "library_mode": "fresh"}.items():
+        if getattr(args, key) is None:
+            setattr(args, key, value)
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
