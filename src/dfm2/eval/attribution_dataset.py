@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from dfm2._checks import check_positive
+from dfm2.eval.attribution_wheeled import add_wheeled_events
 from dfm2.eval.flight import calibration_flight, fly_path
 from dfm2.monitor.buffer import Frame
 from dfm2.monitor.events import AdversityEvent
@@ -74,9 +75,10 @@ class AttributionDatasetConfig:
     min_visible_pixels: int = 20
     ignore_labels: tuple[str, ...] = ("floor", "wall")
     robot: str = "quadrotor"
+    wheeled_seeds: tuple[int, ...] = (1, 2, 3, 4)  # corridor runs: attribution_wheeled
 
     def __post_init__(self) -> None:
-        for key in ("cluttered_seeds", "sparse_seeds", "ignore_labels"):
+        for key in ("cluttered_seeds", "sparse_seeds", "ignore_labels", "wheeled_seeds"):
             object.__setattr__(self, key, tuple(getattr(self, key)))
         for key in ("n_events_min", "max_flights", "aisles_per_scene", "min_visible_pixels"):
             if not _is_count(getattr(self, key)):
@@ -363,6 +365,7 @@ def build_dataset(
             n_ok = sum(t.true_label is not None for t in truths.values())
             say(f"{fid}: {rec.outcome}, {len(ids)} event(s), {n_ok} attributable so far")
     world.close()
+    add_wheeled_events(root, cfg, scenes, flights, truths, say)  # within max_flights
     counts = {
         **_counts(list(truths.values()), len(flights), cfg),
         "build_s": round(time.perf_counter() - t0, 1),
