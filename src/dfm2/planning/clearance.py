@@ -44,20 +44,27 @@ def sample_clearance(
     points_m: FloatArray,
     start_m: FloatArray,
     obstacles: ObstacleDistance,
-    limit_m: float,
+    limit_m: float | FloatArray,
     stride: int = 4,
+    *,
+    cap_at_start: bool = True,
 ) -> tuple[FloatArray, float]:
     """Clearance (P, K) [m] of future samples (P, K, 3) of trajectories starting at
     ``start_m`` (3,), and the clearance d0 [m] of the start.
 
     Entries are exact where the clearance is below min(limit_m, d0) and lower
-    bounds at or above it elsewhere (see module doc).
+    bounds at or above it elsewhere (see module doc). ``limit_m`` is one limit or
+    one per sample (P, K) (the squeeze term needs exact clearance only as far as
+    each sample's predicted push). With ``cap_at_start=False`` entries are exact
+    below limit_m itself, however close the start is.
     """
     if int(stride) != stride or stride < 1:
         raise ValueError(f"stride: must be an integer >= 1, got {stride!r}")
     P, K, _ = points_m.shape
     d0 = float(_query(obstacles, start_m[None])[0])
-    limit = min(float(limit_m), d0)
+    limit = np.asarray(limit_m, dtype=float)
+    if cap_at_start:
+        limit = np.minimum(limit, d0)
     if not np.isfinite(d0):  # nothing occupied anywhere
         return np.full((P, K), np.inf), d0
     clear = d0 - np.linalg.norm(points_m - start_m, axis=2)  # (P, K) bound from the start

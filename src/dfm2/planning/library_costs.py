@@ -32,9 +32,10 @@ For the future samples k = 1 … T−1 of each primitive (t = 0 is the robot its
   counted as what it is.
 * **squeeze** [m] — only for hazard terms that *displace* the robot (a field of
   tracking error: its value at x is how far the robot is expected to be pushed
-  there, ``hazard.displaces_m = True``): the largest amount by which that push
-  could carry a sample inside the collision envelope, max over samples of
-  (clearance limit + push(x) − clearance(x))⁺. A cross-aisle jet pushes toward the
+  there, ``hazard.displaces_m = True``): how far that push could carry the robot
+  inside its collision envelope, the mean over samples of (push(x) − room(x))⁺
+  with room(x) = clearance(x) − the collision limit (the mean, not the max: every
+  primitive shares its first samples). A cross-aisle jet pushes toward the
   far rack: dodging to the far side lowers the push but leaves no room for it,
   so this term prefers passing where the push has room (or above the jet).
 
@@ -172,8 +173,8 @@ def check_feasibility(
     if obstacles is None:
         clear, d0 = np.full((P, K), np.inf), np.inf
     else:
-        limit = weights.clearance_m + (0.0 if push is None else float(push.max(initial=0.0)))
-        clear, d0 = sample_clearance(points_m, start_m, obstacles, limit)
+        limit = weights.clearance_m + (0.0 if push is None else push)  # scalar or (P, K)
+        clear, d0 = sample_clearance(points_m, start_m, obstacles, limit, cap_at_start=push is None)
     min_clear = clear.min(axis=1)
     collision = min_clear < min(weights.clearance_m, d0)
     z, z0 = points_m[..., 2], start_m[2]
@@ -185,7 +186,7 @@ def check_feasibility(
         # Exact clearance up to the limit; a sample already as close as the start
         # is judged from where it is (like the collision rule).
         room = np.minimum(clear, limit) - min(weights.clearance_m, d0)
-        squeeze = np.maximum(push - room, 0.0).max(axis=1)
+        squeeze = np.maximum(push - room, 0.0).mean(axis=1)
     if h is None:
         return Feasibility(collision, altitude, np.zeros(P, bool), None, min_clear, squeeze)
     return Feasibility(collision, altitude, np.any(np.isinf(h), axis=1), h, min_clear, squeeze)
