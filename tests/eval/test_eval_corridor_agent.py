@@ -41,12 +41,12 @@ def test_corners_move_down_the_potential_within_limits() -> None:
     ref = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 3.0]])
     hazard = GaussianHazardCost(np.array([[3.0, -1.0, 0.5]]), np.array([1.0]), np.array([0.05]))
     grid = GridHazardCost(hazard, [2.0, 0.0], 0.5, half_size_m=3.0, cell_m=0.1)
-    cfg = ApfConfig(gain_m2=1.0, max_shift_m=0.8)
+    cfg = ApfConfig(max_shift_m=0.8)
     out = repel_corners(ref, grid, 0.01, np.zeros((0, 2)), cfg)
     assert np.array_equal(out[[0, -1]], ref[[0, -1]])  # start and goal fixed
     move = out[1] - ref[1]
     assert move[0] < 0 and move[1] > 0  # toward the inner corner
-    assert np.linalg.norm(move) == pytest.approx(0.8)  # capped
+    assert 0.7 < np.linalg.norm(move) <= 0.8  # saturating, capped
     wall = out[1][None] + 0.1  # a laser return right where the corner would go
     backed = repel_corners(ref, grid, 0.01, wall, cfg)
     assert np.linalg.norm(backed[1] - ref[1]) < 0.8
@@ -63,8 +63,10 @@ def test_configs_and_bad_observations_name_the_argument() -> None:
         GroundAgentConfig(hazard_weight=-1.0)
     with pytest.raises(ValueError, match="^map_gate:"):
         GroundAgentConfig(map_gate=0.0)
-    with pytest.raises(ValueError, match="^gain_m2:"):
-        ApfConfig(gain_m2=float("nan"))
+    with pytest.raises(ValueError, match="^scale:"):
+        ApfConfig(scale=float("nan"))
+    with pytest.raises(ValueError, match="^hazard_cap:"):
+        GroundAgentConfig(hazard_cap=0.0)
     with pytest.raises(ValueError, match="^stages:"):
         GroundAgentConfig(stages="dfm2")  # type: ignore[arg-type]
     agent = make_ground_agent("dwa")

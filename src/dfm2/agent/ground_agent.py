@@ -95,7 +95,9 @@ class GroundAgentConfig:
     learning refines the fields); map_gate: semantic frames enter the hazard map only
     while ν ≤ map_gate · θ — a drifting estimate would smear what it maps (a robot
     does not map while it knows it is lost); apf: the potential-field repulsion of
-    the reference's corners (:mod:`dfm2.agent.ground_path`)."""
+    the reference's corners (:mod:`dfm2.agent.ground_path`); hazard_cap: the
+    gridded term is clipped at this × θ (one very strong field must not freeze the
+    DWA)."""
 
     stages: AgentConfig = field(
         default_factory=lambda: ground_stage_config("dwa+dfm2", "field", True)
@@ -110,6 +112,7 @@ class GroundAgentConfig:
     hazard_grid_cell_m: float = 0.2
     hazard_refresh_s: float = 2.0
     map_gate: float = 1.5
+    hazard_cap: float = 3.0
     apf: ApfConfig = field(default_factory=ApfConfig)
 
     def __post_init__(self) -> None:
@@ -122,7 +125,8 @@ class GroundAgentConfig:
             raise ValueError(f"hazard_weight: must be finite and >= 0, got {self.hazard_weight!r}")
         if not isinstance(self.apf, ApfConfig):
             raise ValueError(f"apf: expected an ApfConfig, got {type(self.apf).__name__}")
-        for name in ("hazard_grid_half_m", "hazard_grid_cell_m", "hazard_refresh_s", "map_gate"):
+        names = ("hazard_grid_half_m", "hazard_grid_cell_m", "hazard_refresh_s", "map_gate")
+        for name in (*names, "hazard_cap"):
             v = float(getattr(self, name))
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: must be finite and > 0, got {v!r}")
@@ -244,6 +248,7 @@ class GroundAgent(ExperienceAgent):
             self._grid = None
             return None
         grid = self._grid
+        theta_now = 1.0 / self._theta_inv
         # the fast loop rebuilds its term whenever instances are re-extracted; only a
         # change of the fields themselves (a new entry, a grown instance) matters
         key = tuple(id(f) for f in getattr(hazard, "fields", [hazard]))
@@ -255,7 +260,12 @@ class GroundAgent(ExperienceAgent):
         )
         if stale:
             grid = GridHazardCost(
-                hazard, xy, g.dwa.hazard_height_m, g.hazard_grid_half_m, g.hazard_grid_cell_m
+                hazard,
+                xy,
+                g.dwa.hazard_height_m,
+                g.hazard_grid_half_m,
+                g.hazard_grid_cell_m,
+                cap=g.hazard_cap * theta_now,
             )
             self._grid, self._grid_t, self._grid_key = grid, t_s, key
             theta = 1.0 / self._theta_inv

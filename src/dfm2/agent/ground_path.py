@@ -2,15 +2,22 @@
 
 The DWA is myopic: it compares 2 s arcs that all aim at the same look-ahead point on
 the reference, so a potential felt only along those arcs (the DWA's own hazard term)
-barely changes *where* the robot turns. Classic artificial-potential-field (APF)
-waypoint repulsion reshapes the reference instead: every interior corner W_k of the
-mission's reference polyline moves down the potential's gradient,
+barely changes *where* the robot turns. Artificial-potential-field (APF) waypoint
+repulsion reshapes the reference instead: every interior corner W_k of the mission's
+reference polyline moves down the potential's gradient by an amount that saturates
+with the inflation predicted there,
 
-    W_k ← W_k − gain · ∇U(W_k) / θ,   |Δ| ≤ ``max_shift_m``,
+    W_k ← W_k − m · (1 − exp(−U(W_k) / (s θ))) · ∇U(W_k) / ‖∇U(W_k)‖,
 
 with U the method's hazard term (the learned covariance-inflation fields above their
 floors, sampled on the :class:`~dfm2.planning.grid_cost.GridHazardCost` around the
-robot) and θ the calibrated threshold (so ``gain`` is in m² per unit of ν/θ per m). A
+robot), θ the calibrated threshold, m = ``max_shift_m`` and s = ``scale``: a corner
+where the fields predict s · θ of inflation moves 63 % of m (s = 0.5; measured on
+seeds 1–10 with a carried library: degradation time 13.2 s, against 13.8 s with
+s = 1 and 15.5 s for the plain DWA). (A move proportional to
+the gradient itself was measured to be either negligible — fields weakened by online
+refinement — or so large that the robot stalled against the walls once the fields
+were strong; the saturating move is bounded whatever the field's magnitude.) A
 corner whose move would bring it within ``clearance_m`` of a laser return is moved
 half as far (up to four times). Start and goal stay fixed; where no field predicts
 inflation the reference is unchanged, so a method without learned fields drives
@@ -35,22 +42,21 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class ApfConfig:
-    """gain_m2: repulsion gain [m² per (ν/θ) per m]; max_shift_m: largest corner move
-    [m]; clearance_m: a moved corner keeps this far from laser returns [m];
-    spacing_m: the reshaped reference is densified to this spacing [m]."""
+    """scale: predicted inflation (in θ) at which a corner moves 63 % of the way;
+    max_shift_m: largest corner move [m]; clearance_m: a moved corner keeps this far
+    from laser returns [m]; spacing_m: the reshaped reference is densified to this
+    spacing [m]."""
 
-    gain_m2: float = 1.0
+    scale: float = 0.5
     max_shift_m: float = 1.1
     clearance_m: float = 0.6
     spacing_m: float = 0.5
 
     def __post_init__(self) -> None:
-        for name in ("max_shift_m", "clearance_m", "spacing_m"):
+        for name in ("scale", "max_shift_m", "clearance_m", "spacing_m"):
             v = float(getattr(self, name))
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: must be finite and > 0, got {v!r}")
-        if not (np.isfinite(self.gain_m2) and self.gain_m2 >= 0):
-            raise ValueError(f"gain_m2: must be finite and >= 0, got {self.gain_m2!r}")
 
 
 def densify(P: FloatArray, spacing_m: float) -> FloatArray:
@@ -75,9 +81,13 @@ def repel_corners(
     if len(W) < 3:
         return W
     inner = W[1:-1]
-    step = -config.gain_m2 * grid.gradient(inner) / max(float(theta), 1e-12)
-    norm = np.linalg.norm(step, axis=1, keepdims=True)
-    step *= np.minimum(1.0, config.max_shift_m / np.maximum(norm, 1e-12))
+    grad = grid.gradient(inner)
+    norm = np.linalg.norm(grad, axis=1, keepdims=True)
+    u = grid.cost(np.column_stack([inner, np.full(len(inner), grid.height_m)]))
+    size = config.max_shift_m * (
+        1.0 - np.exp(-np.maximum(u, 0.0) / (config.scale * max(theta, 1e-12)))
+    )
+    step = np.where(norm > 1e-12, -grad / np.maximum(norm, 1e-12), 0.0) * size[:, None]
     obs = np.asarray(obstacles_xy, dtype=float).reshape(-1, 2)
     if len(obs):
         tree = cKDTree(obs)

@@ -24,7 +24,8 @@ FloatArray = NDArray[np.float64]
 
 class GridHazardCost:
     """``base`` sampled on a (G, G) grid of ``cell_m`` centred on ``center_xy`` (2,)
-    [m] spanning ±``half_size_m``, at height ``height_m`` [m] (module docstring)."""
+    [m] spanning ±``half_size_m``, at height ``height_m`` [m] (module docstring);
+    ``cap``: grid values above it are clipped to it (points off the grid are not)."""
 
     def __init__(
         self,
@@ -33,6 +34,7 @@ class GridHazardCost:
         height_m: float,
         half_size_m: float = 4.0,
         cell_m: float = 0.1,
+        cap: float | None = None,
     ) -> None:
         if not isinstance(base, HazardCost):
             raise ValueError(f"base: has no cost(points) method ({base!r})")
@@ -49,6 +51,8 @@ class GridHazardCost:
         ).reshape(-1, 2)
         pts = np.column_stack([g, np.full(len(g), self.height_m)])
         self.values = np.asarray(base.cost(pts), dtype=float).reshape(n, n)  # [ix, iy]
+        if cap is not None:  # a bounded potential: one very strong field cannot freeze a planner
+            self.values = np.minimum(self.values, check_positive(cap, "cap"))
         self.center_xy = c
         finite = np.where(np.isfinite(self.values), self.values, 0.0)
         self._grad = np.stack(np.gradient(finite, self.cell_m), axis=-1)  # (n, n, 2) per m

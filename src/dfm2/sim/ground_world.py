@@ -49,6 +49,7 @@ from dfm2.sim.ground_robot import (
     unicycle_step,
 )
 from dfm2.sim.scenario import ClutterSpec, RackSpec, RobotSpec, Scenario, WorldSpec
+from dfm2.sim.vehicle import quiet_native_output
 from dfm2.sim.vo_model import (
     PoseEstimator,
     TorchSource,
@@ -121,13 +122,14 @@ class GroundWorld:
         if not isinstance(scenario, CorridorScenario):
             raise ValueError(f"scenario: expected CorridorScenario, got {type(scenario).__name__}")
         self.close()
-        import pybullet as pb
-        import pybullet_data
-        from pybullet_utils import bullet_client
+        with quiet_native_output():  # pybullet prints its banner and argv to C stdout
+            import pybullet as pb
+            import pybullet_data
+            from pybullet_utils import bullet_client
 
-        client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
-        client.setAdditionalSearchPath(pybullet_data.getDataPath())
-        client.planeId = client.loadURDF("plane.urdf", useFixedBase=True)
+            client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
+            client.setAdditionalSearchPath(pybullet_data.getDataPath())
+            client.planeId = client.loadURDF("plane.urdf", useFixedBase=True)
         built = build_world(client, render_scenario(scenario))
         self._client, self._built, self.scenario = client, built, scenario
         self.label_names: dict[int, str] = dict(built.label_names)
