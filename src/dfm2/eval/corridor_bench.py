@@ -17,6 +17,7 @@ Metrics on successful trials (mean ± std): inlier ratio ↑, covariance trace T
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing
 import os
@@ -192,7 +193,12 @@ def corridor_jobs(config: CorridorBenchConfig) -> list[tuple[str, tuple[int, ...
 
 def _job(args: tuple[str, tuple[int, ...], CorridorBenchConfig, Any]) -> list[CorridorTrialResult]:
     method, trials, config, queue = args
-    return run_trials(method, trials, config, report=queue.put)
+
+    def report(r: CorridorTrialResult) -> None:
+        with contextlib.suppress(OSError, EOFError):  # progress channel gone: keep working
+            queue.put(r)
+
+    return run_trials(method, trials, config, report=report)
 
 
 def run_corridor_bench(
@@ -213,12 +219,16 @@ def run_corridor_bench(
         ):
             queue = manager.Queue()
             pending = {pool.submit(_job, (m, ts, config, queue)) for m, ts in jobs}
+            live = True  # progress only: a lost manager must not lose the results
             while pending:
                 done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                while not queue.empty():
-                    r = queue.get()
-                    if progress is not None:
-                        progress(r)
+                try:
+                    while live and not queue.empty():
+                        r = queue.get()
+                        if progress is not None:
+                            progress(r)
+                except (OSError, EOFError):
+                    live = False
                 for fut in done:
                     results += fut.result()
     order = {m: i for i, m in enumerate(config.methods)}
