@@ -35,6 +35,7 @@ _POSITIVE = (
     "max_cause_distance_m",
     "min_event_peak_ratio",
     "max_cause_extent_m",
+    "stall_progress_m",
 )
 _NON_NEGATIVE = (
     "kappa",
@@ -50,6 +51,7 @@ _NON_NEGATIVE = (
     "fit_window_pre_s",
     "detector_min_duration_s",
     "detector_merge_gap_s",
+    "stall_window_s",
 )
 _COUNTS = (
     "occupancy_pixel_stride",
@@ -152,6 +154,11 @@ class AgentConfig:
         write them back to the library entry every N samples and at mission end.
     buffer_max_frames: ring buffer length (frames).
     robot: embodiment named in narratives.
+    stall_window_s, stall_progress_m, stall_relief: when the distance to the goal has
+        not shrunk by ``stall_progress_m`` within ``stall_window_s``, the hazard term's
+        weight is multiplied by ``stall_relief`` (again every window) until progress
+        resumes; 0 s switches this off. A goal inside a predicted hazard stays reachable
+        (all methods share it; keep-out spheres stay hard; no hazard → no effect).
     """
 
     method: str = "dfm2"
@@ -212,6 +219,9 @@ class AgentConfig:
     online_writeback_samples: int = 100
     buffer_max_frames: int = 120
     robot: str = "quadrotor"
+    stall_window_s: float = 5.0
+    stall_progress_m: float = 0.5
+    stall_relief: float = 0.5
 
     def __post_init__(self) -> None:
         if not isinstance(self.method, str) or not self.method.strip():
@@ -253,6 +263,8 @@ class AgentConfig:
         ls = tuple(self.default_length_scales_m)
         if len(ls) != 2 or not all(math.isfinite(v) and v > 0 for v in ls):
             raise ValueError(f"default_length_scales_m: need (ℓxy, ℓz) > 0, got {ls!r}")
+        if not (math.isfinite(self.stall_relief) and 0.0 <= self.stall_relief <= 1.0):
+            raise ValueError(f"stall_relief: must be in [0, 1], got {self.stall_relief!r}")
         if not isinstance(self.field, KernelFieldConfig):
             raise ValueError(f"field: expected a KernelFieldConfig, got {self.field!r}")
         for name in ("encoder_options", "reasoner_options", "lister_options"):

@@ -37,6 +37,7 @@ from dfm2.perception import DenseFeatures, DenseLanguageEncoder
 from dfm2.planning import (
     HazardCost,
     ReferencePath,
+    RelaxedCost,
     TrajectoryLibraryConfig,
     TrajectoryLibraryPlanner,
 )
@@ -120,6 +121,9 @@ class FastLoop:
         self._hazard: HazardCost | None = None
         self._hazard_dirty = True
         self.last_nu: float | None = None
+        self._stall_best_m: float | None = None
+        self._stall_since_s = 0.0
+        self._relief = 1.0
         self.ms: dict[str, list[float]] = defaultdict(list)
 
     # ------------------------------------------------------------------ perception
@@ -212,11 +216,34 @@ class FastLoop:
         self.last_nu = float(np.linalg.norm(x - x_plan))
         return self.last_nu, x_plan
 
+    def hazard_relief(self, position_m: NDArray[np.float64], t_s: float) -> float:
+        """Weight on the hazard term this tick: 1 while the robot makes progress,
+        halved (× ``stall_relief``) for every ``stall_window_s`` in which its
+        distance to the goal shrank by less than ``stall_progress_m``. A goal inside
+        a predicted hazard is still the goal: without this the robot hovers in front
+        of it until the mission times out. Hard keep-outs stay hard
+        (:class:`~dfm2.planning.RelaxedCost`)."""
+        c = self.config
+        if self.reference is None or c.stall_window_s <= 0:
+            return 1.0
+        d = float(np.linalg.norm(np.asarray(position_m, float) - self.reference.goal_m))
+        if self._stall_best_m is None or d < self._stall_best_m - c.stall_progress_m:
+            self._stall_best_m, self._stall_since_s = d, t_s
+            self._relief = 1.0
+        elif t_s - self._stall_since_s >= c.stall_window_s:
+            self._stall_since_s = t_s
+            self._relief *= c.stall_relief
+        return self._relief
+
     def step(self, state: RobotState, t_s: float, hazard: HazardCost | None) -> VelocityCommand:
-        """One planner tick along the mission reference (hover without one)."""
+        """One planner tick along the mission reference (hover without one); the
+        hazard term is weighted by :meth:`hazard_relief`."""
         if self.reference is None:
             return VelocityCommand()
         t0 = time.perf_counter()
+        relief = self.hazard_relief(state.position_m, t_s)
+        if hazard is not None and relief < 1.0:
+            hazard = RelaxedCost(hazard, relief)
         cmd = self.planner.step(state, t_s, self.reference, self.occupancy, hazard)
         self.ms["planner"].append(1e3 * (time.perf_counter() - t0))
         return cmd

@@ -9,10 +9,11 @@ method sees the same seeds. Trials run in worker processes.
 Metrics (docs/bench.md):
 * survival (%): trials that reached the goal without a collision or timeout;
 * on successful trials — arrival time T_arr (s), path length L_path (m),
-  cumulative disturbance D = ∫ ν(t) dt, with ν the distance from the plan position
-  the agent committed to (reported in m: metre-seconds of being off-plan, the sum
-  of once-per-second ν samples), and normalised cumulative disturbance D / T_arr
-  in cm (the mean distance off-plan).
+  cumulative disturbance D = ∫ (ν(t) − θ)⁺ dt, with ν the distance from the plan
+  position the agent committed to and θ its calibrated noise-floor threshold
+  (reported in m: metre-seconds pushed off-plan beyond the noise floor), and
+  normalised cumulative disturbance D / T_arr in cm; the raw ∫ ν dt is kept as
+  ``cum_tracking_error_m``.
 """
 
 from __future__ import annotations
@@ -89,6 +90,8 @@ class TrialResult:
     library: list[str] = field(default_factory=list)
     trajectory_xy: list[list[float]] = field(default_factory=list)
     error: str | None = None
+    cum_tracking_error_m: float = float("nan")
+    theta_m: float = float("nan")
 
     @property
     def success(self) -> bool:
@@ -147,6 +150,8 @@ def run_trial(
             library_entries=len(summary.get("library", [])),
             library=[e["description"] for e in summary.get("library", [])],
             trajectory_xy=np.round(run.position_m[1::5, :2], 3).tolist(),
+            cum_tracking_error_m=run.cum_tracking_error_m,
+            theta_m=run.theta_m,
         )
     except Exception as exc:  # a broken trial is reported, never hides the others
         return TrialResult(
@@ -167,18 +172,37 @@ def run_trial(
             world.close()
 
 
+def calibrate_trials(config: BenchConfig, trials: Sequence[int]) -> dict[int, Any]:
+    """{trial: Calibration or None}: each trial's calibration flight, flown once
+    (:func:`~dfm2.eval.mission.calibrate_nominal`; it does not depend on the method)."""
+    from dfm2.eval.mission import calibrate_nominal
+    from dfm2.sim.world import DroneWorld
+
+    world = DroneWorld()
+    try:
+        out = {}
+        for t in trials:
+            scenario, seed = trial_scenario(config, t)
+            out[t] = calibrate_nominal(world, scenario, seed, config.calibration_s)
+        return out
+    finally:
+        world.close()
+
+
 def run_job(
     methods: Sequence[str],
     trials: Sequence[int],
     config: BenchConfig,
     report: Callable[[TrialResult], None] | None = None,
+    calibrations: dict[int, Any] | None = None,
 ) -> list[TrialResult]:
     """``methods`` × ``trials`` in one world, trial by trial.
 
-    ``library_mode="fresh"``: each trial's calibration flight is flown once
-    (:func:`~dfm2.eval.mission.calibrate_nominal`) and θ handed to every method,
-    each with a new agent. ``"carry"``: one agent per method flies the trials in
-    order, so its danger library grows from trial to trial, and calibrates itself.
+    Each trial's θ comes from ``calibrations`` (see :func:`calibrate_trials`), or
+    from its calibration flight flown here, once for all ``methods``.
+    ``library_mode="fresh"``: every method flies every trial with a new agent.
+    ``"carry"``: one agent per method flies the trials in order, so its danger
+    library grows from trial to trial.
     """
     from dfm2.agent.methods import make_agent
     from dfm2.eval.mission import calibrate_nominal
@@ -190,8 +214,9 @@ def run_job(
     out = []
     try:
         for t in trials:
-            calibration = None
-            if not carry:
+            if calibrations is not None and t in calibrations:
+                calibration = calibrations[t]
+            else:
                 scenario, seed = trial_scenario(config, t)
                 calibration = calibrate_nominal(world, scenario, seed, config.calibration_s)
             for m in methods:
@@ -206,9 +231,9 @@ def run_job(
     return out
 
 
-def _run_job(args: tuple[tuple[str, ...], tuple[int, ...], BenchConfig, Any]) -> list[TrialResult]:
-    methods, trials, config, queue = args
-    return run_job(methods, trials, config, report=queue.put)
+def _run_job(args: tuple[Any, ...]) -> list[TrialResult]:
+    methods, trials, config, queue, calibrations = args
+    return run_job(methods, trials, config, report=queue.put, calibrations=calibrations)
 
 
 def bench_jobs(config: BenchConfig) -> list[tuple[tuple[str, ...], tuple[int, ...]]]:
@@ -225,12 +250,15 @@ def run_bench(
     config: BenchConfig, progress: Callable[[TrialResult], None] | None = None
 ) -> list[TrialResult]:
     """Every (method, trial) pair, in parallel worker processes when workers > 1;
-    ``progress`` is called once per finished trial."""
+    ``progress`` is called once per finished trial. With a carried library the
+    calibration flights are flown first, in parallel, and shared by the methods."""
     jobs = bench_jobs(config)
+    carry = config.library_mode == "carry"
     results: list[TrialResult] = []
     if config.workers <= 1:
+        cal = calibrate_trials(config, range(config.trials)) if carry else None
         for methods, trials in jobs:
-            results += run_job(methods, trials, config, report=progress)
+            results += run_job(methods, trials, config, report=progress, calibrations=cal)
     else:
         # "spawn", not fork: the parent may already hold torch / OpenMP threads (the
         # MiniLM encoder), and a forked child of a threaded process can deadlock.
@@ -238,11 +266,17 @@ def run_bench(
         with (
             context.Manager() as manager,
             ProcessPoolExecutor(
-                max_workers=min(config.workers, len(jobs)), mp_context=context
+                max_workers=min(config.workers, max(len(jobs), config.trials)), mp_context=context
             ) as pool,
         ):
             queue = manager.Queue()
-            futures = [pool.submit(_run_job, (m, ts, config, queue)) for m, ts in jobs]
+            cal = None
+            if carry:
+                chunks = [range(config.trials)[i :: config.workers] for i in range(config.workers)]
+                cal = {}
+                for part in pool.map(calibrate_trials, [config] * len(chunks), chunks):
+                    cal.update(part)
+            futures = [pool.submit(_run_job, (m, ts, config, queue, cal)) for m, ts in jobs]
             pending = set(futures)
             while pending:
                 done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
@@ -282,6 +316,7 @@ def summarise(
             "path_length_m": _stat([r.path_length_m for r in ok]),
             "cum_disturbance_m": _stat([r.cum_disturbance_m for r in ok]),
             "norm_cum_disturbance_cm": _stat([r.norm_cum_disturbance_cm for r in ok]),
+            "cum_tracking_error_m": _stat([r.cum_tracking_error_m for r in ok]),
             "trials": len(rs),
             "crashes": sum(r.outcome == "crash" for r in rs),
             "errors": sum(r.outcome == "error" for r in rs),

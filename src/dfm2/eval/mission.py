@@ -48,18 +48,29 @@ def mission_spec(scenario: Scenario, calibration_s: float) -> MissionSpec:
 class MissionRecord:
     """One flown mission: t_s (N,) sim time [s]; position_m (N, 3) world ENU; nu_m (N,)
     distance from the committed plan [m] (0 before a plan exists); sample 0 is the
-    mission's start; result: the episode's outcome record."""
+    mission's start; result: the episode's outcome record; theta_m: the agent's
+    calibrated threshold θ [m] (0 when it has none)."""
 
     t_s: NDArray[np.float64]
     position_m: NDArray[np.float64]
     nu_m: NDArray[np.float64]
     result: EpisodeResult
+    theta_m: float = 0.0
+
+    def _integral(self, values: NDArray[np.float64]) -> float:
+        dt = np.diff(self.t_s, prepend=self.t_s[0] if self.t_s.size else 0.0)
+        return float(np.dot(values, dt))
 
     @property
     def cum_disturbance_m(self) -> float:
-        """∫ ν dt over the mission [m·s, reported in m as in Table III]."""
-        dt = np.diff(self.t_s, prepend=self.t_s[0] if self.t_s.size else 0.0)
-        return float(np.dot(self.nu_m, dt))
+        """∫ (ν − θ)⁺ dt over the mission [m·s, reported in m as in Table III]: how far
+        the world pushed the robot beyond the calibrated noise floor (docs/bench.md)."""
+        return self._integral(np.maximum(self.nu_m - self.theta_m, 0.0))
+
+    @property
+    def cum_tracking_error_m(self) -> float:
+        """∫ ν dt over the mission [m·s]: the raw tracking error, noise floor included."""
+        return self._integral(self.nu_m)
 
     def peak_nu_near(self, point_xy_m: ArrayLike, radius_m: float = 3.0) -> float:
         """Largest ν while the robot was within ``radius_m`` (horizontally) of
@@ -121,9 +132,11 @@ def fly_mission(
     result = world.result
     if result is None:  # pragma: no cover - the loop only ends on done
         raise RuntimeError("fly_mission: the episode ended without a result")
+    cal = getattr(agent, "calibration", None)
     return MissionRecord(
         t_s=np.asarray(ts, dtype=float),
         position_m=np.asarray(xs, dtype=float).reshape(-1, 3),
         nu_m=np.asarray(nus, dtype=float),
         result=result,
+        theta_m=0.0 if cal is None else float(cal.threshold),
     )

@@ -9,7 +9,7 @@ methods differ in.
   (stop / rewind), plan commitment and the tracking command.
 * Hazard terms: :class:`FieldHazardCost` (dfm2), :class:`SphereKeepOutCost`
   (dfm2-avoid-R, pro-active-avoid), :class:`GaussianHazardCost` (pro-active),
-  :class:`SumCost`.
+  :class:`SumCost`, :class:`RelaxedCost` (soft part scaled, keep-outs kept).
 * :class:`DWAPlanner` — Dynamic Window Approach for the differential-drive ground
   robot (§VII), taking the same hazard terms; :func:`scan_to_points` (docs/dwa.md).
 
@@ -21,6 +21,7 @@ from dfm2.planning.dwa import DWAConfig, DWAPlan, DWAPlanner, scan_to_points
 from dfm2.planning.hazard_costs import (
     FieldHazardCost,
     GaussianHazardCost,
+    RelaxedCost,
     SphereKeepOutCost,
     SumCost,
 )
@@ -48,6 +49,7 @@ __all__ = [
     "PrimitiveLibrary",
     "PrimitiveLibraryConfig",
     "ReferencePath",
+    "RelaxedCost",
     "Rollout",
     "SphereKeepOutCost",
     "SumCost",

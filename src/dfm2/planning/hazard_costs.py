@@ -28,7 +28,13 @@ from dfm2.planning.base import KEEP_OUT_COST, HazardCost
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["FieldHazardCost", "GaussianHazardCost", "SphereKeepOutCost", "SumCost"]
+__all__ = [
+    "FieldHazardCost",
+    "GaussianHazardCost",
+    "RelaxedCost",
+    "SphereKeepOutCost",
+    "SumCost",
+]
 
 
 def _flat(points: ArrayLike) -> tuple[FloatArray, tuple[int, ...]]:
@@ -198,3 +204,27 @@ class SumCost:
 
     def __repr__(self) -> str:
         return f"SumCost({', '.join(map(repr, self.costs))})"
+
+
+class RelaxedCost:
+    """A hazard term with its soft part scaled: ``scale`` × cost(x) where the cost is
+    below ``hard_at``; values at or above it (keep-out spheres, ``inf``) are kept, so
+    a hard constraint stays hard. ``displaces_m`` follows the wrapped term. Used by
+    the agent to relax a hazard term while the robot makes no progress."""
+
+    def __init__(self, inner: HazardCost, scale: float, hard_at: float = KEEP_OUT_COST) -> None:
+        if not isinstance(inner, HazardCost):
+            raise ValueError(f"inner: has no cost(points) method ({inner!r})")
+        if not (np.isfinite(scale) and 0.0 <= scale <= 1.0):
+            raise ValueError(f"scale: must be in [0, 1], got {scale!r}")
+        check_positive(hard_at, "hard_at")
+        self.inner, self.scale, self.hard_at = inner, float(scale), float(hard_at)
+        self.displaces_m = bool(getattr(inner, "displaces_m", False))
+
+    def cost(self, points: ArrayLike) -> FloatArray:
+        """(...) the wrapped cost at points (..., 3) [m, world], its soft part scaled."""
+        c = np.asarray(self.inner.cost(points), dtype=float)
+        return np.where(c >= self.hard_at, c, self.scale * c)
+
+    def __repr__(self) -> str:
+        return f"RelaxedCost({self.inner!r}, scale={self.scale:g})"

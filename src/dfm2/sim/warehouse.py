@@ -1,7 +1,7 @@
 """Seeded warehouse missions for the simulation experiments (paper §VI).
 
 Seven parallel aisles between rack rows full of labelled clutter, an open area across
-one end, 2–3 disturbance sources per aisle (mostly fans, some floor vents, open windows
+one end, 3–4 disturbance sources per aisle (mostly fans, some floor vents, open windows
 and roller doors in the far wall) and a few harmless decoys that look dangerous. The
 robot spawns hovering at ``start_m`` (cruise altitude 1.5 m) in the open area and must
 fly down one aisle, picked by the seed, to a goal near its far end.
@@ -74,13 +74,19 @@ _CLUTTER_KINDS: tuple[tuple[str, tuple[float, ...], tuple[float, ...]], ...] = (
     ("cement sacks", (0.6, 0.4, 0.3), (0.7, 0.5, 0.5)),
 )
 _MEAN_CLUTTER_LENGTH_M = float(np.mean([(lo[0] + hi[0]) / 2 for _, lo, hi in _CLUTTER_KINDS]))
-# label, outlet diameter range [m], outlet centre height range [m]
+# label, outlet diameter range [m], outlet centre height range [m]. The simulator's
+# features are label embeddings (``sim-labels``, MiniLM), so the labels decide what
+# looks alike: these three fans score 0.75–0.76 against each other (a camera sees
+# fans as alike too) and ≤ 0.57 against every clutter and vent label, so a fan
+# learned once is recognised in its other kinds at the 0.6 hotspot threshold. With
+# "box fan" and "pedestal fan" (0.50 to "industrial floor fan", and "box fan" 0.57 to
+# "cardboard box") a fan of another kind went unrecognised.
 _FANS = (
     ("industrial floor fan", (0.9, 1.1), (1.1, 1.55)),
-    ("pedestal fan", (0.65, 0.8), (1.3, 1.7)),
-    ("box fan", (0.65, 0.8), (1.1, 1.6)),
+    ("pedestal floor fan", (0.65, 0.8), (1.3, 1.7)),
+    ("portable floor fan", (0.65, 0.8), (1.1, 1.6)),
 )
-_VENTS = ("floor air vent", "ventilation grille")
+_VENTS = ("floor air vent", "floor vent grille")  # 0.79 to each other, ≤ 0.57 to fans
 _DECOYS = (
     ("parked forklift", (2.4, 1.2, 2.1)),
     ("wet floor sign", (0.3, 0.3, 0.62)),
@@ -95,6 +101,11 @@ class WarehouseConfig:
     clutter_per_m: objects per metre of rack face per shelf level; hazards_per_aisle:
     inclusive (min, max); hazard_kind_weights: (fan, vent, window) odds of each hazard
     after an aisle's first, which is always a fan (at most one window per aisle).
+
+    The hazard defaults are the benchmark's world calibration (docs/bench.md): fixed
+    once with the geometry-only ``droan-gl`` on seeds 101–140, which are not
+    benchmark seeds, so that it survives 30–65 % of missions while a single fan kills
+    it rarely (47.5 % survival; 4 of 40 missions ended at the aisle's first fan).
     """
 
     n_aisles: int = 7
@@ -109,9 +120,9 @@ class WarehouseConfig:
     ceiling_height_m: float = 6.0
     n_shelves: int = 4
     clutter_per_m: float = 0.25
-    hazards_per_aisle: tuple[int, int] = (2, 3)
-    hazard_kind_weights: tuple[float, float, float] = (0.6, 0.25, 0.15)
-    fan_strength_mps: tuple[float, float] = (6.0, 9.0)
+    hazards_per_aisle: tuple[int, int] = (3, 4)
+    hazard_kind_weights: tuple[float, float, float] = (0.85, 0.1, 0.05)
+    fan_strength_mps: tuple[float, float] = (5.5, 8.5)
     vent_strength_mps: tuple[float, float] = (2.0, 5.0)
     window_strength_mps: tuple[float, float] = (3.0, 6.0)
     fan_yaw_jitter_deg: float = 20.0

@@ -1,0 +1,65 @@
+"""The fast loop relaxes the hazard term while the robot makes no progress to the goal."""
+
+import numpy as np
+import pytest
+
+from dfm2.agent.config import AgentConfig
+from dfm2.agent.fast_loop import FastLoop
+from dfm2.library import DangerLibrary
+from dfm2.planning import ReferencePath
+
+
+def _fast(**overrides: float) -> FastLoop:
+    config = AgentConfig(method="droan-gl", hazard_term="none", slow_loop=False, **overrides)
+    fast = FastLoop(config, DangerLibrary("test", 4), None)
+    fast.reset(ReferencePath([[0.0, 0.0, 1.5], [10.0, 0.0, 1.5]]), perceive=False)
+    return fast
+
+
+def test_relief_halves_every_stalled_window_and_resets_on_progress() -> None:
+    fast = _fast()
+    hover = np.array([6.0, 0.0, 1.5])
+    weights = [fast.hazard_relief(hover, t) for t in np.arange(0.0, 15.01, 0.5)]
+    assert weights[0] == 1.0 and weights[9] == 1.0  # t = 4.5 s: not stalled yet
+    assert weights[10] == 0.5 and weights[20] == 0.25 and weights[30] == 0.125
+    assert fast.hazard_relief(np.array([7.0, 0.0, 1.5]), 15.5) == 1.0  # 1 m closer
+
+
+def test_slow_progress_above_the_threshold_is_not_a_stall() -> None:
+    fast = _fast()
+    xs = np.linspace(0.0, 8.0, 41)  # 0.2 m per 0.5 s
+    assert all(
+        fast.hazard_relief(np.array([x, 0.0, 1.5]), 0.5 * i) == 1.0 for i, x in enumerate(xs)
+    )
+
+
+def test_zero_window_switches_it_off() -> None:
+    fast = _fast(stall_window_s=0.0)
+    assert all(fast.hazard_relief(np.array([6.0, 0.0, 1.5]), t) == 1.0 for t in range(60))
+
+
+@pytest.mark.parametrize("bad", [-0.1, 1.5, float("nan")])
+def test_bad_relief_is_refused_by_name(bad: float) -> None:
+    with pytest.raises(ValueError, match="stall_relief"):
+        AgentConfig(stall_relief=bad)
+
+
+def test_relaxed_cost_scales_soft_costs_and_keeps_keep_outs_hard() -> None:
+    from dfm2.planning import KEEP_OUT_COST, RelaxedCost, SphereKeepOutCost
+
+    class Field:
+        displaces_m = True
+
+        def cost(self, points):
+            return np.linalg.norm(np.asarray(points, float), axis=-1)
+
+    relaxed = RelaxedCost(Field(), 0.25)
+    assert relaxed.displaces_m
+    np.testing.assert_allclose(
+        relaxed.cost(np.array([[2.0, 0.0, 0.0], [0.0, 4.0, 0.0]])), [0.5, 1.0]
+    )
+    sphere = RelaxedCost(SphereKeepOutCost([[0.0, 0.0, 0.0]], 1.0), 0.1)
+    assert not sphere.displaces_m
+    assert sphere.cost(np.array([[0.2, 0.0, 0.0]]))[0] >= KEEP_OUT_COST
+    with pytest.raises(ValueError, match="scale"):
+        RelaxedCost(Field(), 2.0)
