@@ -46,8 +46,14 @@ def test_jobs_carry_a_methods_trials_in_order_or_share_a_trials_calibration() ->
 
     carry = BenchConfig(trials=3, methods=("a", "b"), workers=2, library_mode="carry")
     assert bench_jobs(carry) == [(("a",), (0, 1, 2)), (("b",), (0, 1, 2))]
-    fresh = BenchConfig(trials=2, methods=("a", "b"), workers=2)
+    fresh = BenchConfig(trials=2, methods=("a", "b"), workers=2, library_mode="fresh")
     assert bench_jobs(fresh) == [(("a", "b"), (0,)), (("a", "b"), (1,))]
+    mixed = BenchConfig(trials=2, methods=("droan-gl", "dfm2", "pro-active"), library_mode="carry")
+    assert bench_jobs(mixed) == [  # only a learning method needs its trials in order
+        (("dfm2",), (0, 1)),
+        (("droan-gl", "pro-active"), (0,)),
+        (("droan-gl", "pro-active"), (1,)),
+    ]
 
 
 def test_bad_configs_name_the_field() -> None:

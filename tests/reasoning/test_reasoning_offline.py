@@ -8,7 +8,7 @@ from reasoning_events import covariance_event, pushed_event
 
 from dfm2.reasoning.base import Candidate, Experience
 from dfm2.reasoning.narration import narrate
-from dfm2.reasoning.offline import OfflineCauseReasoner, OfflineHazardLister
+from dfm2.reasoning.offline import OfflineCauseReasoner, OfflineHazardLister, OfflineReasonerConfig
 
 
 @pytest.fixture(scope="module")
@@ -99,3 +99,25 @@ def test_anticipative_lister_lists_hazard_lookalikes_not_boxes() -> None:
     assert "cardboard box" not in names and "wooden crate" not in names
     assert all(h.clearance_m > 0 for h in listed)
     assert lister.list_hazards([], []) == ()
+
+
+def test_a_cause_that_cannot_push_is_never_named(reasoner: OfflineCauseReasoner) -> None:
+    onset = np.array([5.0, 5.0, 1.5])
+    near_wall = [  # up-drift and close, but none of them moves air
+        _candidate("wall", (5.0, 4.2, 1.5), onset),
+        _candidate("coiled hose", (5.5, 4.0, 1.0), onset),
+        _candidate("fire extinguisher", (4.0, 4.0, 0.5), onset),
+    ]
+    att = reasoner.infer(_push_experience(near_wall))
+    assert att.ok and att.causes == () and "no plausible cause" in att.raw_response
+    with_fan = [*near_wall, _candidate("pedestal floor fan", (7.0, 3.0, 1.4), onset)]
+    att = reasoner.infer(_push_experience(with_fan))
+    assert [c.description for c in att.causes] == ["pedestal floor fan"]
+    assert att.causes[0].confidence == pytest.approx(1.0)
+
+
+def test_the_plausibility_floor_is_a_setting() -> None:
+    loose = OfflineCauseReasoner(OfflineReasonerConfig(min_mechanism_prior=0.0))
+    onset = np.array([5.0, 5.0, 1.5])
+    att = loose.infer(_push_experience([_candidate("wall", (5.0, 4.2, 1.5), onset)]))
+    assert [c.description for c in att.causes] == ["wall"]

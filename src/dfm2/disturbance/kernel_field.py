@@ -222,7 +222,11 @@ class VoxelKernelField:
         # Levenberg–Marquardt on ρ with its exact Jacobian (∂ρ/∂θ as rows: col_deriv);
         # the first step stays within ‖θ0‖ log units of the start (diag = 1, factor = 1).
         lm = {"col_deriv": True, "xtol": 1e-4, "factor": 1.0, "diag": (1.0, 1.0)}
-        theta = leastsq(lambda t: residual(t)[0], start, Dfun=lambda t: residual(t)[1], **lm)[0]
+        # full_output: an evaluation budget hit (maxfev) returns the best point so far
+        # without a RuntimeWarning on the user's terminal; the bound check below follows
+        theta = leastsq(
+            lambda t: residual(t)[0], start, Dfun=lambda t: residual(t)[1], full_output=True, **lm
+        )[0]
         if not np.all((theta >= lo) & (theta <= hi)):
             # The unconstrained optimum lies beyond a bound (or is flat out there, as
             # with ℓz when every sample sits at one height): search the box instead.

@@ -46,8 +46,9 @@ class BenchConfig:
     of trial 0 (≥ 1); workers: processes; resolution: camera (width, height) [px];
     scenario_file: fly this scenario instead of generated warehouses (its seed
     varies per trial); calibration_s: calibration flight length; library_mode:
-    "fresh" (every trial starts with an empty library) or "carry" (a method's
-    library carries over its trials in order, within one worker)."""
+    "carry" (default: a learning method's library carries over its trials in
+    order, within one worker — lifelong experience) or "fresh" (every trial starts
+    with an empty library)."""
 
     trials: int = 25
     methods: tuple[str, ...] = DEFAULT_METHODS
@@ -56,7 +57,7 @@ class BenchConfig:
     resolution: tuple[int, int] = (240, 180)
     scenario_file: str | None = None
     calibration_s: float = 10.0
-    library_mode: str = "fresh"
+    library_mode: str = "carry"
 
     def __post_init__(self) -> None:
         if self.trials < 1:
@@ -236,14 +237,24 @@ def _run_job(args: tuple[Any, ...]) -> list[TrialResult]:
     return run_job(methods, trials, config, report=queue.put, calibrations=calibrations)
 
 
+def _learns(method: str) -> bool:
+    """Whether a method's danger library grows (its slow loop runs); a method this
+    process does not know is assumed to learn."""
+    from dfm2.agent.methods import METHODS, method_config
+
+    return method not in METHODS or method_config(method).slow_loop
+
+
 def bench_jobs(config: BenchConfig) -> list[tuple[tuple[str, ...], tuple[int, ...]]]:
-    """The work units (methods, trials): with a carried library each method's trials
-    run in order in one job (deterministic growth of its library); else one job per
-    trial with every method (one shared calibration flight)."""
+    """The work units (methods, trials): with a carried library each *learning*
+    method's trials run in order in one job (deterministic growth of its library),
+    queued first; everything else is one job per trial with those methods."""
     trials = tuple(range(config.trials))
+    chained: list[str] = []
     if config.library_mode == "carry":
-        return [((m,), trials) for m in config.methods]
-    return [(tuple(config.methods), (t,)) for t in trials]
+        chained = [m for m in config.methods if _learns(m)]
+    rest = tuple(m for m in config.methods if m not in chained)
+    return [((m,), trials) for m in chained] + ([(rest, (t,)) for t in trials] if rest else [])
 
 
 def run_bench(

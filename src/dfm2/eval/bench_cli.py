@@ -30,7 +30,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--resolution", default=None, help="camera WIDTHxHEIGHT (240x180; corridor 160x120)"
     )
     p.add_argument(
-        "--library-mode", choices=("fresh", "carry"), default=None, help="fresh (corridor: carry)"
+        "--library-mode",
+        choices=("fresh", "carry"),
+        default=None,
+        help="carry (default: each method's library carries over its trials) or fresh",
     )
     p.add_argument("--out", type=Path, default=None, help="run folder (default runs/bench-<time>)")
     p.add_argument("--json", action="store_true", help="print only the JSON summary")
@@ -58,7 +61,7 @@ def _run(args: argparse.Namespace) -> int:
 
         return run_corridor_cli(args)
     defaults = {"trials": 25, "methods": ",".join(DEFAULT_METHODS), "resolution": "240x180"}
-    for key, value in {**defaults, "library_mode": "fresh"}.items():
+    for key, value in {**defaults, "library_mode": "carry"}.items():
         if getattr(args, key) is None:
             setattr(args, key, value)
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())

@@ -15,8 +15,15 @@ weighted sum and turned into confidences with a softmax:
     tracking error, textureless / reflective / bright things for pose covariance.
 
 Candidates within ``keep_ratio`` of the best score and above ``min_confidence``
-are returned, best first, at most ``max_causes``. This is documented as a stand-in
-for a VLM: it sees labels and geometry, not pixels.
+are returned, best first, at most ``max_causes``. A candidate whose mechanism prior
+is below ``min_mechanism_prior`` is never named: it cannot cause this kind of
+signal (a wall does not blow air), so an event with only such candidates near it
+gets no cause — as a VLM would answer "nothing visible explains it". Measured in the
+MiniLM space: every warehouse airflow source scores ≥ 0.48 against the airflow
+phrases, every clutter, structure and decoy label except the look-alike
+"switched-off floor fan" (0.46) ≤ 0.35; sheets and torches ≥ 0.51 against the
+textureless / bright phrases, everything else in the corridors ≤ 0.33. This is
+documented as a stand-in for a VLM: it sees labels and geometry, not pixels.
 
 **Anticipative hazard listing** (:class:`OfflineHazardLister`) for the pro-active
 baselines: every visible label whose similarity to common-sense hazard phrases
@@ -51,6 +58,7 @@ MECHANISM_PHRASES: dict[str, tuple[str, ...]] = {
         "a fan blowing strong wind",
         "an air vent blowing air",
         "an open window letting in gusts of wind",
+        "an open door letting in a draught of wind",
         "a machine that pushes air",
     ),
     "cov_trace": (
@@ -94,6 +102,7 @@ class OfflineReasonerConfig:
     softmax_temperature: float = 0.15
     keep_ratio: float = 0.85
     min_confidence: float = 0.1
+    min_mechanism_prior: float = 0.4
     max_causes: int = 3
 
 
@@ -125,19 +134,24 @@ class OfflineCauseReasoner(CauseReasoner):
 
     def scores(self, experience: Experience) -> NDArray[np.float64]:
         """(C,) combined score of each candidate (higher = more likely the cause)."""
+        return self._scored(experience)[0]
+
+    def _scored(self, experience: Experience) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(score (C,), mechanism prior (C,))."""
         cfg = self.config
         cands = experience.candidates
         if not cands:
-            return np.zeros(0)
+            return np.zeros(0), np.zeros(0)
         dist = np.array([c.distance_m for c in cands], dtype=float)
         proximity = np.exp(-np.maximum(dist, 0.0) / cfg.proximity_scale_m)
         drift = self._drift_cue(experience, cands)
         mech = self.mechanism_prior([c.label for c in cands], experience.signal_kind)
-        return (
+        score = (
             cfg.weight_proximity * proximity
             + cfg.weight_drift * drift
             + cfg.weight_mechanism * mech
         )
+        return score, mech
 
     @staticmethod
     def _drift_cue(experience: Experience, cands: Sequence[Candidate]) -> NDArray[np.float64]:
@@ -160,7 +174,7 @@ class OfflineCauseReasoner(CauseReasoner):
         """Ranked causes; never raises for bad candidates (returns ok=False instead)."""
         t0 = time.perf_counter()
         try:
-            score = self.scores(experience)
+            score, plausible = self._scored(experience)
         except Exception as exc:  # the slow loop must keep running
             return Attribution(
                 (),
@@ -169,14 +183,22 @@ class OfflineCauseReasoner(CauseReasoner):
                 error=f"{type(exc).__name__}: {exc}",
                 latency_s=time.perf_counter() - t0,
             )
+        cfg = self.config
+        if score.size and not np.any(plausible >= cfg.min_mechanism_prior):
+            return Attribution(
+                (),
+                self.name,
+                raw_response="no plausible cause: no candidate can produce this signal",
+                latency_s=time.perf_counter() - t0,
+            )
         if score.size == 0:
             return Attribution(
                 (), self.name, raw_response="no candidates", latency_s=time.perf_counter() - t0
             )
-        cfg = self.config
+        score = np.where(plausible >= cfg.min_mechanism_prior, score, -np.inf)
         z = (score - score.max()) / cfg.softmax_temperature
         conf = np.exp(z) / np.exp(z).sum()
-        order = np.argsort(-score, kind="stable")
+        order = [i for i in np.argsort(-score, kind="stable") if np.isfinite(score[i])]
         causes: list[RankedCause] = []
         seen: set[str] = set()
         for i in order:
