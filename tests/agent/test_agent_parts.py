@@ -192,3 +192,35 @@ def test_online_samples_are_written_back_exactly() -> None:
     assert new.n_samples == want.n_samples_
     np.testing.assert_allclose(new.weight_mean, want.weight_mean_, rtol=1e-9)
     assert fields.write_back() == 0  # nothing pending any more
+
+
+def test_reidentified_partial_instances_are_weighted_up_and_widened() -> None:
+    from dfm2.agent.hazard_map import InstanceTrack
+
+    rng = np.random.default_rng(4)
+    C, X, d = _samples(rng, 60)
+    field = VoxelKernelField(fixed_length_scales_m=(0.9, 0.5)).fit(C, X, d)
+    lib = DangerLibrary("test", 3)
+    lib.add(
+        DangerEntry(
+            description=FAN,
+            embedding=np.array([1.0, 0, 0], np.float32),
+            encoder_id="test",
+            signal_kind="tracking_error",
+            field=field.to_params(),
+            cause_centers_m=C,
+        )
+    )
+    sliver = C[:1] + np.array([10.0, 0.0, 0.0])  # one of three voxels seen, elsewhere
+    seen = InstanceTrack(1, 0, sliver, 1.0, 0.0, 0.0)
+    learned_on = InstanceTrack(2, 0, C.copy(), 1.0, 0.0, 0.0, seeded=True)
+    fields = InstanceFields(lib, instance_spread=0.5, complete_partial_views=True)
+    f_seen, f_cause = fields.fields_for([seen, learned_on])
+    assert f_seen.voxel_weight == pytest.approx(len(C) / len(sliver))
+    assert f_seen.instance_spread == 0.5
+    assert (f_cause.voxel_weight, f_cause.instance_spread) == (1.0, 0.0)  # the one it met
+    plain = InstanceFields(lib).fields_for([seen])[0]
+    assert (plain.voxel_weight, plain.instance_spread) == (1.0, 0.0)
+    # the whole object mapped: no completion
+    whole = InstanceTrack(3, 0, C + np.array([10.0, 0.0, 0.0]), 1.0, 0.0, 0.0)
+    assert fields.fields_for([whole])[0].voxel_weight == 1.0

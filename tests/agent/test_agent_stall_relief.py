@@ -16,13 +16,19 @@ def _fast(**overrides: float) -> FastLoop:
     return fast
 
 
-def test_relief_halves_every_stalled_window_and_resets_on_progress() -> None:
-    fast = _fast()
+def test_relief_halves_every_stalled_window_and_recovers_a_step_per_moving_window() -> None:
+    fast = _fast(goal_fade_radius_m=0.0)
     hover = np.array([6.0, 0.0, 1.5])
     weights = [fast.hazard_relief(hover, t) for t in np.arange(0.0, 15.01, 0.5)]
     assert weights[0] == 1.0 and weights[9] == 1.0  # t = 4.5 s: not stalled yet
     assert weights[10] == 0.5 and weights[20] == 0.25 and weights[30] == 0.125
-    assert fast.hazard_relief(np.array([7.0, 0.0, 1.5]), 15.5) == 1.0  # 1 m closer
+    # 1 m closer within the next window: still relieved until that window is judged ...
+    assert fast.hazard_relief(np.array([7.0, 0.0, 1.5]), 17.0) == 0.125
+    # ... then one step back per window with progress, never above 1.
+    assert fast.hazard_relief(np.array([7.5, 0.0, 1.5]), 20.0) == 0.25
+    assert fast.hazard_relief(np.array([8.0, 0.0, 1.5]), 25.0) == 0.5
+    assert fast.hazard_relief(np.array([8.6, 0.0, 1.5]), 30.0) == 1.0
+    assert fast.hazard_relief(np.array([9.2, 0.0, 1.5]), 35.0) == 1.0
 
 
 def test_slow_progress_above_the_threshold_is_not_a_stall() -> None:
@@ -36,6 +42,20 @@ def test_slow_progress_above_the_threshold_is_not_a_stall() -> None:
 def test_zero_window_switches_it_off() -> None:
     fast = _fast(stall_window_s=0.0)
     assert all(fast.hazard_relief(np.array([6.0, 0.0, 1.5]), t) == 1.0 for t in range(60))
+
+
+def test_weight_fades_to_zero_over_the_goal_horizontally() -> None:
+    fast = _fast(stall_window_s=0.0)  # goal (10, 0, 1.5), fade radius 2 m
+    assert fast.hazard_relief(np.array([7.0, 0.0, 1.5]), 0.0) == 1.0
+    assert fast.hazard_relief(np.array([9.0, 0.0, 1.5]), 0.0) == pytest.approx(0.5)
+    # 2 m above the goal: horizontally there, so the descent is not penalised
+    assert fast.hazard_relief(np.array([10.0, 0.2, 3.5]), 0.0) == pytest.approx(0.1)
+    off = _fast(stall_window_s=0.0, goal_fade_radius_m=0.0)
+    assert off.hazard_relief(np.array([10.0, 0.2, 3.5]), 0.0) == 1.0
+    stalled = _fast()  # the two combine as the smaller weight
+    for t in np.arange(0.0, 10.01, 0.5):
+        w = stalled.hazard_relief(np.array([9.0, 0.0, 1.5]), t)
+    assert w == pytest.approx(0.25)
 
 
 @pytest.mark.parametrize("bad", [-0.1, 1.5, float("nan")])

@@ -199,3 +199,35 @@ def test_unfitted_and_bad_config_errors(clean) -> None:
         field.predict(np.array([[0.0, np.nan, 1.0]]))
     with pytest.raises(ValueError, match="^field params:"):
         FieldParams.from_dict({"length_scale_xy_m": 1.0})
+
+
+def test_instance_spread_widens_the_std_where_the_field_is_and_nowhere_else() -> None:
+    field, data = _fit(ISSUE_CASE, seed=8)
+    params = field.to_params()
+    same = VoxelKernelField.from_params(params, data.centers_m)
+    wide = VoxelKernelField.from_params(params, data.centers_m, instance_spread=0.5)
+    near = data.centers_m[:5] + [0.1, 0.0, 0.0]
+    far = data.centers_m[:5] + [40.0, 0.0, 0.0]
+    m0, s0 = same.predict(np.vstack([near, far]), return_std=True)
+    m1, s1 = wide.predict(np.vstack([near, far]), return_std=True)
+    np.testing.assert_array_equal(m0, m1)  # the mean is the learned one
+    phi = same.kernel_features(near)
+    want = np.sqrt(s0[:5] ** 2 + (0.5 * same.intensity_ * phi) ** 2)
+    np.testing.assert_allclose(s1[:5], want, rtol=1e-12)
+    np.testing.assert_allclose(s1[5:], s0[5:], rtol=1e-12)  # away from it: only the floor
+    assert wide.transfer(far).instance_spread == 0.5
+    with pytest.raises(ValueError, match="^instance_spread"):
+        VoxelKernelField(instance_spread=-0.1)
+
+
+def test_voxel_weight_scales_the_template_and_is_learned_through() -> None:
+    field, data = _fit(ISSUE_CASE, seed=8)
+    params = field.to_params()
+    half = VoxelKernelField.from_params(params, data.centers_m[::2])
+    weighted = VoxelKernelField.from_params(params, data.centers_m[::2], voxel_weight=2.0)
+    X = data.X_m
+    np.testing.assert_allclose(weighted.kernel_features(X), 2.0 * half.kernel_features(X))
+    b = field.offset_
+    np.testing.assert_allclose(weighted.predict(X) - b, 2.0 * (half.predict(X) - b))
+    with pytest.raises(ValueError, match="^voxel_weight"):
+        VoxelKernelField(voxel_weight=0.0)

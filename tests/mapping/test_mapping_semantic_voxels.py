@@ -266,3 +266,22 @@ def test_bad_integrate_inputs_raise_naming_the_argument(kwargs: dict, name: str)
 def test_bad_config_raises_naming_the_field(kwargs: dict, name: str) -> None:
     with pytest.raises(ValueError, match=f"^{name}"):
         SemanticVoxelMapConfig(**kwargs)
+
+
+def test_exclusive_instances_give_each_voxel_to_its_best_entry() -> None:
+    voxel = 0.2
+    fan = _blob(np.array([0.0, 0.0, 1.0]), (3, 3, 3), voxel)  # 27 voxels
+    scores = np.zeros((len(fan), 3))
+    scores[:, 0], scores[:, 1], scores[:, 2] = 0.8, 0.9, 0.7  # three similar "fan" entries
+    scores[:5, 0] = 0.95  # a corner the first entry matches best
+    vmap = SemanticVoxelMap(4, SemanticVoxelMapConfig(voxel_size_m=voxel))
+    vmap.integrate(fan, np.ones((len(fan), 4)), entry_scores=scores)
+    stacked = vmap.hazard_instances(None, threshold=0.6, min_voxels=3)
+    assert [(i.entry_index, i.n_voxels) for i in stacked] == [(0, 27), (1, 27), (2, 27)]
+    own = vmap.hazard_instances(None, threshold=0.6, min_voxels=3, exclusive=True)
+    assert sum(i.n_voxels for i in own) == 27  # one object, counted once
+    assert sorted((i.entry_index, i.n_voxels) for i in own) == [(0, 5), (1, 22)]
+    # a single entry's query is unaffected by the flag when it is the only column
+    single = SemanticVoxelMap(4, SemanticVoxelMapConfig(voxel_size_m=voxel))
+    single.integrate(fan, np.ones((len(fan), 4)), entry_scores=scores[:, :1])
+    assert [i.n_voxels for i in single.hazard_instances(None, 0.6, 3, exclusive=True)] == [27]

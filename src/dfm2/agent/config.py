@@ -52,6 +52,8 @@ _NON_NEGATIVE = (
     "detector_min_duration_s",
     "detector_merge_gap_s",
     "stall_window_s",
+    "goal_fade_radius_m",
+    "instance_spread",
 )
 _COUNTS = (
     "occupancy_pixel_stride",
@@ -149,15 +151,25 @@ class AgentConfig:
         from itself (measured on the test aisle: R² 0.02 at x_obs vs 0.18 at x_plan).
     default_length_scales_m: (ℓxy, ℓz) [m] used when the shape is not fitted.
     field: kernel field settings.
+    instance_spread: relative std of a class's intensity between instances: the
+        field of a *re-identified* object adds (ρ·A)² to Var[A], so its μ + κσ allows
+        it to be stronger than the one the entry was learned on (0: assume the same).
+    complete_partial_views: a re-identified instance with fewer mapped voxels than
+        the entry's cause is weighted up to the cause's voxel count (assumed at least
+        as large as the object learned from until seen as fully).
     online_learning, online_radius_m, online_writeback_samples: feed (x, ν) samples
         taken within this distance of a re-identified instance to its field, and
         write them back to the library entry every N samples and at mission end.
     buffer_max_frames: ring buffer length (frames).
     robot: embodiment named in narratives.
-    stall_window_s, stall_progress_m, stall_relief: when the distance to the goal has
-        not shrunk by ``stall_progress_m`` within ``stall_window_s``, the hazard term's
-        weight is multiplied by ``stall_relief`` (again every window) until progress
-        resumes; 0 s switches this off. A goal inside a predicted hazard stays reachable
+    stall_window_s, stall_progress_m, stall_relief: every ``stall_window_s`` in which
+        the distance to the goal has not shrunk by ``stall_progress_m``, the hazard
+        term's weight is multiplied by ``stall_relief``; every window with that much
+        progress divides it back (up to 1); 0 s switches this off.
+    goal_fade_radius_m: within this horizontal distance of the goal [m] the hazard
+        term's weight fades linearly to 0 at the goal (0 switches it off): the goal
+        has to be reached whatever a field predicts there, so hovering beside it
+        only adds time, not safety. A goal inside a predicted hazard stays reachable
         (all methods share it; keep-out spheres stay hard; no hazard → no effect).
     """
 
@@ -214,6 +226,8 @@ class AgentConfig:
     min_field_excess: float = 1.0
     default_length_scales_m: tuple[float, float] = (0.8, 0.6)
     field: KernelFieldConfig = dc_field(default_factory=KernelFieldConfig)
+    instance_spread: float = 0.5
+    complete_partial_views: bool = True
     online_learning: bool = True
     online_radius_m: float = 3.0
     online_writeback_samples: int = 100
@@ -222,6 +236,7 @@ class AgentConfig:
     stall_window_s: float = 5.0
     stall_progress_m: float = 0.5
     stall_relief: float = 0.5
+    goal_fade_radius_m: float = 2.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.method, str) or not self.method.strip():

@@ -76,6 +76,8 @@ class FastLoop:
             online=c.online_learning,
             radius_m=c.online_radius_m,
             writeback_samples=c.online_writeback_samples,
+            instance_spread=c.instance_spread,
+            complete_partial_views=c.complete_partial_views,
         )
         self.anticipative: AnticipativeHazards | None = None
         if c.anticipative and encoder is not None and lister is not None:
@@ -121,8 +123,7 @@ class FastLoop:
         self._hazard: HazardCost | None = None
         self._hazard_dirty = True
         self.last_nu: float | None = None
-        self._stall_best_m: float | None = None
-        self._stall_since_s = 0.0
+        self._window_start: tuple[float, float] | None = None  # (goal distance [m], t [s])
         self._relief = 1.0
         self.ms: dict[str, list[float]] = defaultdict(list)
 
@@ -217,23 +218,38 @@ class FastLoop:
         return self.last_nu, x_plan
 
     def hazard_relief(self, position_m: NDArray[np.float64], t_s: float) -> float:
-        """Weight on the hazard term this tick: 1 while the robot makes progress,
-        halved (× ``stall_relief``) for every ``stall_window_s`` in which its
-        distance to the goal shrank by less than ``stall_progress_m``. A goal inside
-        a predicted hazard is still the goal: without this the robot hovers in front
-        of it until the mission times out. Hard keep-outs stay hard
+        """Weight on the hazard term this tick, judged once per ``stall_window_s``:
+        a window in which the distance to the goal shrank by less than
+        ``stall_progress_m`` multiplies it by ``stall_relief``; a window with that
+        much progress undoes one such step (back up to 1). A goal inside a predicted
+        hazard is still the goal: without this the robot hovers in front of it until
+        the mission times out. Recovering one step per window (not at once) keeps a
+        robot that has started to descend onto such a goal from being scared off it
+        half-way. Within ``goal_fade_radius_m`` (horizontal) of the goal the weight
+        is at most distance / radius. Hard keep-outs stay hard
         (:class:`~dfm2.planning.RelaxedCost`)."""
         c = self.config
-        if self.reference is None or c.stall_window_s <= 0:
+        if self.reference is None:
             return 1.0
-        d = float(np.linalg.norm(np.asarray(position_m, float) - self.reference.goal_m))
-        if self._stall_best_m is None or d < self._stall_best_m - c.stall_progress_m:
-            self._stall_best_m, self._stall_since_s = d, t_s
-            self._relief = 1.0
-        elif t_s - self._stall_since_s >= c.stall_window_s:
-            self._stall_since_s = t_s
-            self._relief *= c.stall_relief
-        return self._relief
+        offset = np.asarray(position_m, float) - self.reference.goal_m
+        fade = 1.0
+        if c.goal_fade_radius_m > 0:
+            fade = min(1.0, float(np.hypot(offset[0], offset[1])) / c.goal_fade_radius_m)
+        if c.stall_window_s <= 0:
+            return fade
+        d = float(np.linalg.norm(offset))
+        if self._window_start is None:
+            self._window_start = (d, t_s)
+        d0, t0 = self._window_start
+        if t_s - t0 >= c.stall_window_s:
+            if d0 - d < c.stall_progress_m:
+                self._relief *= c.stall_relief
+            elif c.stall_relief > 0:
+                self._relief = min(1.0, self._relief / c.stall_relief)
+            else:
+                self._relief = 1.0
+            self._window_start = (d, t_s)
+        return min(self._relief, fade)
 
     def step(self, state: RobotState, t_s: float, hazard: HazardCost | None) -> VelocityCommand:
         """One planner tick along the mission reference (hover without one); the

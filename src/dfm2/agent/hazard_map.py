@@ -7,7 +7,9 @@ Per encoded frame, :meth:`HazardVoxelMap.integrate` runs the hotspot search at p
 resolution, back-projects the hot pixels (every ``pixel_stride``-th, only those on
 their cell's nearest substantial surface: :func:`cell_consistent_depth`) and folds them into
 the map with their per-entry similarities. :meth:`HazardVoxelMap.refresh`
-splits the matched voxels into connected instances and keeps them as
+splits the matched voxels into connected instances (each voxel goes to the entry it scores
+highest for, so three similar "fan" entries give one fan one instance, not three
+stacked fields) and keeps them as
 :class:`InstanceTrack` s: an instance of the same entry within ``track_radius_m`` of a
 track of the last refresh continues that track (same ``track_id``), so caches keyed
 by track (transferred fields, online samples) survive the instance growing as more
@@ -197,7 +199,9 @@ class HazardVoxelMap:
             return self.tracks
         self._map_version = self.map.version
         instances = (
-            self.map.hazard_instances(threshold=self.threshold, min_voxels=self.min_voxels)
+            self.map.hazard_instances(
+                threshold=self.threshold, min_voxels=self.min_voxels, exclusive=True
+            )
             if self.map.num_entries
             else []
         )

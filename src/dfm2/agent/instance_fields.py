@@ -5,6 +5,15 @@ field gets that field transferred to its own voxels (same shape, same intensity
 posterior, §IV-D "transferable behaviours"). The transferred field is cached per
 track and rebuilt only when the track's voxels change or the entry's field does.
 
+A re-identified instance (not the object the entry was learned on in this mission)
+gets the field with ``instance_spread`` (:class:`~dfm2.disturbance.VoxelKernelField`):
+its predictive std allows the object to be that much stronger or weaker than the
+one met before; with ``complete_partial_views`` an instance with fewer mapped voxels
+than the entry's cause gets ``voxel_weight`` = cause voxels / instance voxels: until the
+robot has seen as much of it as of the object it learned from, it is assumed to be at
+least that large (a fan seen edge-on from 6 m is a sliver of ~12 voxels and would
+otherwise predict a fifth of its push until the robot is next to it).
+
 Online learning: while the robot flies within ``radius_m`` of an instance, each
 (x_obs, ν) sample is fed to that instance's field with ``partial_fit`` (the planner
 sees the sharper posterior at once) and kept as *pending*. Write-back folds the
@@ -71,8 +80,12 @@ class InstanceFields:
         online: bool = True,
         radius_m: float = 3.0,
         writeback_samples: int = 100,
+        instance_spread: float = 0.0,
+        complete_partial_views: bool = False,
     ) -> None:
         self.library = library
+        self.instance_spread = float(instance_spread)
+        self.complete_partial_views = bool(complete_partial_views)
         self.online = bool(online)
         self.radius_m = float(radius_m)
         self.writeback_samples = int(writeback_samples)
@@ -98,8 +111,16 @@ class InstanceFields:
                 continue
             self._track_entry[tr.track_id] = entry.entry_id
             c = self._cache.get(tr.track_id)
-            if c is None or c.version != tr.version or c.params is not entry.field:
-                f = VoxelKernelField.from_params(entry.field, tr.centers_m)
+            spread, weight = (0.0, 1.0) if tr.seeded else (self.instance_spread, 1.0)
+            if not tr.seeded and self.complete_partial_views:
+                weight = max(1.0, entry.n_voxels / max(tr.n_voxels, 1))
+            if (
+                c is None
+                or c.version != tr.version
+                or c.params is not entry.field
+                or (c.field.instance_spread, c.field.voxel_weight) != (spread, weight)
+            ):
+                f = VoxelKernelField.from_params(entry.field, tr.centers_m, spread, weight)
                 pend_x = [] if c is None else c.pending_x
                 pend_d = [] if c is None else c.pending_d
                 if pend_x:  # samples not yet written back stay in this instance's field

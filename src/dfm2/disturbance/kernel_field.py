@@ -44,6 +44,7 @@ Cut-off
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from functools import lru_cache
 from typing import Any
@@ -108,6 +109,16 @@ class VoxelKernelField:
     config: fitting and prior settings.
     fixed_length_scales_m: (ℓxy, ℓz) to use instead of fitting the shape — the
         per-class shape prior of §IV-D-2 (see :class:`ShapePriorTable`).
+    instance_spread: relative std ρ of the intensity between instances of a class
+        (≥ 0, default 0). The posterior on A says how well A is known for the object
+        it was learned on; another fan of the same class may be stronger or weaker.
+        A field used for a re-identified instance adds (ρ·A)² to Var[A] in its
+        predictive std, so μ + κσ is cautious about an object the robot has not met.
+    voxel_weight: w > 0 multiplying every voxel's kernel (default 1): φ = w Σ_j k(x − c_j).
+        An instance mapped only in part (a fan seen edge-on from down the aisle is a
+        sliver of a few voxels) would otherwise predict a fraction of the object's
+        push; the agent weights such an instance up to the voxel count of the learned
+        cause (:class:`~dfm2.agent.instance_fields.InstanceFields`).
 
     Learned attributes (after ``fit``)
     ----------------------------------
@@ -122,8 +133,16 @@ class VoxelKernelField:
         config: KernelFieldConfig | None = None,
         *,
         fixed_length_scales_m: tuple[float, float] | None = None,
+        instance_spread: float = 0.0,
+        voxel_weight: float = 1.0,
     ) -> None:
         self.config = config or KernelFieldConfig()
+        spread, weight = float(instance_spread), float(voxel_weight)
+        if not (math.isfinite(spread) and spread >= 0):
+            raise ValueError(f"instance_spread: must be finite and >= 0, got {instance_spread!r}")
+        if not (math.isfinite(weight) and weight > 0):
+            raise ValueError(f"voxel_weight: must be finite and > 0, got {voxel_weight!r}")
+        self.instance_spread, self.voxel_weight = spread, weight
         if fixed_length_scales_m is not None:
             ls = as_float_array(fixed_length_scales_m, "fixed_length_scales_m", ndim=1)
             if ls.shape != (2,) or np.any(ls <= 0):
@@ -158,7 +177,7 @@ class VoxelKernelField:
             self._set_shape(C, ls)
         else:
             self._set_shape(C, self.fixed_length_scales_m)
-            phi = self._template(X)
+            phi = self._phi(X)
         self._post = IntensityPosterior()
         self._post.add(phi, d)
         self._refresh()
@@ -185,7 +204,7 @@ class VoxelKernelField:
         X = as_points(X, "X")
         d = as_float_array(d, "d", ndim=1)
         check_same_length(X, "X", d, "d")
-        self._post.add(self._template(X), d)
+        self._post.add(self._phi(X), d)
         self._refresh()
         return self
 
@@ -250,18 +269,19 @@ class VoxelKernelField:
         """Posterior mean (N,) of the signal at X (N, 3) [m, world]; and std (N,)."""
         self._check_fitted()
         X = as_points(X, "X", min_rows=0)
-        phi = self._template(X)
+        phi = self._phi(X)
         mean = self.weight_mean_[0] * phi + self.weight_mean_[1]
         if not return_std:
             return mean
         s = self.weight_cov_
-        var = self.noise_var_ + s[0, 0] * phi**2 + 2.0 * s[0, 1] * phi + s[1, 1]
+        a_var = s[0, 0] + (self.instance_spread * self.weight_mean_[0]) ** 2
+        var = self.noise_var_ + a_var * phi**2 + 2.0 * s[0, 1] * phi + s[1, 1]
         return mean, np.sqrt(var)
 
     def kernel_features(self, X: ArrayLike) -> FloatArray:
         """φ_ker(X) (N,): the shape template's value at X (N, 3) [m, world]."""
         self._check_fitted()
-        return self._template(as_points(X, "X", min_rows=0))
+        return self._phi(as_points(X, "X", min_rows=0))
 
     def score(self, X: ArrayLike, d: ArrayLike) -> float:
         """Coefficient of determination R² of the mean prediction on (X, d)."""
@@ -277,7 +297,12 @@ class VoxelKernelField:
         intensity posterior, new voxel centres (V', 3) [m, world]."""
         self._check_fitted()
         assert self._post is not None
-        out = VoxelKernelField(self.config, fixed_length_scales_m=self.length_scales_m)
+        out = VoxelKernelField(
+            self.config,
+            fixed_length_scales_m=self.length_scales_m,
+            instance_spread=self.instance_spread,
+            voxel_weight=self.voxel_weight,
+        )
         out._set_shape(as_points(new_centers, "new_centers"), self.length_scales_m)
         out._post = self._post.copy()
         out._refresh()
@@ -302,11 +327,20 @@ class VoxelKernelField:
         )
 
     @classmethod
-    def from_params(cls, params: FieldParams, centers: ArrayLike) -> VoxelKernelField:
-        """Rebuild a fitted field from library parameters and voxel centres (V, 3)."""
+    def from_params(
+        cls,
+        params: FieldParams,
+        centers: ArrayLike,
+        instance_spread: float = 0.0,
+        voxel_weight: float = 1.0,
+    ) -> VoxelKernelField:
+        """Rebuild a fitted field from library parameters and voxel centres (V, 3);
+        ``instance_spread``, ``voxel_weight``: see the class doc (defaults: the
+        instance it was learned on)."""
         cfg = KernelFieldConfig(**_config_from_dict(params.config))
         ls = (params.length_scale_xy_m, params.length_scale_z_m)
-        out = cls(cfg, fixed_length_scales_m=ls)
+        out = cls(cfg, fixed_length_scales_m=ls, instance_spread=instance_spread,
+                  voxel_weight=voxel_weight)  # fmt: skip
         out._set_shape(as_points(centers, "centers"), ls)
         out._post = IntensityPosterior(
             np.array(params.gram, dtype=float),
@@ -339,6 +373,9 @@ class VoxelKernelField:
         self._template = KernelTemplate(C, ls, self.config.cutoff_sigmas)
         self.centers_ = self._template.centers_m
         self.length_scale_xy_, self.length_scale_z_ = self._template.length_scales_m
+
+    def _phi(self, X: FloatArray) -> FloatArray:
+        return self.voxel_weight * self._template(X)
 
     def _refresh(self) -> None:
         """Mark the posterior summary stale; it is recomputed on first use."""

@@ -231,11 +231,16 @@ class SemanticVoxelMap:
         keys = self._store.column("keys")[rows]
         return VoxelMatches(key_centers(keys, self.config.voxel_size_m), sims[rows])
 
-    def _matched(self, entry_index: int, threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    def _matched(
+        self, entry_index: int, threshold: float, exclusive: bool = False
+    ) -> tuple[np.ndarray, np.ndarray]:
         k = self._check_entry(entry_index)
         rows = self._store.active_rows()
-        s = self._store.column("scores")[rows, k]
+        table = self._store.column("scores")[rows]
+        s = table[:, k]
         keep = s >= float(threshold)  # NaN (never scored) fails
+        if exclusive and table.shape[1] > 1:
+            keep &= s >= np.where(np.isnan(table), -np.inf, table).max(axis=1)
         return self._store.column("keys")[rows[keep]], s[keep]
 
     def voxels_matching(self, entry_index: int, threshold: float) -> NDArray[np.float64]:
@@ -249,18 +254,21 @@ class SemanticVoxelMap:
         threshold: float = 0.5,
         min_voxels: int = 3,
         connectivity: int = 26,
+        exclusive: bool = False,
     ) -> list[HazardInstance]:
         """Connected blobs (``connectivity`` 6/18/26) of ≥ ``min_voxels`` voxels whose
         score for an entry ≥ ``threshold``. ``entry_index=None`` runs every entry in
-        turn (a voxel may then belong to instances of several entries). Ordered by
-        entry, then size (largest first)."""
+        turn: a voxel may then belong to instances of several entries, unless
+        ``exclusive``, which gives each voxel only to the entry it scores highest for
+        (one object, one instance, when several similar entries all match it).
+        Ordered by entry, then size (largest first)."""
         check_connectivity(connectivity)
         if int(min_voxels) != min_voxels or min_voxels < 1:
             raise ValueError(f"min_voxels: must be an int >= 1, got {min_voxels!r}")
         entries = range(self._k) if entry_index is None else [self._check_entry(entry_index)]
         out: list[HazardInstance] = []
         for k in entries:  # K library entries, not voxels
-            keys, s = self._matched(k, threshold)
+            keys, s = self._matched(k, threshold, exclusive)
             ijk = unpack_keys(keys)
             centers = (ijk + 0.5) * self.config.voxel_size_m
             out += split_instances(k, ijk, centers, s, int(min_voxels), connectivity)
