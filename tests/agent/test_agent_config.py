@@ -113,3 +113,14 @@ def test_a_given_library_needs_carry_mode() -> None:
         make_agent("droan-gl", components={"library": lib})
     agent = make_agent("droan-gl", library_mode="carry", components={"library": lib})
     assert agent.library is lib
+
+
+def test_a_measured_model_latency_is_floored_and_a_fixed_one_is_kept() -> None:
+    from dfm2.agent.config import simulated_latency_s
+
+    assert AgentConfig().min_model_latency_s == 1.0
+    assert simulated_latency_s(0.004, None, 1.0) == 1.0  # offline stand-in: not instant
+    assert simulated_latency_s(2.7, None, 1.0) == 2.7  # a slow VLM keeps its own
+    assert simulated_latency_s(0.004, 0.25, 1.0) == 0.25  # fixed by the user
+    with pytest.raises(ValueError, match="min_model_latency_s"):
+        AgentConfig(min_model_latency_s=-1.0)

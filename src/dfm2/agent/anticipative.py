@@ -5,7 +5,8 @@ hazardous; each listed description is embedded with the encoder's text encoder a
 grounded the same way the DFM2 methods ground library entries — hotspot search on
 every encoded frame, hot pixels back-projected into a semantic voxel map, connected
 instances. Results take effect ``latency_s`` after the query (None: the measured
-wall time of the call), so a slow VLM lister is not assumed instant either.
+wall time of the call, but at least ``min_latency_s``), so a VLM lister is not
+assumed instant either.
 
 Simulator shortcut: the labels "in view" are the names of the instance ids in the
 frame's label image (``MissionSpec.label_names``), which is what a VLM would read
@@ -23,6 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dfm2.agent.config import simulated_latency_s
 from dfm2.agent.hazard_map import HazardVoxelMap, InstanceTrack
 from dfm2.monitor.buffer import Frame
 from dfm2.perception import DenseFeatures, DenseLanguageEncoder
@@ -59,6 +61,7 @@ class AnticipativeHazards:
         *,
         period_s: float = 4.0,
         latency_s: float | None = None,
+        min_latency_s: float = 0.0,
         robot: str = "quadrotor",
     ) -> None:
         self.encoder = encoder
@@ -66,6 +69,7 @@ class AnticipativeHazards:
         self.map = hazard_map
         self.period_s = float(period_s)
         self.latency_s = latency_s
+        self.min_latency_s = float(min_latency_s)
         self.robot = robot
         self.reset(None)
 
@@ -105,7 +109,7 @@ class AnticipativeHazards:
         except Exception as exc:  # the fast loop never stops for a lister failure
             self.failures.append(f"t={t_s:.1f}s {type(exc).__name__}: {exc}")
             return
-        latency = time.perf_counter() - t0 if self.latency_s is None else float(self.latency_s)
+        latency = simulated_latency_s(time.perf_counter() - t0, self.latency_s, self.min_latency_s)
         self.queries += 1
         self._pending.append((float(t_s) + latency, hazards))
 

@@ -54,6 +54,7 @@ _NON_NEGATIVE = (
     "stall_window_s",
     "goal_fade_radius_m",
     "instance_spread",
+    "min_model_latency_s",
 )
 _COUNTS = (
     "occupancy_pixel_stride",
@@ -89,9 +90,16 @@ class AgentConfig:
     encoder, encoder_options: dense language encoder (``make_encoder`` name, options).
     reasoner, reasoner_options: cause reasoner (``make_reasoner`` name, options).
     reasoner_latency_s: simulated time [s] between the slow loop receiving an event
-        and its result taking effect; None = the Attribution's measured latency.
+        and its result taking effect; None = the Attribution's measured latency, but
+        at least ``min_model_latency_s``.
     lister, lister_options, lister_latency_s: the anticipative hazard lister and its
-        latency (None = measured), for the pro-active baselines.
+        latency (None = measured, at least ``min_model_latency_s``), for the
+        pro-active baselines.
+    min_model_latency_s: floor [s] on a *measured* reasoner / lister latency. The
+        offline stand-ins answer in milliseconds of wall time, which would make the
+        simulated VLM instant and the run depend on the machine's load; a hosted VLM
+        call with an image takes a second or more. A slower backend keeps its own
+        measured latency.
     anticipative_period_s: listing period of the pro-active baselines [s].
     gaussian_sigma_per_clearance, gaussian_weight: pro-active Gaussians have σ =
         clearance × this and peak = weight × the lister's confidence.
@@ -188,6 +196,7 @@ class AgentConfig:
     lister: str = "offline"
     lister_options: dict[str, Any] = dc_field(default_factory=dict)
     lister_latency_s: float | None = None
+    min_model_latency_s: float = 1.0
     anticipative_period_s: float = 4.0
     gaussian_sigma_per_clearance: float = 0.5
     gaussian_weight: float = 1.0
@@ -326,3 +335,9 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, float | int | str | bool) or value is None:
         return value
     return repr(value)
+
+
+def simulated_latency_s(measured_s: float, fixed_s: float | None, floor_s: float) -> float:
+    """Sim time [s] until a reasoner / lister answer takes effect: ``fixed_s`` when
+    set, else the measured wall time but at least ``floor_s``."""
+    return float(fixed_s) if fixed_s is not None else max(float(measured_s), float(floor_s))

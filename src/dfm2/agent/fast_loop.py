@@ -88,6 +88,7 @@ class FastLoop:
                 amap,
                 period_s=c.anticipative_period_s,
                 latency_s=c.lister_latency_s,
+                min_latency_s=c.min_model_latency_s,
                 robot=c.robot,
             )
         self.planner = TrajectoryLibraryPlanner(config=TrajectoryLibraryConfig(w_hazard=c.w_hazard))

@@ -28,7 +28,8 @@ the robot's own manoeuvres — a climb and descent, braking at the goal — reac
 
 Latency model: the event reaches the slow loop when the detector closes it (its
 offset + the merge gap); its result takes effect at that time + the reasoner's
-latency (``reasoner_latency_s``, or the Attribution's measured ``latency_s``) in
+latency (``reasoner_latency_s``, or the Attribution's measured ``latency_s`` but at
+least ``min_model_latency_s``) in
 *simulation time*: :meth:`SlowLoop.due` hands results over only once the sim clock
 has passed it. Every stage is guarded: a failure is recorded in the event's record
 and in :attr:`SlowLoop.failures`, and the loop carries on.
@@ -45,7 +46,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dfm2.agent.config import AgentConfig
+from dfm2.agent.config import AgentConfig, simulated_latency_s
 from dfm2.agent.learning import field_summary, fit_cause_field
 from dfm2.agent.stages import StageError, attribution_record, check_field, localise_event
 from dfm2.agent.targets import peak_hold
@@ -219,7 +220,7 @@ class SlowLoop:
 
         rec["stage"] = "reason"
         att = self.reasoner.infer(exp)
-        latency = float(att.latency_s) if c.reasoner_latency_s is None else c.reasoner_latency_s
+        latency = simulated_latency_s(att.latency_s, c.reasoner_latency_s, c.min_model_latency_s)
         rec["attribution"] = attribution_record(att)
         if not att.ok:
             raise StageError("reason", f"reasoner failed: {att.error}")
