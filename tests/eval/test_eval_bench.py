@@ -96,3 +96,25 @@ def test_tiny_end_to_end_bench_gives_finite_metrics_and_a_table(tmp_path: Path, 
         assert math.isfinite(t["path_length_m"]) and math.isfinite(t["cum_disturbance_m"])
     assert "| dfm2 |" in (out / "table.md").read_text()
     assert (out / "metrics.png").stat().st_size > 1000
+
+
+def _sleep_after_watchdog(fake_parent: int) -> None:
+    import time
+
+    from dfm2.eval.bench import exit_with_parent
+
+    exit_with_parent(fake_parent, poll_s=0.1)
+    time.sleep(30)
+
+
+def test_a_worker_exits_when_its_parent_is_gone() -> None:
+    import multiprocessing
+    import os
+
+    # the pid given is not the child's parent, as after the bench was killed
+    proc = multiprocessing.get_context("spawn").Process(
+        target=_sleep_after_watchdog, args=(os.getpid() + 10**6,)
+    )
+    proc.start()
+    proc.join(timeout=20)
+    assert proc.exitcode == 1  # ended by the watchdog, not by the 30 s sleep

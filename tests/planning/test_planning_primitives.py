@@ -50,6 +50,23 @@ def test_response_lag_from_rest_matches_first_order_solution() -> None:
     np.testing.assert_allclose(r.positions_m[i, :, 1:], np.tile(P0[1:], (len(t), 1)), atol=1e-12)
 
 
+def test_vertical_loop_has_its_own_time_constant() -> None:
+    tau, tau_z = 0.5, 0.05
+    lib = PrimitiveLibrary(PrimitiveLibraryConfig(response_s=tau, vertical_response_s=tau_z))
+    i = lib.names.index("v1.5_w+0.0_c+0.5_h+0.00")
+    r = lib.rollout(P0, np.zeros(3), 0.0)
+    t = r.times_s
+    np.testing.assert_allclose(r.velocities_mps[i, :, 0], 1.5 * (1 - np.exp(-t / tau)), atol=1e-12)
+    np.testing.assert_allclose(
+        r.velocities_mps[i, :, 2], 0.5 * (1 - np.exp(-t / tau_z)), atol=1e-12
+    )
+    z_expect = 0.5 * (t - tau_z * (1 - np.exp(-t / tau_z)))
+    np.testing.assert_allclose(r.positions_m[i, :, 2] - P0[2], z_expect, atol=1e-12)
+    same = PrimitiveLibrary(PrimitiveLibraryConfig(response_s=tau, vertical_response_s=None))
+    rz = same.rollout(P0, np.zeros(3), 0.0)
+    np.testing.assert_allclose(rz.velocities_mps[i, :, 2], 0.5 * (1 - np.exp(-t / tau)), atol=1e-12)
+
+
 def test_yaw_rate_turns_the_heading_and_stop_and_rewind() -> None:
     lib = PrimitiveLibrary()
     v0 = np.array([1.0, 0.0, 0.0])
@@ -87,6 +104,7 @@ def test_hover_climb_rows_only_with_zero_speed() -> None:
         ({"speeds_mps": ()}, "speeds_mps"),
         ({"yaw_rates_radps": (float("nan"),)}, "yaw_rates_radps"),
         ({"response_s": 0.0}, "response_s"),
+        ({"vertical_response_s": -1.0}, "vertical_response_s"),
         ({"rewind_speed_mps": -0.5}, "rewind_speed_mps"),
     ],
 )

@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -277,7 +278,10 @@ def run_bench(
         with (
             context.Manager() as manager,
             ProcessPoolExecutor(
-                max_workers=min(config.workers, max(len(jobs), config.trials)), mp_context=context
+                max_workers=min(config.workers, max(len(jobs), config.trials)),
+                mp_context=context,
+                initializer=exit_with_parent,
+                initargs=(os.getpid(),),
             ) as pool,
         ):
             queue = manager.Queue()
@@ -297,6 +301,19 @@ def run_bench(
             _drain(queue, progress)
     order = {m: i for i, m in enumerate(config.methods)}
     return sorted(results, key=lambda r: (order[r.method], r.trial))
+
+
+def exit_with_parent(parent_pid: int, poll_s: float = 2.0) -> None:
+    """Worker initializer: a daemon thread ends this process once ``parent_pid`` is
+    gone (a killed ``dfm2 bench`` must not leave workers flying missions)."""
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def _drain(queue: Any, progress: Callable[[TrialResult], None] | None) -> None:

@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from dfm2.eval.bench import exit_with_parent
+
 CORRIDOR_METHODS = ("dwa", "dwa+dfm2")
 METRIC_KEYS = ("inlier_ratio", "cov_trace", "degradation_time_s")
 
@@ -215,7 +217,12 @@ def run_corridor_bench(
         context = multiprocessing.get_context("spawn")
         with (
             context.Manager() as manager,
-            ProcessPoolExecutor(min(config.workers, len(jobs)), mp_context=context) as pool,
+            ProcessPoolExecutor(
+                min(config.workers, len(jobs)),
+                mp_context=context,
+                initializer=exit_with_parent,
+                initargs=(os.getpid(),),
+            ) as pool,
         ):
             queue = manager.Queue()
             pending = {pool.submit(_job, (m, ts, config, queue)) for m, ts in jobs}

@@ -7,16 +7,17 @@ at the yaw rate ``ω``, plus a constant climb rate ``c``:
     u(t) = s·[cos ψ(t), sin ψ(t), 0] + [0, 0, c],    ψ(t) = ψ_base + offset + ω·t.
 
 The robot's velocity loop is modelled as first order with time constant τ
-(``response_s``, PX4-like): v̇ = (u − v)/τ, starting from the robot's current
-velocity. The setpoint is held constant over each step dt (zero-order hold) and the
-ODE is integrated exactly, so a primitive whose setpoint equals the current
-velocity travels exactly u·t and one started at rest lags by τ(1 − e^{−t/τ}).
+(``response_s`` horizontally, ``vertical_response_s`` vertically, PX4-like):
+v̇ = (u − v)/τ per axis, starting from the robot's current velocity. The setpoint is
+held constant over each step dt (zero-order hold) and the ODE is integrated exactly,
+so a primitive whose setpoint equals the current velocity travels exactly u·t and
+one started at rest lags by τ(1 − e^{−t/τ}).
 
 Exact discretisation with a = e^{−dt/τ}:
 
     v_{k+1} = a v_k + (1 − a) u_k,    x_{k+1} = x_k + u_k dt + (v_k − u_k) τ (1 − a).
 
-The rollout solves the recursion in closed form (a lower-triangular (T, T−1)
+The rollout solves the recursion in closed form (a lower-triangular (T, T−1) per axis
 filter matrix applied to all P primitives with one ``einsum``, positions by
 ``cumsum``), so there is no Python loop over primitives or time steps.
 
@@ -53,7 +54,11 @@ class PrimitiveLibraryConfig:
     climb_rates_mps: vertical speeds [m/s] (+ up).
     heading_offsets_rad: initial heading relative to the base heading [rad] (the
         planner uses the reference path's direction as base).
-    response_s: time constant τ of the modelled velocity loop [s].
+    response_s: time constant τ of the modelled horizontal velocity loop [s].
+    vertical_response_s: τ of the vertical loop [s] (None: ``response_s``). PyFlyt's
+        QuadX reaches a commanded climb rate within ~0.05 s but a horizontal speed
+        only after ~0.75 s (measured, docs/planning.md); with one τ = 0.5 s for both,
+        every climb ran 0.25 m ahead of its plan and read as disturbance.
     rewind_speed_mps: speed of the rewind primitive [m/s].
     still_speed_mps: below this speed [m/s] the rewind goes along −base heading.
     """
@@ -65,6 +70,7 @@ class PrimitiveLibraryConfig:
     climb_rates_mps: tuple[float, ...] = (-0.5, 0.0, 0.5)
     heading_offsets_rad: tuple[float, ...] = (-2 * _QUARTER, -_QUARTER, 0.0, _QUARTER, 2 * _QUARTER)
     response_s: float = 0.5
+    vertical_response_s: float | None = 0.05
     rewind_speed_mps: float = 0.5
     still_speed_mps: float = 0.05
 
@@ -81,6 +87,8 @@ class PrimitiveLibraryConfig:
             if name == "speeds_mps" and np.any(v < 0):
                 raise ValueError(f"speeds_mps: must be >= 0, got {self.speeds_mps}")
         check_positive(self.response_s, "response_s")
+        if self.vertical_response_s is not None:
+            check_positive(self.vertical_response_s, "vertical_response_s")
         check_positive(self.rewind_speed_mps, "rewind_speed_mps")
         check_positive(self.still_speed_mps, "still_speed_mps")
 
@@ -140,14 +148,18 @@ class PrimitiveLibrary:
             for s, w, cl, h in zip(S.ravel(), W.ravel(), C.ravel(), H.ravel(), strict=True)
         ]
         self.names += [f"hover_c{cl:+.1f}" for cl in climbs] + ["stop", "rewind"]
-        # Closed-form first-order filter over the zero-order-held setpoints.
+        # Closed-form first-order filter over the zero-order-held setpoints, per axis.
         n = c.n_steps
         self.times_s = np.arange(n + 1) * c.dt_s
-        a = math.exp(-c.dt_s / c.response_s)
-        k, j = np.arange(n + 1)[:, None], np.arange(n)[None, :]
-        self._decay = a ** np.arange(n + 1)  # (T,)
-        self._filter = np.where(j < k, (1.0 - a) * a ** np.maximum(k - 1 - j, 0), 0.0)  # (T, T-1)
-        self._lag_m = c.response_s * (1.0 - a)  # τ(1 − a) [s]
+        tau_z = c.response_s if c.vertical_response_s is None else c.vertical_response_s
+        taus = np.array([c.response_s, c.response_s, tau_z])  # (3,) x, y, z
+        a = np.exp(-c.dt_s / taus)  # (3,)
+        k, j = np.arange(n + 1)[:, None, None], np.arange(n)[None, :, None]
+        self._decay = a ** np.arange(n + 1)[:, None]  # (T, 3)
+        self._filter = np.where(
+            j < k, (1.0 - a) * a ** np.maximum(k - 1 - j, 0), 0.0
+        )  # (T, T-1, 3)
+        self._lag_m = taus * (1.0 - a)  # (3,) τ(1 − a) [s]
 
     @property
     def n_primitives(self) -> int:
@@ -181,7 +193,7 @@ class PrimitiveLibrary:
         p0 = as_float_array(position_m, "position_m", ndim=1, last_dim=3)
         v0 = as_float_array(velocity_mps, "velocity_mps", ndim=1, last_dim=3)
         U = self.commands(v0, base_heading_rad)
-        V = self._decay[None, :, None] * v0 + np.einsum("kj,pjc->pkc", self._filter, U[:, :-1])
+        V = self._decay[None] * v0 + np.einsum("kjc,pjc->pkc", self._filter, U[:, :-1])
         steps = U[:, :-1] * self.config.dt_s + (V[:, :-1] - U[:, :-1]) * self._lag_m
         X = np.empty_like(V)
         X[:, 0] = p0
