@@ -229,5 +229,12 @@ def test_voxel_weight_scales_the_template_and_is_learned_through() -> None:
     np.testing.assert_allclose(weighted.kernel_features(X), 2.0 * half.kernel_features(X))
     b = field.offset_
     np.testing.assert_allclose(weighted.predict(X) - b, 2.0 * (half.predict(X) - b))
+    # fitting the shape with a weight finds the same shape and A absorbs the weight
+    # (up to the weak prior on A, which does not scale with it)
+    data2 = sample_passes(ISSUE_CASE, np.random.default_rng(8))
+    heavy = VoxelKernelField(voxel_weight=2.0).fit(data2.centers_m, data2.X_m, data2.d)
+    assert heavy.length_scales_m == pytest.approx(field.length_scales_m, rel=1e-3)
+    assert heavy.intensity_ == pytest.approx(field.intensity_ / 2.0, rel=1e-3)
+    np.testing.assert_allclose(heavy.predict(X), field.predict(X), rtol=1e-3, atol=1e-6)
     with pytest.raises(ValueError, match="^voxel_weight"):
         VoxelKernelField(voxel_weight=0.0)

@@ -175,6 +175,7 @@ class VoxelKernelField:
                 )
             ls, phi = self._fit_shape(C, X, d)
             self._set_shape(C, ls)
+            phi = self.voxel_weight * phi  # a constant weight leaves the best shape as is
         else:
             self._set_shape(C, self.fixed_length_scales_m)
             phi = self._phi(X)
