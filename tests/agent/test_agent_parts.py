@@ -161,21 +161,25 @@ def test_check_field_refuses_fields_that_do_not_explain_the_breach() -> None:
     assert exc.value.stage == "fit"
 
 
+def _fan_library(field: VoxelKernelField, cause_m: np.ndarray) -> tuple[DangerLibrary, DangerEntry]:
+    """A library holding one fan entry with ``field`` fitted on cause voxels ``cause_m``."""
+    lib = DangerLibrary("test", 3)
+    entry = DangerEntry(
+        description=FAN,
+        embedding=np.array([1.0, 0, 0], np.float32),
+        encoder_id="test",
+        signal_kind="tracking_error",
+        field=field.to_params(),
+        cause_centers_m=cause_m,
+    )
+    return lib, lib.add(entry)
+
+
 def test_online_samples_are_written_back_exactly() -> None:
     rng = np.random.default_rng(3)
     C, X, d = _samples(rng, 60)
     field = VoxelKernelField(fixed_length_scales_m=(0.9, 0.5)).fit(C, X[:30], d[:30])
-    lib = DangerLibrary("test", 3)
-    entry = lib.add(
-        DangerEntry(
-            description=FAN,
-            embedding=np.array([1.0, 0, 0], np.float32),
-            encoder_id="test",
-            signal_kind="tracking_error",
-            field=field.to_params(),
-            cause_centers_m=C,
-        )
-    )
+    lib, entry = _fan_library(field, C)
     from dfm2.agent.hazard_map import InstanceTrack
 
     inst = C + np.array([10.0, 0.0, 0.0])  # a re-identified instance elsewhere
@@ -200,17 +204,7 @@ def test_reidentified_partial_instances_are_weighted_up_and_widened() -> None:
     rng = np.random.default_rng(4)
     C, X, d = _samples(rng, 60)
     field = VoxelKernelField(fixed_length_scales_m=(0.9, 0.5)).fit(C, X, d)
-    lib = DangerLibrary("test", 3)
-    lib.add(
-        DangerEntry(
-            description=FAN,
-            embedding=np.array([1.0, 0, 0], np.float32),
-            encoder_id="test",
-            signal_kind="tracking_error",
-            field=field.to_params(),
-            cause_centers_m=C,
-        )
-    )
+    lib, _ = _fan_library(field, C)
     sliver = C[:1] + np.array([10.0, 0.0, 0.0])  # one of three voxels seen, elsewhere
     seen = InstanceTrack(1, 0, sliver, 1.0, 0.0, 0.0)
     learned_on = InstanceTrack(2, 0, C.copy(), 1.0, 0.0, 0.0, seeded=True)

@@ -96,6 +96,8 @@ def test_tiny_end_to_end_bench_gives_finite_metrics_and_a_table(tmp_path: Path, 
         assert math.isfinite(t["path_length_m"]) and math.isfinite(t["cum_disturbance_m"])
     assert "| dfm2 |" in (out / "table.md").read_text()
     assert (out / "metrics.png").stat().st_size > 1000
+    # the default: learning methods carry their library over the trials
+    assert json.loads((out / "summary.json").read_text())["config"]["library_mode"] == "carry"
 
 
 def _sleep_after_watchdog(fake_parent: int) -> None:

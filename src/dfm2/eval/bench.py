@@ -47,9 +47,9 @@ class BenchConfig:
     of trial 0 (≥ 1); workers: processes; resolution: camera (width, height) [px];
     scenario_file: fly this scenario instead of generated warehouses (its seed
     varies per trial); calibration_s: calibration flight length; library_mode:
-    "fresh" (default: every trial starts with an empty library) or "carry" (a
-    learning method's library carries over its trials in order, within one worker
-    — lifelong experience; docs/bench.md says why it is not yet the default)."""
+    "carry" (default: a learning method's library carries over its trials in
+    order, within one worker — the experience the danger library is for) or
+    "fresh" (every trial starts with an empty library; docs/bench.md)."""
 
     trials: int = 25
     methods: tuple[str, ...] = DEFAULT_METHODS
@@ -58,7 +58,7 @@ class BenchConfig:
     resolution: tuple[int, int] = (240, 180)
     scenario_file: str | None = None
     calibration_s: float = 10.0
-    library_mode: str = "fresh"
+    library_mode: str = "carry"
 
     def __post_init__(self) -> None:
         if self.trials < 1:

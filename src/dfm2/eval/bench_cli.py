@@ -33,7 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--library-mode",
         choices=("fresh", "carry"),
         default=None,
-        help="fresh (default; corridor: carry) or carry (libraries carry over trials)",
+        help="carry (default: libraries carry over trials) or fresh (empty every trial)",
     )
     p.add_argument("--out", type=Path, default=None, help="run folder (default runs/bench-<time>)")
     p.add_argument("--json", action="store_true", help="print only the JSON summary")
@@ -61,7 +61,7 @@ def _run(args: argparse.Namespace) -> int:
 
         return run_corridor_cli(args)
     defaults = {"trials": 25, "methods": ",".join(DEFAULT_METHODS), "resolution": "240x180"}
-    for key, value in {**defaults, "library_mode": "fresh"}.items():
+    for key, value in {**defaults, "library_mode": "carry"}.items():
         if getattr(args, key) is None:
             setattr(args, key, value)
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
