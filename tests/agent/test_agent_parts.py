@@ -204,17 +204,23 @@ def test_reidentified_partial_instances_are_weighted_up_and_widened() -> None:
     rng = np.random.default_rng(4)
     C, X, d = _samples(rng, 60)
     field = VoxelKernelField(fixed_length_scales_m=(0.9, 0.5)).fit(C, X, d)
-    lib, _ = _fan_library(field, C)
-    sliver = C[:1] + np.array([10.0, 0.0, 0.0])  # one of three voxels seen, elsewhere
-    seen = InstanceTrack(1, 0, sliver, 1.0, 0.0, 0.0)
-    learned_on = InstanceTrack(2, 0, C.copy(), 1.0, 0.0, 0.0, seeded=True)
+    cause = np.array([[x, y, z] for x in range(5) for y in range(4) for z in range(2)]) * 0.2
+    lib, _ = _fan_library(field, cause)  # 40 cause voxels
+    away = np.array([10.0, 0.0, 1.0])
+
+    def track(i: int, n: int, seeded: bool = False) -> InstanceTrack:
+        return InstanceTrack(i, 0, cause[:n] + away, 1.0, 0.0, 0.0, seeded=seeded)
+
     fields = InstanceFields(lib, instance_spread=0.5, complete_partial_views=True)
-    f_seen, f_cause = fields.fields_for([seen, learned_on])
-    assert f_seen.voxel_weight == pytest.approx(len(C) / len(sliver))
-    assert f_seen.instance_spread == 0.5
-    assert (f_cause.voxel_weight, f_cause.instance_spread) == (1.0, 0.0)  # the one it met
-    plain = InstanceFields(lib).fields_for([seen])[0]
+    sliver, blob, tiny, whole = fields.fields_for([track(1, 10), track(2, 8), track(3, 3),
+                                                   track(4, 40)])  # fmt: skip
+    assert sliver.voxel_weight == pytest.approx(4.0) and sliver.instance_spread == 0.5
+    assert blob.voxel_weight == pytest.approx(5.0)  # 40 / 8, at the cap
+    assert tiny.voxel_weight == 1.0  # below complete_min_voxels: not a view of a fan
+    assert whole.voxel_weight == 1.0  # the whole object mapped: nothing to complete
+    capped = InstanceFields(lib, complete_partial_views=True, max_voxel_weight=2.0)
+    assert capped.fields_for([track(5, 10)])[0].voxel_weight == pytest.approx(2.0)
+    (met,) = fields.fields_for([track(6, 10, seeded=True)])
+    assert (met.voxel_weight, met.instance_spread) == (1.0, 0.0)  # the object it met
+    plain = InstanceFields(lib).fields_for([track(7, 10)])[0]
     assert (plain.voxel_weight, plain.instance_spread) == (1.0, 0.0)
-    # the whole object mapped: no completion
-    whole = InstanceTrack(3, 0, C + np.array([10.0, 0.0, 0.0]), 1.0, 0.0, 0.0)
-    assert fields.fields_for([whole])[0].voxel_weight == 1.0

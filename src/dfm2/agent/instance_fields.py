@@ -12,7 +12,10 @@ one met before; with ``complete_partial_views`` an instance with fewer mapped vo
 than the entry's cause gets ``voxel_weight`` = cause voxels / instance voxels: until the
 robot has seen as much of it as of the object it learned from, it is assumed to be at
 least that large (a fan seen edge-on from 6 m is a sliver of ~12 voxels and would
-otherwise predict a fifth of its push until the robot is next to it).
+otherwise predict a fifth of its push until the robot is next to it). Only tracks of
+at least ``complete_min_voxels`` are completed, by at most ``max_voxel_weight``: a
+3-voxel blob at the foot of a rack (a decoy's corner, floor smear) weighted up to a
+whole fan stopped the robot 0.5 m above its goal for 35 s (measured).
 
 Online learning: while the robot flies within ``radius_m`` of an instance, each
 (x_obs, ν) sample is fed to that instance's field with ``partial_fit`` (the planner
@@ -82,10 +85,14 @@ class InstanceFields:
         writeback_samples: int = 100,
         instance_spread: float = 0.0,
         complete_partial_views: bool = False,
+        complete_min_voxels: int = 8,
+        max_voxel_weight: float = 5.0,
     ) -> None:
         self.library = library
         self.instance_spread = float(instance_spread)
         self.complete_partial_views = bool(complete_partial_views)
+        self.complete_min_voxels = int(complete_min_voxels)
+        self.max_voxel_weight = float(max_voxel_weight)
         self.online = bool(online)
         self.radius_m = float(radius_m)
         self.writeback_samples = int(writeback_samples)
@@ -112,8 +119,12 @@ class InstanceFields:
             self._track_entry[tr.track_id] = entry.entry_id
             c = self._cache.get(tr.track_id)
             spread, weight = (0.0, 1.0) if tr.seeded else (self.instance_spread, 1.0)
-            if not tr.seeded and self.complete_partial_views:
-                weight = max(1.0, entry.n_voxels / max(tr.n_voxels, 1))
+            if (
+                not tr.seeded
+                and self.complete_partial_views
+                and tr.n_voxels >= self.complete_min_voxels
+            ):
+                weight = min(max(1.0, entry.n_voxels / tr.n_voxels), self.max_voxel_weight)
             if (
                 c is None
                 or c.version != tr.version
