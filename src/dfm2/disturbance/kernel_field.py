@@ -44,7 +44,6 @@ Cut-off
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from functools import lru_cache
 from typing import Any
@@ -53,7 +52,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import leastsq, minimize
 
-from dfm2._checks import as_float_array, as_points, check_same_length
+from dfm2._checks import as_float_array, as_points, check_positive, check_same_length
 from dfm2.disturbance.base import FieldParams
 from dfm2.disturbance.kernel import DEFAULT_CUTOFF_SIGMAS, KernelPairs, KernelTemplate
 from dfm2.disturbance.posterior import IntensityPosterior, IntensityProfile
@@ -109,16 +108,12 @@ class VoxelKernelField:
     config: fitting and prior settings.
     fixed_length_scales_m: (ℓxy, ℓz) to use instead of fitting the shape — the
         per-class shape prior of §IV-D-2 (see :class:`ShapePriorTable`).
-    instance_spread: relative std ρ of the intensity between instances of a class
-        (≥ 0, default 0). The posterior on A says how well A is known for the object
-        it was learned on; another fan of the same class may be stronger or weaker.
-        A field used for a re-identified instance adds (ρ·A)² to Var[A] in its
-        predictive std, so μ + κσ is cautious about an object the robot has not met.
-    voxel_weight: w > 0 multiplying every voxel's kernel (default 1): φ = w Σ_j k(x − c_j).
-        An instance mapped only in part (a fan seen edge-on from down the aisle is a
-        sliver of a few voxels) would otherwise predict a fraction of the object's
-        push; the agent weights such an instance up to the voxel count of the learned
-        cause (:class:`~dfm2.agent.instance_fields.InstanceFields`).
+    instance_spread: relative std ρ ≥ 0 of the intensity between instances of a class
+        (default 0): adds (ρ·A)² to Var[A] in the predictive std, so μ + κσ of a field
+        used for another object than the one it was learned on allows it to be stronger.
+    voxel_weight: w > 0 on every voxel's kernel, φ = w Σ_j k(x − c_j) (default 1): an
+        instance mapped only in part is weighted up to the learned cause's voxel count
+        (:class:`~dfm2.agent.instance_fields.InstanceFields`).
 
     Learned attributes (after ``fit``)
     ----------------------------------
@@ -137,12 +132,8 @@ class VoxelKernelField:
         voxel_weight: float = 1.0,
     ) -> None:
         self.config = config or KernelFieldConfig()
-        spread, weight = float(instance_spread), float(voxel_weight)
-        if not (math.isfinite(spread) and spread >= 0):
-            raise ValueError(f"instance_spread: must be finite and >= 0, got {instance_spread!r}")
-        if not (math.isfinite(weight) and weight > 0):
-            raise ValueError(f"voxel_weight: must be finite and > 0, got {voxel_weight!r}")
-        self.instance_spread, self.voxel_weight = spread, weight
+        self.instance_spread = check_positive(instance_spread, "instance_spread", allow_zero=True)
+        self.voxel_weight = check_positive(voxel_weight, "voxel_weight")
         if fixed_length_scales_m is not None:
             ls = as_float_array(fixed_length_scales_m, "fixed_length_scales_m", ndim=1)
             if ls.shape != (2,) or np.any(ls <= 0):
