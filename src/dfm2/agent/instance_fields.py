@@ -118,13 +118,7 @@ class InstanceFields:
                 continue
             self._track_entry[tr.track_id] = entry.entry_id
             c = self._cache.get(tr.track_id)
-            spread, weight = (0.0, 1.0) if tr.seeded else (self.instance_spread, 1.0)
-            if (
-                not tr.seeded
-                and self.complete_partial_views
-                and tr.n_voxels >= self.complete_min_voxels
-            ):
-                weight = min(max(1.0, entry.n_voxels / tr.n_voxels), self.max_voxel_weight)
+            spread, weight = self._transfer_settings(tr, entry.n_voxels)
             if (
                 c is None
                 or c.version != tr.version
@@ -140,6 +134,16 @@ class InstanceFields:
                 self._cache[tr.track_id] = c
             out.append(c.field)
         return out
+
+    def _transfer_settings(self, track: InstanceTrack, cause_voxels: int) -> tuple[float, float]:
+        """(instance_spread, voxel_weight) of ``track``'s field: the learned field for
+        the object it was learned on (seeded), the cautious one for any other."""
+        if track.seeded:
+            return 0.0, 1.0
+        weight = 1.0
+        if self.complete_partial_views and track.n_voxels >= self.complete_min_voxels:
+            weight = min(max(1.0, cause_voxels / track.n_voxels), self.max_voxel_weight)
+        return self.instance_spread, weight
 
     def observe(self, x_m: FloatArray, nu: float, tracks: list[InstanceTrack]) -> bool:
         """Feed one (x, ν) sample to the nearest instance within ``radius_m`` (if

@@ -232,16 +232,22 @@ class SemanticVoxelMap:
         return VoxelMatches(key_centers(keys, self.config.voxel_size_m), sims[rows])
 
     def _matched(
-        self, entry_index: int, threshold: float, exclusive: bool = False
+        self, entry_index: int, threshold: float, best: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
+        """Keys and scores of the active voxels scoring ≥ ``threshold`` for the entry
+        (and, given ``best``, the active rows' highest score, at least that)."""
         k = self._check_entry(entry_index)
         rows = self._store.active_rows()
-        table = self._store.column("scores")[rows]
-        s = table[:, k]
+        s = self._store.column("scores")[rows, k]
         keep = s >= float(threshold)  # NaN (never scored) fails
-        if exclusive and table.shape[1] > 1:
-            keep &= s >= np.where(np.isnan(table), -np.inf, table).max(axis=1)
+        if best is not None:
+            keep &= s >= best
         return self._store.column("keys")[rows[keep]], s[keep]
+
+    def _best_scores(self) -> np.ndarray:
+        """(active rows,) each active voxel's highest entry score (−inf if unscored)."""
+        table = self._store.column("scores")[self._store.active_rows()]
+        return np.where(np.isnan(table), -np.inf, table).max(axis=1)
 
     def voxels_matching(self, entry_index: int, threshold: float) -> NDArray[np.float64]:
         """(M, 3) centres [m] of voxels whose score for ``entry_index`` ≥ ``threshold``."""
@@ -267,8 +273,9 @@ class SemanticVoxelMap:
             raise ValueError(f"min_voxels: must be an int >= 1, got {min_voxels!r}")
         entries = range(self._k) if entry_index is None else [self._check_entry(entry_index)]
         out: list[HazardInstance] = []
+        best = self._best_scores() if exclusive and self._k > 1 else None  # once for all K
         for k in entries:  # K library entries, not voxels
-            keys, s = self._matched(k, threshold, exclusive)
+            keys, s = self._matched(k, threshold, best)
             ijk = unpack_keys(keys)
             centers = (ijk + 0.5) * self.config.voxel_size_m
             out += split_instances(k, ijk, centers, s, int(min_voxels), connectivity)
