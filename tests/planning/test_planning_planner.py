@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from dfm2.planning import (
+    PrimitiveLibraryConfig,
     BoxObstacles,
     GaussianHazardCost,
     ReferencePath,
@@ -90,10 +91,11 @@ def test_boxed_in_at_rest_stops() -> None:
 
 def test_moving_into_a_dead_end_rewinds_and_blocked_returns_none() -> None:
     # corridor |y| < 0.75 closed 0.9 m ahead: stopping coasts τ·v = 0.75 m, too far
+    # (a first-order loop with τ = 0.5 s, so that the geometry reads off the doc)
     corridor = BoxObstacles(
         [[-5, 0.75, 0], [-5, -3, 0], [0.9, -3, 0]], [[5, 3, 5], [5, -0.75, 5], [3, 3, 5]]
     )
-    planner = TrajectoryLibraryPlanner()
+    planner = TrajectoryLibraryPlanner(PrimitiveLibraryConfig(horizontal_step_response=None))
     plan = planner.plan(state([0.0, 0.0, Z], [1.5, 0, 0]), 0.0, REF, corridor)
     assert planner.last_status == "rewind" and plan is not None
     assert plan.primitive_name == "rewind" and plan.positions_m[-1, 0] < 0.0

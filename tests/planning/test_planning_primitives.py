@@ -1,4 +1,4 @@
-"""Primitive library: size, shapes and the first-order rollout kinematics."""
+"""Primitive library: size, shapes and the rollout kinematics (first order and measured)."""
 
 from __future__ import annotations
 
@@ -10,6 +10,11 @@ import pytest
 from dfm2.planning import PrimitiveLibrary, PrimitiveLibraryConfig
 
 P0 = np.array([1.0, -2.0, 1.5])
+
+
+def FIRST_ORDER(**kwargs: float | None) -> PrimitiveLibraryConfig:  # noqa: N802
+    """A library config with first-order loops on every axis (no measured table)."""
+    return PrimitiveLibraryConfig(horizontal_step_response=None, **kwargs)
 
 
 def test_default_library_has_at_least_100_primitives_and_batched_shapes() -> None:
@@ -40,7 +45,7 @@ def test_constant_velocity_primitive_travels_v_times_t() -> None:
 
 def test_response_lag_from_rest_matches_first_order_solution() -> None:
     tau = 0.4
-    lib = PrimitiveLibrary(PrimitiveLibraryConfig(response_s=tau))
+    lib = PrimitiveLibrary(FIRST_ORDER(response_s=tau))
     i = lib.names.index("v1.5_w+0.0_c+0.0_h+0.00")
     r = lib.rollout(P0, np.zeros(3), 0.0)
     t = r.times_s
@@ -52,7 +57,7 @@ def test_response_lag_from_rest_matches_first_order_solution() -> None:
 
 def test_vertical_loop_has_its_own_time_constant() -> None:
     tau, tau_z = 0.5, 0.05
-    lib = PrimitiveLibrary(PrimitiveLibraryConfig(response_s=tau, vertical_response_s=tau_z))
+    lib = PrimitiveLibrary(FIRST_ORDER(response_s=tau, vertical_response_s=tau_z))
     i = lib.names.index("v1.5_w+0.0_c+0.5_h+0.00")
     r = lib.rollout(P0, np.zeros(3), 0.0)
     t = r.times_s
@@ -62,13 +67,13 @@ def test_vertical_loop_has_its_own_time_constant() -> None:
     )
     z_expect = 0.5 * (t - tau_z * (1 - np.exp(-t / tau_z)))
     np.testing.assert_allclose(r.positions_m[i, :, 2] - P0[2], z_expect, atol=1e-12)
-    same = PrimitiveLibrary(PrimitiveLibraryConfig(response_s=tau, vertical_response_s=None))
+    same = PrimitiveLibrary(FIRST_ORDER(response_s=tau, vertical_response_s=None))
     rz = same.rollout(P0, np.zeros(3), 0.0)
     np.testing.assert_allclose(rz.velocities_mps[i, :, 2], 0.5 * (1 - np.exp(-t / tau)), atol=1e-12)
 
 
 def test_yaw_rate_turns_the_heading_and_stop_and_rewind() -> None:
-    lib = PrimitiveLibrary()
+    lib = PrimitiveLibrary(FIRST_ORDER())
     v0 = np.array([1.0, 0.0, 0.0])
     r = lib.rollout(P0, v0, 0.0)
     i = lib.names.index("v1.0_w+0.6_c+0.0_h+0.00")

@@ -6,20 +6,25 @@ at the yaw rate ``ω``, plus a constant climb rate ``c``:
 
     u(t) = s·[cos ψ(t), sin ψ(t), 0] + [0, 0, c],    ψ(t) = ψ_base + offset + ω·t.
 
-The robot's velocity loop is modelled as first order with time constant τ
-(``response_s`` horizontally, ``vertical_response_s`` vertically, PX4-like):
-v̇ = (u − v)/τ per axis, starting from the robot's current velocity. The setpoint is
-held constant over each step dt (zero-order hold) and the ODE is integrated exactly,
-so a primitive whose setpoint equals the current velocity travels exactly u·t and
-one started at rest lags by τ(1 − e^{−t/τ}).
+The robot's velocity loop is modelled per axis by a unit step response
+(:mod:`dfm2.planning.response`): by default the one measured on the simulated
+quadrotor horizontally (``horizontal_step_response``; dead time, overshoot) and first
+order with τ = ``vertical_response_s`` vertically; first order with ``response_s``
+where no table is given. The setpoint is held over each step dt (zero-order hold)
+and the response is superposed over its changes:
 
-Exact discretisation with a = e^{−dt/τ}:
+    v_k = v_free(t_k) + Σ_{j<k} Δu_j s(t_k − t_j),   x_k = x_0 + x_free(t_k) + Σ_{j<k} Δu_j S(t_k − t_j),
 
-    v_{k+1} = a v_k + (1 − a) u_k,    x_{k+1} = x_k + u_k dt + (v_k − u_k) τ (1 − a).
+Δu_0 = u_0 − (the command now in effect), Δu_j = u_j − u_{j−1}. The free response
+(v_free, x_free) is what the commands already sent still do (``history``, a
+:class:`~dfm2.planning.response.CommandHistory`; without one the robot is taken to be
+steady at its current velocity). So a primitive whose setpoint equals a steady
+velocity travels exactly u·t; for first order the rollout is the exact solution of
+v̇ = (u − v)/τ from the current velocity.
 
-The rollout solves the recursion in closed form (a lower-triangular (T, T−1) per axis
-filter matrix applied to all P primitives with one ``einsum``, positions by
-``cumsum``), so there is no Python loop over primitives or time steps.
+The rollout is closed form: lower-triangular (T, T−1) matrices of s and S applied to
+the (P, T−1) setpoint changes of all primitives by one batched matmul per axis
+group, so there is no Python loop over primitives or time steps.
 
 Besides the speed × yaw-rate × climb × heading-offset grid the library always holds
 ``stop`` (u = 0: hover where the velocity lag leaves you), hover-and-climb rows
@@ -36,6 +41,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dfm2._checks import as_float_array, check_positive
+from dfm2.planning.response import QUADX_HORIZONTAL, CommandHistory, StepResponse
 
 FloatArray = NDArray[np.float64]
 
@@ -54,11 +60,15 @@ class PrimitiveLibraryConfig:
     climb_rates_mps: vertical speeds [m/s] (+ up).
     heading_offsets_rad: initial heading relative to the base heading [rad] (the
         planner uses the reference path's direction as base).
-    response_s: time constant τ of the modelled horizontal velocity loop [s].
+    response_s: first-order time constant τ [s] of the horizontal velocity loop, used
+        when ``horizontal_step_response`` is None.
+    horizontal_step_response: measured :class:`StepResponse` of the horizontal loop
+        (default: PyFlyt's QuadX as dfm2 simulates it; identify your robot's with
+        ``StepResponse.from_step_test``). The first-order τ = 0.5 s it replaced put
+        the plan up to 0.27 m ahead of a drone starting from hover (docs/planning.md).
     vertical_response_s: τ of the vertical loop [s] (None: ``response_s``). PyFlyt's
-        QuadX reaches a commanded climb rate within ~0.05 s but a horizontal speed
-        only after ~0.75 s (measured, docs/planning.md); with one τ = 0.5 s for both,
-        every climb ran 0.25 m ahead of its plan and read as disturbance.
+        QuadX reaches a commanded climb rate within ~0.05 s (measured); with one
+        τ = 0.5 s for both, every climb ran 0.25 m ahead of its plan.
     rewind_speed_mps: speed of the rewind primitive [m/s].
     still_speed_mps: below this speed [m/s] the rewind goes along −base heading.
     """
@@ -70,6 +80,7 @@ class PrimitiveLibraryConfig:
     climb_rates_mps: tuple[float, ...] = (-0.5, 0.0, 0.5)
     heading_offsets_rad: tuple[float, ...] = (-2 * _QUARTER, -_QUARTER, 0.0, _QUARTER, 2 * _QUARTER)
     response_s: float = 0.5
+    horizontal_step_response: StepResponse | None = QUADX_HORIZONTAL
     vertical_response_s: float | None = 0.05
     rewind_speed_mps: float = 0.5
     still_speed_mps: float = 0.05
@@ -87,6 +98,11 @@ class PrimitiveLibraryConfig:
             if name == "speeds_mps" and np.any(v < 0):
                 raise ValueError(f"speeds_mps: must be >= 0, got {self.speeds_mps}")
         check_positive(self.response_s, "response_s")
+        h = self.horizontal_step_response
+        if h is not None and not isinstance(h, StepResponse):
+            raise ValueError(
+                f"horizontal_step_response: expected a StepResponse or None, got {type(h).__name__}"
+            )
         if self.vertical_response_s is not None:
             check_positive(self.vertical_response_s, "vertical_response_s")
         check_positive(self.rewind_speed_mps, "rewind_speed_mps")
@@ -96,6 +112,12 @@ class PrimitiveLibraryConfig:
     def n_steps(self) -> int:
         """Number of dt steps in the horizon (samples are n_steps + 1, t = 0 included)."""
         return round(self.horizon_s / self.dt_s)
+
+    def responses(self) -> tuple[StepResponse, StepResponse]:
+        """(horizontal, vertical) step responses of the modelled velocity loop."""
+        h = self.horizontal_step_response or StepResponse.first_order(self.response_s)
+        tau_z = self.response_s if self.vertical_response_s is None else self.vertical_response_s
+        return h, StepResponse.first_order(tau_z)
 
     @property
     def max_speed_mps(self) -> float:
@@ -148,18 +170,17 @@ class PrimitiveLibrary:
             for s, w, cl, h in zip(S.ravel(), W.ravel(), C.ravel(), H.ravel(), strict=True)
         ]
         self.names += [f"hover_c{cl:+.1f}" for cl in climbs] + ["stop", "rewind"]
-        # Closed-form first-order filter over the zero-order-held setpoints, per axis.
+        # Superposition matrices s(t_k − t_j), S(t_k − t_j) for j < k, per axis group.
         n = c.n_steps
         self.times_s = np.arange(n + 1) * c.dt_s
-        tau_z = c.response_s if c.vertical_response_s is None else c.vertical_response_s
-        taus = np.array([c.response_s, c.response_s, tau_z])  # (3,) x, y, z
-        a = np.exp(-c.dt_s / taus)  # (3,)
-        k, j = np.arange(n + 1)[:, None, None], np.arange(n)[None, :, None]
-        self._decay = a ** np.arange(n + 1)[:, None]  # (T, 3)
-        self._filter = np.where(
-            j < k, (1.0 - a) * a ** np.maximum(k - 1 - j, 0), 0.0
-        )  # (T, T-1, 3)
-        self._lag_m = taus * (1.0 - a)  # (3,) τ(1 − a) [s]
+        self.responses = c.responses()
+        lag = self.times_s[:, None] - self.times_s[None, :-1]  # (T, T-1)
+        self._velocity_gain = [np.where(lag > 0, r.velocity(lag), 0.0) for r in self.responses]
+        self._distance_gain = [np.where(lag > 0, r.distance(lag), 0.0) for r in self.responses]
+
+    def new_history(self) -> CommandHistory:
+        """A :class:`CommandHistory` long enough for this library's slowest response."""
+        return CommandHistory(max(r.settle_s for r in self.responses))
 
     @property
     def n_primitives(self) -> int:
@@ -185,25 +206,61 @@ class PrimitiveLibrary:
             U[self.rewind_index] = -self.config.rewind_speed_mps * v0 / speed
         return U
 
+    def free_response(
+        self, velocity_mps: ArrayLike, history: CommandHistory | None = None, t_s: float = 0.0
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(v_free (T, 3) [m/s], x_free (T, 3) [m], the command now in effect (3,)): where
+        the commands already sent (``history`` at ``t_s``) take the robot over the horizon
+        if the setpoint stays as it is, from its measured ``velocity_mps`` (3,)."""
+        v0 = as_float_array(velocity_mps, "velocity_mps", ndim=1, last_dim=3)
+        ages, changes, settled = (
+            history.steps(t_s) if history is not None else (None, None, None)
+        )
+        t = self.times_s
+        if settled is None:  # no history: steady at the current velocity
+            return np.tile(v0, (len(t), 1)), t[:, None] * v0, v0.copy()
+        v_free = np.empty((len(t), 3))
+        x_free = np.empty((len(t), 3))
+        for axes, resp in ((slice(0, 2), self.responses[0]), (slice(2, 3), self.responses[1])):
+            later = ages[None, :] + t[:, None]  # (T, H)
+            v = settled[axes] + resp.velocity(later) @ changes[:, axes]
+            x = t[:, None] * settled[axes] + (
+                resp.distance(later) - resp.distance(ages)[None]
+            ) @ changes[:, axes]
+            error = v0[axes] - v[0]  # measured − predicted now: decays as the loop acts
+            v_free[:, axes] = v + error * (1.0 - resp.velocity(t))[:, None]
+            x_free[:, axes] = x + error * (t - resp.distance(t))[:, None]
+        return v_free, x_free, settled + changes.sum(axis=0)
+
     def rollout(
-        self, position_m: ArrayLike, velocity_mps: ArrayLike, base_heading_rad: float
+        self,
+        position_m: ArrayLike,
+        velocity_mps: ArrayLike,
+        base_heading_rad: float,
+        history: CommandHistory | None = None,
+        t_s: float = 0.0,
     ) -> Rollout:
         """Forward-simulate every primitive from ``position_m`` (3,) [m] and
-        ``velocity_mps`` (3,) [m/s] (world ENU) with the first-order velocity model."""
+        ``velocity_mps`` (3,) [m/s] (world ENU) with the step-response model, the
+        commands already sent taken from ``history`` at ``t_s`` (module doc)."""
         p0 = as_float_array(position_m, "position_m", ndim=1, last_dim=3)
-        v0 = as_float_array(velocity_mps, "velocity_mps", ndim=1, last_dim=3)
-        U = self.commands(v0, base_heading_rad)
-        V = self._decay[None] * v0 + np.einsum("kjc,pjc->pkc", self._filter, U[:, :-1])
-        steps = U[:, :-1] * self.config.dt_s + (V[:, :-1] - U[:, :-1]) * self._lag_m
-        X = np.empty_like(V)
-        X[:, 0] = p0
-        np.cumsum(steps, axis=1, out=X[:, 1:])
-        X[:, 1:] += p0
+        v_free, x_free, current = self.free_response(velocity_mps, history, t_s)
+        U = self.commands(velocity_mps, base_heading_rad)
+        dU = np.empty_like(U[:, :-1])
+        dU[:, 0] = U[:, 0] - current
+        np.subtract(U[:, 1:-1], U[:, :-2], out=dU[:, 1:])
+        V = np.empty_like(U)
+        X = np.empty_like(U)
+        for g, axes in enumerate((slice(0, 2), slice(2, 3))):
+            np.matmul(self._velocity_gain[g], dU[..., axes], out=V[..., axes])
+            np.matmul(self._distance_gain[g], dU[..., axes], out=X[..., axes])
+        V += v_free
+        X += p0 + x_free
         return Rollout(self.times_s.copy(), X, V, U)
 
     def __repr__(self) -> str:
         c = self.config
         return (
             f"PrimitiveLibrary(P={self.n_primitives}, horizon={c.horizon_s} s, dt={c.dt_s} s, "
-            f"τ={c.response_s} s)"
+            f"response={'measured' if c.horizontal_step_response else c.response_s} s)"
         )

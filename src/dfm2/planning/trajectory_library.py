@@ -156,9 +156,11 @@ class TrajectoryLibraryPlanner(Planner):
         self.reset()
 
     def reset(self) -> None:
-        """Forget the committed plan (e.g. at the start of an episode)."""
+        """Forget the committed plan and the commands sent (e.g. at the start of an
+        episode)."""
         self.committed: Plan | None = None
         self._last_check_t: float | None = None
+        self.history = self.library.new_history()
 
     # ------------------------------------------------------------------ planning
     def evaluate(
@@ -174,7 +176,8 @@ class TrajectoryLibraryPlanner(Planner):
         p, v, t = _check_inputs(state, t_s, reference, obstacles, hazard)
         s0, _ = reference.closest(p)
         tangent = reference.tangent_at(s0)
-        rollout = self.library.rollout(p, v, math.atan2(tangent[1], tangent[0]))
+        heading = math.atan2(tangent[1], tangent[0])
+        rollout = self.library.rollout(p, v, heading, self.history, t)
         prev = self.committed
         u_prev = v if prev is None or prev.status == "hold" else prev.command_at(t)
         costs = evaluate_rollout(
@@ -263,7 +266,9 @@ class TrajectoryLibraryPlanner(Planner):
                 new = self.plan(state, t, reference, obstacles, hazard)
                 c = self.library.config
                 self.committed = new if new is not None else Plan.hold(p, t, c.horizon_s, c.dt_s)
-        return self.command(self.committed, t, state)
+        cmd = self.command(self.committed, t, state)
+        self.history.record(t, cmd.as_array()[:3], state.velocity_mps)
+        return cmd
 
     def command(self, plan: Plan | None, t_s: float, state: RobotState) -> VelocityCommand:
         """Velocity command flying ``plan`` at ``t_s`` from ``state`` (hover if None)."""
