@@ -169,3 +169,12 @@ def test_save_replaces_an_existing_file(tmp_path: Path) -> None:
 
 def test_scenario_type_is_unchanged() -> None:
     assert isinstance(load_scenario(SCENARIOS / "single_fan_aisle.toml"), Scenario)
+
+
+def test_stall_limit_round_trips_and_a_bad_one_is_named() -> None:
+    scenario = dataclasses.replace(aisle(), stall_limit_s=30.0)
+    assert loads_scenario(dump_scenario(scenario)) == scenario
+    assert "stall_limit_s" not in dump_scenario(aisle())  # None: absent
+    text = dump_scenario(scenario).replace("stall_limit_s = 30.0", "stall_limit_s = 0")
+    with pytest.raises(ScenarioError, match="stall_limit_s: must be > 0"):
+        loads_scenario(text)

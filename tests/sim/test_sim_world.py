@@ -155,3 +155,14 @@ def test_commands_are_clipped_to_the_speed_limit(world: DroneWorld) -> None:
     assert log["command"][-1, 0] == pytest.approx(1.5)
     speed = np.linalg.norm(log["velocity_mps"][-40:, :2], axis=1)  # last 2 s
     assert speed.mean() == pytest.approx(1.5, abs=0.2)
+
+
+def test_a_stuck_robot_times_out_at_the_stall_limit(world: DroneWorld) -> None:
+    from dataclasses import replace
+
+    hover = VelocityCommand()
+    obs, _ = _fly(world, replace(aisle(), stall_limit_s=2.0, time_limit_s=60.0), hover)
+    assert obs.outcome == "timeout" and obs.t_s == pytest.approx(2.0, abs=0.06)
+    # flying toward the goal keeps resetting the clock
+    obs, _ = _fly(world, replace(aisle(), stall_limit_s=2.0), CRUISE, max_steps=80)
+    assert obs.outcome == "running" and obs.t_s > 3.0

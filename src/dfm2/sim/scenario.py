@@ -136,3 +136,4 @@ class Scenario:
     clutter: tuple[ClutterSpec, ...] = ()
     time_limit_s: float = 60.0
     seed: int | None = None
+    stall_limit_s: float | None = None

@@ -173,6 +173,7 @@ _RULES: dict[tuple[type, str], Any] = {
     (Scenario, "name"): _LABEL,
     (Scenario, "time_limit_s"): _GT0,
     (Scenario, "seed"): (0, None, False, False),
+    (Scenario, "stall_limit_s"): _GT0,
     (WorldSpec, "size_m"): _POS,
     (RackSpec, "center_m"): _WORLD,
     (RackSpec, "size_m"): _POS,

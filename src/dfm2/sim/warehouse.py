@@ -106,6 +106,11 @@ class WarehouseConfig:
     once with the geometry-only ``droan-gl`` on seeds 101–140, which are not
     benchmark seeds, so that it survives 30–65 % of missions while a single fan kills
     it rarely (47.5 % survival; 4 of 40 missions ended at the aisle's first fan).
+
+    time_limit_s / stall_limit_s: the mission's limits (see ``Scenario``): a robot
+    that has not got 0.5 m closer to the goal for 30 s is stuck, and its trial
+    ends as a timeout then rather than at 90 s (the avoid baselines hover in front
+    of keep-outs they cannot pass; 21 such trials were half of a bench's run time).
     """
 
     n_aisles: int = 7
@@ -133,6 +138,7 @@ class WarehouseConfig:
     cruise_altitude_m: float = 1.5
     max_speed_mps: float = 2.5
     time_limit_s: float = 90.0
+    stall_limit_s: float = 30.0
     camera: CameraSpec = field(default_factory=CameraSpec)
 
     def __post_init__(self) -> None:
@@ -146,6 +152,7 @@ class WarehouseConfig:
             "ceiling_height_m",
             "max_speed_mps",
             "time_limit_s",
+            "stall_limit_s",
             "min_hazard_spacing_m",
         ):
             if not getattr(self, name) > 0:
@@ -387,6 +394,7 @@ def generate(seed: int, config: WarehouseConfig | None = None) -> Scenario:
         hazards=tuple(hazards),
         clutter=tuple(clutter),
         time_limit_s=cfg.time_limit_s,
+        stall_limit_s=cfg.stall_limit_s,
         seed=int(seed),
     )
     validate_scenario(scenario)

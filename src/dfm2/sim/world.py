@@ -10,7 +10,9 @@ Interface for agents (nothing PyFlyt-specific leaks out)::
 
 Episode ends: ``goal`` (within goal tolerance), ``crash`` (the collision envelope,
 a sphere of ``RobotSpec.radius_m``, touches a rack, object, hazard body or wall, or
-the body touches the floor after take-off), ``out_of_bounds``, ``timeout``.
+the body touches the floor after take-off), ``out_of_bounds``, ``timeout`` (the
+scenario's time limit, or — with ``stall_limit_s`` set — that long without getting
+``STALL_PROGRESS_M`` closer to the goal than ever before: the robot is stuck).
 Determinism: the same scenario and seed (≥ 1; PyFlyt treats 0 as "no seed") give
 an identical trajectory, in this process or another.
 """
@@ -18,6 +20,7 @@ an identical trajectory, in this process or another.
 from __future__ import annotations
 
 import contextlib
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,6 +42,8 @@ from dfm2.sim.world_builder import BoxVisibility, build_world, instance_image
 from dfm2.types import Frame, Observation, RobotState, VelocityCommand
 
 _ALTITUDE_HOLD_MODE = 8  # PyFlyt custom controller id (must be > 7), on base mode 6
+STALL_PROGRESS_M = 0.5
+"""Progress toward the goal [m] that resets a scenario's ``stall_limit_s`` clock."""
 
 
 @dataclass(frozen=True)
@@ -132,6 +137,7 @@ class DroneWorld:
         self._next_frame_t = 0.0
         self._max_height = float(env.state(0)[3, 2])
         self._outcome = "running"
+        self._closest_m, self._progress_t = math.inf, 0.0
         self.log = EpisodeLog()
         self.result: EpisodeResult | None = None
         return self._observe(VelocityCommand(), crash_label=None)
@@ -224,7 +230,7 @@ class DroneWorld:
             <= scenario.robot.goal_tolerance_m
         ):
             self._outcome = "goal"
-        elif t >= scenario.time_limit_s:
+        elif t >= scenario.time_limit_s or self._stalled(t, pos):
             self._outcome = "timeout"
         frame = None
         if t + 1e-9 >= self._next_frame_t:
@@ -246,6 +252,15 @@ class DroneWorld:
             outcome=self._outcome,
             info={"wind_mps": wind, "clearance_m": clearance, "crash_label": crash_label},
         )
+
+    def _stalled(self, t: float, pos: NDArray[np.float64]) -> bool:
+        """No new ``STALL_PROGRESS_M`` toward the goal for the scenario's stall limit."""
+        assert self.scenario is not None
+        d = float(np.linalg.norm(pos - np.asarray(self.scenario.robot.goal_m)))
+        if d <= self._closest_m - STALL_PROGRESS_M:
+            self._closest_m, self._progress_t = d, t
+        limit = self.scenario.stall_limit_s
+        return limit is not None and t - self._progress_t >= limit
 
     def _capture(self, t: float, state: RobotState) -> Frame:
         assert self._env is not None and self.scenario is not None
