@@ -32,7 +32,8 @@ def main() -> None:
     first_order = StepResponse.first_order(0.5)
     t = np.array([0.2, 0.4, 0.6, 0.8, 1.0, 1.5, 2.0, 3.0, 5.0, 10.0])
     print(f"{'t [s]':>6} {'measured':>9} {'packaged':>9} {'tau 0.5':>8}   s(t)")
-    for row in zip(t, measured.velocity(t), QUADX_HORIZONTAL.velocity(t), first_order.velocity(t)):
+    models = (measured, QUADX_HORIZONTAL, first_order)
+    for row in zip(t, *(m.velocity(t) for m in models), strict=True):
         print(f"{row[0]:6.1f} {row[1]:9.3f} {row[2]:9.3f} {row[3]:8.3f}")
     h = np.linspace(0, 2.0, 21)
     for name, model in (("packaged", QUADX_HORIZONTAL), ("tau 0.5", first_order)):

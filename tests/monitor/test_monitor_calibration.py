@@ -90,11 +90,22 @@ def test_bad_samples_raise_naming_nu_samples(nu, match) -> None:
         ({"margin_sigma": -1.0}, "margin_sigma"),
         ({"min_samples": 1}, "min_samples"),
         ({"min_samples": 2.5}, "min_samples"),
+        ({"min_threshold": -0.1}, "min_threshold"),
     ],
 )
 def test_bad_config_raises_naming_field(kwargs, name) -> None:
     with pytest.raises(ValueError, match=f"^{name}:"):
         CalibrationConfig(**kwargs)
+
+
+def test_min_threshold_floors_a_noise_free_calibration() -> None:
+    nu = np.random.default_rng(3).normal(0.004, 0.0005, 400).clip(0)  # a simulator's mm floor
+    free = calibrate(nu)
+    floored = calibrate(nu, CalibrationConfig(min_threshold=0.05))
+    assert free.threshold < 0.01 and floored.threshold == 0.05
+    assert floored.median == free.median  # only θ is floored, the statistics stay
+    loud = calibrate(nu * 100, CalibrationConfig(min_threshold=0.05))
+    assert loud.threshold == calibrate(nu * 100).threshold  # a real floor above θ_min wins
 
 
 def test_min_samples_is_configurable() -> None:

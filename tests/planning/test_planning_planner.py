@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from dfm2.planning import (
-    PrimitiveLibraryConfig,
     BoxObstacles,
     GaussianHazardCost,
+    PrimitiveLibraryConfig,
     ReferencePath,
     SphereKeepOutCost,
     TrajectoryLibraryConfig,

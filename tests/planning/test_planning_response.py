@@ -26,8 +26,9 @@ def test_first_order_response_is_the_closed_form() -> None:
 def test_measured_table_distance_is_the_integral_of_its_velocity() -> None:
     r = StepResponse(samples=(0.0, 0.1, 0.5, 0.9, 1.1, 1.0), dt_s=0.1)
     fine = np.linspace(0.0, 0.8, 8001)
-    numeric = np.concatenate([[0.0], np.cumsum(0.5 * np.diff(fine) * (r.velocity(fine)[1:]
-                                                                       + r.velocity(fine)[:-1]))])
+    numeric = np.concatenate(
+        [[0.0], np.cumsum(0.5 * np.diff(fine) * (r.velocity(fine)[1:] + r.velocity(fine)[:-1]))]
+    )
     np.testing.assert_allclose(r.distance(fine), numeric, atol=1e-7)
     assert r.velocity(5.0) == 1.0  # settled after the table
     assert r.distance(0.8) == pytest.approx(r.distance(0.5) + 0.3)

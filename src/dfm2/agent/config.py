@@ -42,6 +42,7 @@ _NON_NEGATIVE = (
     "w_hazard",
     "gaussian_weight",
     "calibration_warmup_s",
+    "min_threshold_m",
     "min_z_spread_m",
     "min_reach_ratio",
     "min_fit_r2",
@@ -117,6 +118,12 @@ class AgentConfig:
     calibration_warmup_s: ν is ignored this long after the start of the calibration
         flight and of the mission (the drone lags its plan while accelerating).
     fallback_threshold_m: θ when calibration is impossible (too few samples).
+    min_threshold_m: θ is at least this [m] (``CalibrationConfig.min_threshold``):
+        5 cm, the still-air tracking accuracy of a small quadrotor on a visual-
+        inertial pose estimate. The simulator has no estimation noise, and with
+        its exact velocity-loop model the calibrated θ is 3–7 mm; events then
+        opened at every centimetre of a turn and lasted seconds, and fields fitted
+        to such events came out metres wide and a tenth as strong (docs/agent.md).
     detector_min_duration_s, detector_merge_gap_s: breach detector settings.
     event_pre_onset_s, event_post_offset_s: frames kept around an event [s].
     candidate_stride: every k-th event frame contributes candidates.
@@ -213,6 +220,7 @@ class AgentConfig:
     merge_similarity: float = 0.9
     calibration_warmup_s: float = 4.0
     fallback_threshold_m: float = 0.3
+    min_threshold_m: float = 0.05
     detector_min_duration_s: float = 0.3
     detector_merge_gap_s: float = 0.5
     event_pre_onset_s: float = 2.0

@@ -33,7 +33,7 @@ from dfm2.agent.summary import GEOMETRY_ONLY_SPACE, build_summary
 from dfm2.agent.targets import PeakHoldStream
 from dfm2.disturbance import ShapePriorTable, VoxelKernelField
 from dfm2.library import DangerLibrary
-from dfm2.monitor import Calibration, calibrate
+from dfm2.monitor import Calibration, CalibrationConfig, calibrate
 from dfm2.perception import DenseLanguageEncoder, make_encoder
 from dfm2.planning import HazardCost, ReferencePath
 from dfm2.reasoning.base import CauseReasoner, HazardLister
@@ -208,7 +208,8 @@ class ExperienceAgent(Agent):
 
     def _calibrate(self) -> None:
         try:
-            self.calibration = calibrate(np.asarray(self._cal_nus, dtype=float))
+            floor = CalibrationConfig(min_threshold=self.config.min_threshold_m)
+            self.calibration = calibrate(np.asarray(self._cal_nus, dtype=float), floor)
         except ValueError as exc:
             self.calibration_error = str(exc)
         self._calibrated = True

@@ -7,7 +7,7 @@ the detection threshold θ with a robust rule::
     med   = median(ν)
     σ_MAD = 1.4826 · median(|ν − med|)
     s     = σ_MAD if σ_MAD > 0 else std(ν)
-    θ     = max(med + k·s,  Q_q(ν) + m·s)
+    θ     = max(med + k·s,  Q_q(ν) + m·s,  θ_min)
 
 with ``k = k_mad`` (default 6), ``q = quantile`` (default 0.99, NumPy's linear
 interpolation) and ``m = margin_sigma`` (default 1).  1.4826·MAD estimates the
@@ -18,7 +18,10 @@ skewed): θ always sits at least ``m`` robust σ above the q-quantile of what th
 nominal run produced.  It is itself robust to spikes that are fewer than
 (1 − q)·N samples; more outliers than that mean the calibration run was not
 nominal.  The margin is in units of s so the config stays unit-free across
-signals.  The std fallback for s handles quantised signals where more than
+signals.  θ_min (``min_threshold``, signal units, default 0) is the smallest
+deviation that counts as adversity at all: a simulator without sensor noise
+calibrates θ to its numerical floor (millimetres for the simulated drone), and
+then every centimetre of a turn would open an event.  The std fallback for s handles quantised signals where more than
 half of the samples are identical (MAD = 0); if std is 0 too the run is
 constant and calibration is refused.
 """
@@ -47,16 +50,19 @@ class CalibrationConfig:
     quantile: q in (0, 1] of the quantile floor.
     margin_sigma: m ≥ 0, robust σ added to the q-quantile.
     min_samples: fewest calibration samples accepted (≥ 2).
+    min_threshold: θ_min ≥ 0, a floor on θ in signal units.
     """
 
     k_mad: float = 6.0
     quantile: float = 0.99
     margin_sigma: float = 1.0
     min_samples: int = 20
+    min_threshold: float = 0.0
 
     def __post_init__(self) -> None:
         check_positive(self.k_mad, "k_mad")
         check_positive(self.margin_sigma, "margin_sigma", allow_zero=True)
+        check_positive(self.min_threshold, "min_threshold", allow_zero=True)
         q = float(self.quantile)
         if not (np.isfinite(q) and 0.0 < q <= 1.0):
             raise ValueError(f"quantile: must be in (0, 1], got {self.quantile!r}")
@@ -145,7 +151,9 @@ def calibrate(nu_samples: ArrayLike, config: CalibrationConfig | None = None) ->
         )
     scale = mad_sigma if mad_sigma > 0 else std
     quantile_value = float(np.quantile(nu, cfg.quantile))
-    threshold = max(median + cfg.k_mad * scale, quantile_value + cfg.margin_sigma * scale)
+    threshold = max(
+        median + cfg.k_mad * scale, quantile_value + cfg.margin_sigma * scale, cfg.min_threshold
+    )
     return Calibration(
         threshold=float(threshold),
         median=median,

@@ -3,8 +3,9 @@ trajectory-library planner shared by every method, and the hazard cost terms the
 methods differ in.
 
 * :class:`ReferencePath` — the global reference (straight segments).
-* :class:`PrimitiveLibrary` — P primitives rolled out as one (P, T, 3) batch with a
-  first-order velocity response.
+* :class:`PrimitiveLibrary` — P primitives rolled out as one (P, T, 3) batch through
+  a :class:`StepResponse` model of the robot's velocity loop (measured or first
+  order), superposed over the :class:`CommandHistory` of what was sent.
 * :class:`TrajectoryLibraryPlanner` — geometry + w·hazard cost, fallbacks
   (stop / rewind), plan commitment and the tracking command.
 * Hazard terms: :class:`FieldHazardCost` (dfm2), :class:`SphereKeepOutCost`
@@ -29,11 +30,14 @@ from dfm2.planning.library_costs import CostTable, CostWeights, check_feasibilit
 from dfm2.planning.obstacles import BoxObstacles, PointObstacles
 from dfm2.planning.primitives import PrimitiveLibrary, PrimitiveLibraryConfig, Rollout
 from dfm2.planning.reference import ReferencePath
+from dfm2.planning.response import QUADX_HORIZONTAL, CommandHistory, StepResponse
 from dfm2.planning.trajectory_library import TrajectoryLibraryConfig, TrajectoryLibraryPlanner
 
 __all__ = [
     "KEEP_OUT_COST",
+    "QUADX_HORIZONTAL",
     "BoxObstacles",
+    "CommandHistory",
     "CostTable",
     "CostWeights",
     "DWAConfig",
@@ -52,6 +56,7 @@ __all__ = [
     "RelaxedCost",
     "Rollout",
     "SphereKeepOutCost",
+    "StepResponse",
     "SumCost",
     "TrajectoryLibraryConfig",
     "TrajectoryLibraryPlanner",

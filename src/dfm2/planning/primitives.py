@@ -13,7 +13,8 @@ order with τ = ``vertical_response_s`` vertically; first order with ``response_
 where no table is given. The setpoint is held over each step dt (zero-order hold)
 and the response is superposed over its changes:
 
-    v_k = v_free(t_k) + Σ_{j<k} Δu_j s(t_k − t_j),   x_k = x_0 + x_free(t_k) + Σ_{j<k} Δu_j S(t_k − t_j),
+    v_k = v_free(t_k) + Σ_{j<k} Δu_j s(t_k − t_j),
+    x_k = x_0 + x_free(t_k) + Σ_{j<k} Δu_j S(t_k − t_j),
 
 Δu_0 = u_0 − (the command now in effect), Δu_j = u_j − u_{j−1}. The free response
 (v_free, x_free) is what the commands already sent still do (``history``, a
@@ -213,9 +214,7 @@ class PrimitiveLibrary:
         the commands already sent (``history`` at ``t_s``) take the robot over the horizon
         if the setpoint stays as it is, from its measured ``velocity_mps`` (3,)."""
         v0 = as_float_array(velocity_mps, "velocity_mps", ndim=1, last_dim=3)
-        ages, changes, settled = (
-            history.steps(t_s) if history is not None else (None, None, None)
-        )
+        ages, changes, settled = history.steps(t_s) if history is not None else (None, None, None)
         t = self.times_s
         if settled is None:  # no history: steady at the current velocity
             return np.tile(v0, (len(t), 1)), t[:, None] * v0, v0.copy()
@@ -224,9 +223,10 @@ class PrimitiveLibrary:
         for axes, resp in ((slice(0, 2), self.responses[0]), (slice(2, 3), self.responses[1])):
             later = ages[None, :] + t[:, None]  # (T, H)
             v = settled[axes] + resp.velocity(later) @ changes[:, axes]
-            x = t[:, None] * settled[axes] + (
-                resp.distance(later) - resp.distance(ages)[None]
-            ) @ changes[:, axes]
+            x = (
+                t[:, None] * settled[axes]
+                + (resp.distance(later) - resp.distance(ages)[None]) @ changes[:, axes]
+            )
             error = v0[axes] - v[0]  # measured − predicted now: decays as the loop acts
             v_free[:, axes] = v + error * (1.0 - resp.velocity(t))[:, None]
             x_free[:, axes] = x + error * (t - resp.distance(t))[:, None]

@@ -111,7 +111,8 @@ class StepResponse:
         try:
             data: dict[str, Any] = json.loads(Path(path).read_text())
             samples = tuple(float(x) for x in data["samples"])
-            return cls(samples=samples, dt_s=float(data["dt_s"]), source=str(data.get("source", "")))
+            source = str(data.get("source", ""))
+            return cls(samples=samples, dt_s=float(data["dt_s"]), source=source)
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise ValueError(f"step response file {path}: {exc}") from None
 

@@ -22,6 +22,12 @@ Commitment (:meth:`TrajectoryLibraryPlanner.step`)
     So between switches x_plan(t) is a fixed reference and the disturbance signal
     ν = ‖x_obs − x_plan(t)‖ measures how far the world pushed the robot off it.
 
+Command history
+    :meth:`TrajectoryLibraryPlanner.step` records every command it returns in
+    ``history`` (:class:`~dfm2.planning.response.CommandHistory`); rollouts start
+    from what those commands still do to the robot (the step-response model of
+    :mod:`dfm2.planning.primitives`). Call ``reset()`` at an episode's start.
+
 Command (:meth:`TrajectoryLibraryPlanner.command`)
     u = u_plan(t) + k_p (x_plan(t) − x_obs), yaw rate = ω_plan + k_ψ·wrap(ψ(u_plan)
     − ψ) (turn to face the direction of travel). u_plan is the plan's *setpoint*;

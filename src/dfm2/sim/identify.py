@@ -34,9 +34,9 @@ def measure_step_response(
     hover_s: float = 3.0,
     world_config: DroneWorldConfig | None = None,
 ) -> StepResponse:
-    """Hover ``hover_s`` [s], then hold a ``step_mps`` setpoint on ``axis`` ("x" along
-    the aisle, "z" up: keep a climb short, the room is 6 m high) for ``duration_s`` [s]; returns the identified
-    response sampled at the world's step period."""
+    """Hover ``hover_s`` [s], then hold a ``step_mps`` setpoint on ``axis`` for
+    ``duration_s`` [s] ("x" along the aisle; "z" up: keep a climb short, the room is
+    6 m high); returns the identified response sampled at the world's step period."""
     if axis not in _AXES:
         raise ValueError(f"axis: expected one of {sorted(_AXES)}, got {axis!r}")
     scenario = load_scenario(str(resources.files("dfm2.eval") / "data" / "demo_two_fans.toml"))
