@@ -21,9 +21,9 @@ nominal.  The margin is in units of s so the config stays unit-free across
 signals.  θ_min (``min_threshold``, signal units, default 0) is the smallest
 deviation that counts as adversity at all: a simulator without sensor noise
 calibrates θ to its numerical floor (millimetres for the simulated drone), and
-then every centimetre of a turn would open an event.  The std fallback for s handles quantised signals where more than
-half of the samples are identical (MAD = 0); if std is 0 too the run is
-constant and calibration is refused.
+then every centimetre of a turn would open an event.  The std fallback for s
+handles quantised signals where more than half of the samples are identical
+(MAD = 0); if std is 0 too the run is constant and calibration is refused.
 """
 
 from __future__ import annotations
