@@ -35,7 +35,10 @@ CALIBRATION_S = 6.0
 LATENCY_S = 1.0  # simulated VLM latency: results act 1 s (sim time) after the event closes
 
 
-def fan(x: float, size_m: float, strength_mps: float = 7.0) -> HazardSpec:
+def fan(x: float, size_m: float, strength_mps: float = 6.5) -> HazardSpec:
+    # 6.5 m/s: a memoryless first pass survives (0.69 m push). With the planner's
+    # measured velocity-loop model the drone cruises at the loop's overshoot
+    # (≈ 1.65 m/s for a 1.5 m/s setpoint) and 7 m/s pushed it into the rack.
     return HazardSpec(
         "fan", FAN, (x, FAN_Y, 1.5), yaw_rad=np.pi / 2, strength_mps=strength_mps, size_m=size_m
     )

@@ -65,6 +65,7 @@ def ground_stage_config(
         match_threshold=0.75,
         calibration_warmup_s=2.0,
         fallback_threshold_m=0.01,
+        min_threshold_m=0.0,  # ν is a covariance trace here, and the VO model is noisy
         fit_positions="plan",  # the lifted estimated position (see module docstring)
         fit_target="peak",
         peak_window_s=1.5,
