@@ -49,6 +49,7 @@ FloatArray = NDArray[np.float64]
 __all__ = ["PrimitiveLibrary", "PrimitiveLibraryConfig", "Rollout"]
 
 _QUARTER = math.pi / 4
+_AXIS_GROUPS = (slice(0, 2), slice(2, 3))  # horizontal x, y share one response; z its own
 
 
 @dataclass(frozen=True)
@@ -220,7 +221,10 @@ class PrimitiveLibrary:
             return np.tile(v0, (len(t), 1)), t[:, None] * v0, v0.copy()
         v_free = np.empty((len(t), 3))
         x_free = np.empty((len(t), 3))
-        for axes, resp in ((slice(0, 2), self.responses[0]), (slice(2, 3), self.responses[1])):
+        for g, axes in enumerate(_AXIS_GROUPS):
+            resp = self.responses[g]
+            s_t = self._velocity_gain[g][:, 0]  # column 0 (lag t_k − t_0): s(t), S(t)
+            S_t = self._distance_gain[g][:, 0]
             later = ages[None, :] + t[:, None]  # (T, H)
             v = settled[axes] + resp.velocity(later) @ changes[:, axes]
             x = (
@@ -228,8 +232,8 @@ class PrimitiveLibrary:
                 + (resp.distance(later) - resp.distance(ages)[None]) @ changes[:, axes]
             )
             error = v0[axes] - v[0]  # measured − predicted now: decays as the loop acts
-            v_free[:, axes] = v + error * (1.0 - resp.velocity(t))[:, None]
-            x_free[:, axes] = x + error * (t - resp.distance(t))[:, None]
+            v_free[:, axes] = v + error * (1.0 - s_t)[:, None]
+            x_free[:, axes] = x + error * (t - S_t)[:, None]
         return v_free, x_free, settled + changes.sum(axis=0)
 
     def rollout(
@@ -251,7 +255,7 @@ class PrimitiveLibrary:
         np.subtract(U[:, 1:-1], U[:, :-2], out=dU[:, 1:])
         V = np.empty_like(U)
         X = np.empty_like(U)
-        for g, axes in enumerate((slice(0, 2), slice(2, 3))):
+        for g, axes in enumerate(_AXIS_GROUPS):
             np.matmul(self._velocity_gain[g], dU[..., axes], out=V[..., axes])
             np.matmul(self._distance_gain[g], dU[..., axes], out=X[..., axes])
         V += v_free
@@ -262,5 +266,5 @@ class PrimitiveLibrary:
         c = self.config
         return (
             f"PrimitiveLibrary(P={self.n_primitives}, horizon={c.horizon_s} s, dt={c.dt_s} s, "
-            f"response={'measured' if c.horizontal_step_response else c.response_s} s)"
+            f"response={'measured' if c.horizontal_step_response else f'τ {c.response_s} s'})"
         )

@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -136,20 +137,27 @@ class StepResponse:
         t = np.maximum(np.asarray(t_s, dtype=float), 0.0)
         if self.tau_s is not None:
             return -np.expm1(-t / self.tau_s)
-        s = np.asarray(self.samples)
-        return np.interp(t, np.arange(len(s)) * self.dt_s, s, right=1.0)
+        grid, s, _ = self._table
+        return np.interp(t, grid, s, right=1.0)
 
     def distance(self, t_s: ArrayLike) -> FloatArray:
         """S(t) = ∫₀ᵗ s [s] (distance per unit step) at times ``t_s`` (0 for t ≤ 0)."""
         t = np.maximum(np.asarray(t_s, dtype=float), 0.0)
         if self.tau_s is not None:
             return t + self.tau_s * np.expm1(-t / self.tau_s)
-        s, dt = np.asarray(self.samples), self.dt_s
-        area = np.concatenate([[0.0], np.cumsum(0.5 * (s[1:] + s[:-1]) * dt)])  # S(k·dt)
+        _, s, area = self._table
+        dt = self.dt_s
         k = np.minimum((t / dt).astype(int), len(s) - 2)
         r = np.minimum(t - k * dt, dt)  # time into sample interval k (exact integral of
         inside = area[k] + s[k] * r + 0.5 * (s[k + 1] - s[k]) * r * r / dt  # the linear s)
         return np.where(t > self.settle_s, area[-1] + (t - self.settle_s), inside)
+
+    @cached_property
+    def _table(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(sample times, s, S at the sample times) of a measured table, built once."""
+        s = np.asarray(self.samples, dtype=float)
+        area = np.concatenate([[0.0], np.cumsum(0.5 * (s[1:] + s[:-1]) * self.dt_s)])
+        return np.arange(len(s)) * self.dt_s, s, area
 
 
 def _packaged(name: str) -> StepResponse:

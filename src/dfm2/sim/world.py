@@ -225,12 +225,11 @@ class DroneWorld:
             self._outcome = "crash"
         elif np.any(pos < 0.0) or np.any(pos > size):
             self._outcome = "out_of_bounds"
-        elif (
-            np.linalg.norm(pos - np.asarray(scenario.robot.goal_m))
-            <= scenario.robot.goal_tolerance_m
+        elif (goal_m := float(np.linalg.norm(pos - np.asarray(scenario.robot.goal_m)))) <= (
+            scenario.robot.goal_tolerance_m
         ):
             self._outcome = "goal"
-        elif t >= scenario.time_limit_s or self._stalled(t, pos):
+        elif t >= scenario.time_limit_s or self._stalled(t, goal_m):
             self._outcome = "timeout"
         frame = None
         if t + 1e-9 >= self._next_frame_t:
@@ -253,10 +252,10 @@ class DroneWorld:
             info={"wind_mps": wind, "clearance_m": clearance, "crash_label": crash_label},
         )
 
-    def _stalled(self, t: float, pos: NDArray[np.float64]) -> bool:
+    def _stalled(self, t: float, goal_distance_m: float) -> bool:
         """No new ``STALL_PROGRESS_M`` toward the goal for the scenario's stall limit."""
         assert self.scenario is not None
-        d = float(np.linalg.norm(pos - np.asarray(self.scenario.robot.goal_m)))
+        d = goal_distance_m
         if d <= self._closest_m - STALL_PROGRESS_M:
             self._closest_m, self._progress_t = d, t
         limit = self.scenario.stall_limit_s
