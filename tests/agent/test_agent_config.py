@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from dfm2.agent import (
@@ -54,6 +55,7 @@ def test_defaults_are_valid_and_resolve_to_plain_json() -> None:
         ("fit_positions", "ideal"),
         ("default_length_scales_m", (0.8, 0.0)),
         ("method", " "),
+        ("cruise_speed_mps", 0.0),
     ],
 )
 def test_bad_values_are_refused_naming_the_field(field: str, value: object) -> None:
@@ -88,6 +90,20 @@ def test_make_agent_applies_overrides_and_geometry_only_needs_no_encoder() -> No
         make_agent("nope")
     with pytest.raises(ValueError, match="^overrides:"):
         make_agent("dfm2", not_a_field=1)
+
+
+def test_cruise_speed_scales_the_planner_primitives() -> None:
+    default = make_agent("droan-gl").fast.planner.library
+    assert sorted(set(default.config.speeds_mps)) == [0.0, 0.5, 1.0, 1.5]
+    slow = make_agent("droan-gl", cruise_speed_mps=1.0).fast.planner.library
+    np.testing.assert_allclose(sorted(set(slow.config.speeds_mps)), [0.0, 1 / 3, 2 / 3, 1.0])
+    assert slow.speeds_mps.max() == pytest.approx(1.0)
+    assert len(slow.speeds_mps) == len(default.speeds_mps)
+    # a robot of another size gets a new planner at the same pace
+    agent = make_agent("droan-gl", cruise_speed_mps=1.0)
+    agent.fast.reset(None, perceive=False, robot_radius_m=0.4)
+    assert agent.fast.planner.config.robot_radius_m == 0.4
+    assert agent.fast.planner.library.speeds_mps.max() == pytest.approx(1.0)
 
 
 def test_register_method_adds_a_user_method_and_refuses_duplicates() -> None:

@@ -126,6 +126,9 @@ def test_act_before_reset_is_refused() -> None:
         agent.act(KinematicWorld().reset())
     with pytest.raises(ValueError, match="^mission: expected a MissionSpec"):
         agent.reset({"goal": 1})  # type: ignore[arg-type]
+    for bad in (-0.5, float("nan"), "0.5"):
+        with pytest.raises(ValueError, match="^mission.goal_tolerance_m"):
+            agent.reset(replace(MISSION, goal_tolerance_m=bad))  # type: ignore[arg-type]
 
 
 def test_a_given_calibration_skips_the_calibration_flight_and_gives_the_same_theta() -> None:

@@ -198,6 +198,27 @@ def test_online_samples_are_written_back_exactly() -> None:
     assert fields.write_back() == 0  # nothing pending any more
 
 
+def test_online_samples_closer_than_the_spacing_are_skipped() -> None:
+    rng = np.random.default_rng(4)
+    C, X, d = _samples(rng, 30)
+    field = VoxelKernelField(fixed_length_scales_m=(0.9, 0.5)).fit(C, X, d)
+    lib, _ = _fan_library(field, C)
+    from dfm2.agent.hazard_map import InstanceTrack
+
+    track = InstanceTrack(7, 0, C, 1.0, 0.0, 0.0)
+    fields = InstanceFields(lib, radius_m=3.0, writeback_samples=1000, sample_spacing_m=0.25)
+    fields.fields_for([track])
+    x0 = C.mean(axis=0) + np.array([0.0, 1.0, 0.0])
+    # hovering: 40 samples at one spot count once; a pass at 7.5 cm per sample
+    # counts one sample per 0.25 m (every 4th)
+    hover = [fields.observe(x0, 0.01, [track]) for _ in range(40)]
+    assert sum(hover) == 1
+    path = x0 + np.arange(1, 21)[:, None] * np.array([0.075, 0.0, 0.0])
+    passed = [fields.observe(x, 0.01, [track]) for x in path]
+    assert sum(passed) == 5 and passed[3] and not passed[0]
+    assert fields.online_samples == 6
+
+
 def test_reidentified_partial_instances_are_weighted_up_and_widened() -> None:
     from dfm2.agent.hazard_map import InstanceTrack
 

@@ -9,10 +9,11 @@ from dfm2.library import DangerLibrary
 from dfm2.planning import ReferencePath
 
 
-def _fast(**overrides: float) -> FastLoop:
+def _fast(goal_tolerance_m: float = 0.0, **overrides: float) -> FastLoop:
     config = AgentConfig(method="droan-gl", hazard_term="none", slow_loop=False, **overrides)
     fast = FastLoop(config, DangerLibrary("test", 4), None)
-    fast.reset(ReferencePath([[0.0, 0.0, 1.5], [10.0, 0.0, 1.5]]), perceive=False)
+    path = ReferencePath([[0.0, 0.0, 1.5], [10.0, 0.0, 1.5]])
+    fast.reset(path, perceive=False, goal_tolerance_m=goal_tolerance_m)
     return fast
 
 
@@ -52,6 +53,11 @@ def test_weight_fades_to_zero_over_the_goal_horizontally() -> None:
     assert fast.hazard_relief(np.array([10.0, 0.2, 3.5]), 0.0) == pytest.approx(0.1)
     off = _fast(stall_window_s=0.0, goal_fade_radius_m=0.0)
     assert off.hazard_relief(np.array([10.0, 0.2, 3.5]), 0.0) == 1.0
+    # with a goal tolerance the weight is 0 once the robot is horizontally within it
+    tol = _fast(goal_tolerance_m=0.5, stall_window_s=0.0)
+    assert tol.hazard_relief(np.array([9.0, 0.0, 1.5]), 0.0) == pytest.approx(0.5 / 1.5)
+    assert tol.hazard_relief(np.array([10.3, 0.3, 2.2]), 0.0) == 0.0
+    assert tol.hazard_relief(np.array([7.0, 0.0, 1.5]), 0.0) == 1.0
     stalled = _fast()  # the two combine as the smaller weight
     for t in np.arange(0.0, 10.01, 0.5):
         w = stalled.hazard_relief(np.array([9.0, 0.0, 1.5]), t)

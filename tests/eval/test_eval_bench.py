@@ -61,6 +61,11 @@ def test_bad_configs_name_the_field() -> None:
         BenchConfig(first_seed=0)
     with pytest.raises(ValueError, match="^library_mode:"):
         BenchConfig(library_mode="sometimes")
+    for bad in (0.0, -1.0, float("nan"), "1"):
+        with pytest.raises(ValueError, match="^cruise_speed_mps:"):
+            BenchConfig(cruise_speed_mps=bad)  # type: ignore[arg-type]
+    assert BenchConfig().agent_overrides == {}
+    assert BenchConfig(cruise_speed_mps=1.0).agent_overrides == {"cruise_speed_mps": 1.0}
 
 
 @pytest.mark.slow
@@ -120,3 +125,15 @@ def test_a_worker_exits_when_its_parent_is_gone() -> None:
     proc.start()
     proc.join(timeout=20)
     assert proc.exitcode == 1  # ended by the watchdog, not by the 30 s sleep
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--cruise-speed", "0"], "cruise_speed_mps"),
+        (["--suite", "corridor", "--cruise-speed", "1.0"], "--cruise-speed"),
+    ],
+)
+def test_bench_rejects_a_bad_cruise_speed(tmp_path: Path, capsys, args, message) -> None:
+    assert main(["bench", "--trials", "1", "--out", str(tmp_path / "x"), *args]) == 2
+    assert message in capsys.readouterr().err

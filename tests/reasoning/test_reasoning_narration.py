@@ -31,6 +31,15 @@ def test_push_to_the_right_and_compass_words() -> None:
     assert body_direction(np.array([-1.0, 0.0]), heading_rad=np.pi / 2) == "left"
 
 
+@pytest.mark.parametrize(
+    ("push_dir", "words"),
+    [((-1.0, 0.0), "m backward (west)"), ((1.0, 1.0), "m forward and to its left (north-east)")],
+)
+def test_pushes_along_the_heading_read_as_forward_or_backward(push_dir, words) -> None:
+    text = narrate(pushed_event(push_dir=push_dir), "tracking_error").text
+    assert words in text and "to its behind" not in text and "to its ahead" not in text
+
+
 def test_covariance_events_get_their_own_wording() -> None:
     n = narrate(
         covariance_event(),

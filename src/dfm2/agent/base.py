@@ -34,7 +34,8 @@ class MissionSpec:
     """What the agent is told about its mission.
 
     reference_waypoints_m: (W, 3) global reference path, world ENU [m] (start first);
-    goal_m: (3,); robot_radius_m: collision envelope; max_speed_mps: speed limit;
+    goal_m: (3,); goal_tolerance_m: the mission counts as done within this distance
+    of the goal [m]; robot_radius_m: collision envelope; max_speed_mps: speed limit;
     label_names: instance id → label, for the simulator's label encoder (None on a
     real robot); calibration_s: length of the calibration flight [s];
     calibration: a θ calibrated beforehand (e.g. one nominal flight shared by every
@@ -44,6 +45,7 @@ class MissionSpec:
 
     reference_waypoints_m: NDArray[np.float64]
     goal_m: NDArray[np.float64]
+    goal_tolerance_m: float = 0.5
     robot_radius_m: float = 0.25
     max_speed_mps: float = 1.5
     label_names: Mapping[int, str] | None = None

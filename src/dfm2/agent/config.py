@@ -36,6 +36,7 @@ _POSITIVE = (
     "min_event_peak_ratio",
     "max_cause_extent_m",
     "stall_progress_m",
+    "cruise_speed_mps",
 )
 _NON_NEGATIVE = (
     "kappa",
@@ -54,6 +55,7 @@ _NON_NEGATIVE = (
     "detector_merge_gap_s",
     "stall_window_s",
     "goal_fade_radius_m",
+    "online_sample_spacing_m",
     "instance_spread",
     "min_model_latency_s",
 )
@@ -175,12 +177,17 @@ class AgentConfig:
     online_learning, online_radius_m, online_writeback_samples: feed (x, ν) samples
         taken within this distance of a re-identified instance to its field, and
         write them back to the library entry every N samples and at mission end.
+    online_sample_spacing_m: an instance's online sample is skipped within this
+        distance [m] of its previous one (nearby samples of a smooth field are not
+        independent; counted as such they outweigh the event's data).
     buffer_max_frames: ring buffer length (frames).
     robot: embodiment named in narratives.
     stall_window_s, stall_progress_m, stall_relief: every ``stall_window_s`` in which
         the distance to the goal has not shrunk by ``stall_progress_m``, the hazard
         term's weight is multiplied by ``stall_relief``; every window with that much
         progress divides it back (up to 1); 0 s switches this off.
+    cruise_speed_mps: the planner's top horizontal speed [m/s]: its primitives fly
+        0, ⅓, ⅔ and 1 × this (the default library's 0, 0.5, 1.0, 1.5 m/s).
     goal_fade_radius_m: within this horizontal distance of the goal [m] the hazard
         term's weight fades linearly to 0 at the goal (0 switches it off): the goal
         has to be reached whatever a field predicts there, so hovering beside it
@@ -248,12 +255,14 @@ class AgentConfig:
     online_learning: bool = True
     online_radius_m: float = 3.0
     online_writeback_samples: int = 100
+    online_sample_spacing_m: float = 0.25
     buffer_max_frames: int = 120
     robot: str = "quadrotor"
     stall_window_s: float = 5.0
     stall_progress_m: float = 0.5
     stall_relief: float = 0.5
     goal_fade_radius_m: float = 2.0
+    cruise_speed_mps: float = 1.5
 
     def __post_init__(self) -> None:
         if not isinstance(self.method, str) or not self.method.strip():

@@ -107,6 +107,11 @@ class ExperienceAgent(Agent):
     def reset(self, mission: MissionSpec) -> None:
         if not isinstance(mission, MissionSpec):
             raise ValueError(f"mission: expected a MissionSpec, got {type(mission).__name__}")
+        tol = mission.goal_tolerance_m
+        if not (isinstance(tol, int | float) and np.isfinite(tol) and tol >= 0):
+            raise ValueError(
+                f"mission.goal_tolerance_m: must be a finite distance >= 0, got {tol!r}"
+            )
         if self._in_mission:
             self._finish(self._last_t)
         self.mission = mission
@@ -123,7 +128,12 @@ class ExperienceAgent(Agent):
             nothing = getattr(getattr(self.encoder, "config", None), "nothing_text", None)
             self.encoder.encode_text([t for t in (nothing, *labels) if t] or ["empty space"])
         ref = ReferencePath(mission.reference_waypoints_m)
-        self.fast.reset(ref, perceive=False, robot_radius_m=float(mission.robot_radius_m))
+        self.fast.reset(
+            ref,
+            perceive=False,
+            robot_radius_m=float(mission.robot_radius_m),
+            goal_tolerance_m=float(mission.goal_tolerance_m),
+        )
         if self.slow is not None:
             self.slow.records, self.slow.failures = [], []
         self._start_run()
@@ -161,6 +171,7 @@ class ExperienceAgent(Agent):
             ReferencePath(m.reference_waypoints_m),
             perceive=True,
             robot_radius_m=float(m.robot_radius_m),
+            goal_tolerance_m=float(m.goal_tolerance_m),
             label_names=None if m.label_names is None else dict(m.label_names),
         )
         self._mission_t0 = float(observation.t_s)

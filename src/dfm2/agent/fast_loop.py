@@ -36,6 +36,7 @@ from dfm2.monitor.buffer import Frame
 from dfm2.perception import DenseFeatures, DenseLanguageEncoder
 from dfm2.planning import (
     HazardCost,
+    PrimitiveLibraryConfig,
     ReferencePath,
     RelaxedCost,
     TrajectoryLibraryConfig,
@@ -76,6 +77,7 @@ class FastLoop:
             online=c.online_learning,
             radius_m=c.online_radius_m,
             writeback_samples=c.online_writeback_samples,
+            sample_spacing_m=c.online_sample_spacing_m,
             instance_spread=c.instance_spread,
             complete_partial_views=c.complete_partial_views,
         )
@@ -91,9 +93,18 @@ class FastLoop:
                 min_latency_s=c.min_model_latency_s,
                 robot=c.robot,
             )
-        self.planner = TrajectoryLibraryPlanner(config=TrajectoryLibraryConfig(w_hazard=c.w_hazard))
+        self.planner = self._new_planner(TrajectoryLibraryConfig().robot_radius_m)
         self.reference: ReferencePath | None = None
         self.reset(None, perceive=False)
+
+    def _new_planner(self, robot_radius_m: float) -> TrajectoryLibraryPlanner:
+        """The planner for a robot of this radius, at the configured cruise speed."""
+        c = self.config
+        base = PrimitiveLibraryConfig()
+        scale = c.cruise_speed_mps / max(base.speeds_mps)
+        primitives = PrimitiveLibraryConfig(speeds_mps=tuple(v * scale for v in base.speeds_mps))
+        cfg = TrajectoryLibraryConfig(robot_radius_m=robot_radius_m, w_hazard=c.w_hazard)
+        return TrajectoryLibraryPlanner(primitives, cfg)
 
     # ------------------------------------------------------------------ lifecycle
     def reset(
@@ -103,12 +114,14 @@ class FastLoop:
         perceive: bool,
         robot_radius_m: float = 0.25,
         label_names: dict[int, str] | None = None,
+        goal_tolerance_m: float = 0.0,
     ) -> None:
-        """Fresh maps and plan; ``perceive`` switches semantic perception on (mission)."""
+        """Fresh maps and plan; ``perceive`` switches semantic perception on (mission);
+        ``goal_tolerance_m``: the mission is done this close to the goal [m]."""
         c = self.config
+        self.goal_tolerance_m = float(goal_tolerance_m)
         if robot_radius_m != self.planner.config.robot_radius_m:
-            cfg = TrajectoryLibraryConfig(robot_radius_m=robot_radius_m, w_hazard=c.w_hazard)
-            self.planner = TrajectoryLibraryPlanner(config=cfg)
+            self.planner = self._new_planner(robot_radius_m)
         self.planner.reset()
         self.reference = reference
         self.occupancy = OccupancyMap(
@@ -227,7 +240,9 @@ class FastLoop:
         the mission times out. Recovering one step per window (not at once) keeps a
         robot that has started to descend onto such a goal from being scared off it
         half-way. Within ``goal_fade_radius_m`` (horizontal) of the goal the weight
-        is at most distance / radius. Hard keep-outs stay hard
+        falls linearly to 0 at the goal tolerance (horizontal distance ``tol``: at
+        most (d − tol) / (radius − tol)), so a robot that is over the goal descends
+        onto it whatever is predicted there. Hard keep-outs stay hard
         (:class:`~dfm2.planning.RelaxedCost`)."""
         c = self.config
         if self.reference is None:
@@ -235,7 +250,9 @@ class FastLoop:
         offset = np.asarray(position_m, float) - self.reference.goal_m
         fade = 1.0
         if c.goal_fade_radius_m > 0:
-            fade = min(1.0, float(np.hypot(offset[0], offset[1])) / c.goal_fade_radius_m)
+            tol = min(self.goal_tolerance_m, 0.5 * c.goal_fade_radius_m)
+            d_h = float(np.hypot(offset[0], offset[1]))
+            fade = float(np.clip((d_h - tol) / (c.goal_fade_radius_m - tol), 0.0, 1.0))
         if c.stall_window_s <= 0:
             return fade
         d = float(np.linalg.norm(offset))

@@ -25,6 +25,13 @@ N) are shared by all instances of an entry because the shape is, so the instance
 φ values can be added to the entry's sums exactly — and clears them; the tracks of
 that entry are then rebuilt from the updated entry. Write-back happens every
 ``writeback_samples`` pending samples of an entry and at the end of a mission.
+
+A sample within ``sample_spacing_m`` of the instance's previous one is skipped: ν
+samples 7.5 cm apart (1.5 m/s at 20 Hz), or hundreds taken while hovering in one
+spot, are not independent observations of a field that varies over ℓ ≈ 0.5–1.5 m,
+and counted as such they swamp the event the entry was fitted on (measured: the
+amplitude A of a fan entry halved over four carried missions in which the robot
+passed its fans safely above the jet).
 """
 
 from __future__ import annotations
@@ -49,6 +56,7 @@ class _Cached:
     field: VoxelKernelField
     pending_x: list[FloatArray] = field(default_factory=list)
     pending_d: list[float] = field(default_factory=list)
+    last_x: FloatArray | None = None
 
 
 def add_samples(
@@ -83,6 +91,7 @@ class InstanceFields:
         online: bool = True,
         radius_m: float = 3.0,
         writeback_samples: int = 100,
+        sample_spacing_m: float = 0.0,
         instance_spread: float = 0.0,
         complete_partial_views: bool = False,
         complete_min_voxels: int = 8,
@@ -96,6 +105,7 @@ class InstanceFields:
         self.online = bool(online)
         self.radius_m = float(radius_m)
         self.writeback_samples = int(writeback_samples)
+        self.sample_spacing_m = float(sample_spacing_m)
         self.reset()
 
     def reset(self) -> None:
@@ -155,6 +165,10 @@ class InstanceFields:
         c = self._cache.get(tr.track_id)
         if min(d) > self.radius_m or c is None or c.version != tr.version:
             return False
+        x = np.asarray(x_m, dtype=float)
+        if c.last_x is not None and np.linalg.norm(x - c.last_x) < self.sample_spacing_m:
+            return False
+        c.last_x = x.copy()
         c.field.partial_fit(np.asarray(x_m, dtype=float)[None], np.array([float(nu)]))
         c.pending_x.append(np.asarray(x_m, dtype=float).copy())
         c.pending_d.append(float(nu))

@@ -49,7 +49,9 @@ class BenchConfig:
     varies per trial); calibration_s: calibration flight length; library_mode:
     "carry" (default: a learning method's library carries over its trials in
     order, within one worker — the experience the danger library is for) or
-    "fresh" (every trial starts with an empty library; docs/bench.md)."""
+    "fresh" (every trial starts with an empty library; docs/bench.md);
+    cruise_speed_mps: every method's (and the calibration flight's) planner top speed
+    (None: the agents' default 1.5 m/s; docs/bench.md has the paper's ≈ 1 m/s)."""
 
     trials: int = 25
     methods: tuple[str, ...] = DEFAULT_METHODS
@@ -59,6 +61,7 @@ class BenchConfig:
     scenario_file: str | None = None
     calibration_s: float = 10.0
     library_mode: str = "carry"
+    cruise_speed_mps: float | None = None
 
     def __post_init__(self) -> None:
         if self.trials < 1:
@@ -71,6 +74,16 @@ class BenchConfig:
             raise ValueError(f"library_mode: 'fresh' or 'carry', got {self.library_mode!r}")
         if not self.methods:
             raise ValueError("methods: need at least one method")
+        v = self.cruise_speed_mps
+        if v is not None and not (isinstance(v, int | float) and 0.0 < v <= 5.0):
+            raise ValueError(f"cruise_speed_mps: must be in (0, 5] m/s or None, got {v!r}")
+
+    @property
+    def agent_overrides(self) -> dict[str, Any]:
+        """AgentConfig fields every agent of the run gets (the calibration's too)."""
+        if self.cruise_speed_mps is None:
+            return {}
+        return {"cruise_speed_mps": float(self.cruise_speed_mps)}
 
 
 @dataclass(frozen=True)
@@ -133,7 +146,7 @@ def run_trial(
     own_world = world is None
     world = DroneWorld() if own_world else world
     try:
-        agent = agent if agent is not None else make_agent(method)
+        agent = agent if agent is not None else make_agent(method, **config.agent_overrides)
         run = fly_mission(world, agent, scenario, seed, config.calibration_s, calibration)
         res = run.result
         summary = agent.summary()
@@ -185,7 +198,9 @@ def calibrate_trials(config: BenchConfig, trials: Sequence[int]) -> dict[int, An
         out = {}
         for t in trials:
             scenario, seed = trial_scenario(config, t)
-            out[t] = calibrate_nominal(world, scenario, seed, config.calibration_s)
+            out[t] = calibrate_nominal(
+                world, scenario, seed, config.calibration_s, config.agent_overrides
+            )
         return out
     finally:
         world.close()
@@ -212,7 +227,8 @@ def run_job(
 
     world = DroneWorld()
     carry = config.library_mode == "carry"
-    agents = {m: make_agent(m, library_mode="carry") for m in methods} if carry else {}
+    extra = config.agent_overrides
+    agents = {m: make_agent(m, library_mode="carry", **extra) for m in methods} if carry else {}
     out = []
     try:
         for t in trials:
@@ -220,7 +236,7 @@ def run_job(
                 calibration = calibrations[t]
             else:
                 scenario, seed = trial_scenario(config, t)
-                calibration = calibrate_nominal(world, scenario, seed, config.calibration_s)
+                calibration = calibrate_nominal(world, scenario, seed, config.calibration_s, extra)
             for m in methods:
                 r = run_trial(
                     m, t, config, agent=agents.get(m), world=world, calibration=calibration

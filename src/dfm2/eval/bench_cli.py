@@ -35,6 +35,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="carry (default: libraries carry over trials) or fresh (empty every trial)",
     )
+    p.add_argument(
+        "--cruise-speed",
+        type=float,
+        default=None,
+        help="planner top speed [m/s] of every method (default 1.5; the paper flies ≈ 1)",
+    )
     p.add_argument("--out", type=Path, default=None, help="run folder (default runs/bench-<time>)")
     p.add_argument("--json", action="store_true", help="print only the JSON summary")
     p.set_defaults(func=_run)
@@ -59,6 +65,8 @@ def _run(args: argparse.Namespace) -> int:
     if args.suite == "corridor":
         from dfm2.eval.corridor_cli import run_corridor_cli
 
+        if args.cruise_speed is not None:
+            raise ValueError("--cruise-speed: only the warehouse suite takes it")
         return run_corridor_cli(args)
     defaults = {"trials": 25, "methods": ",".join(DEFAULT_METHODS), "resolution": "240x180"}
     for key, value in {**defaults, "library_mode": "carry"}.items():
@@ -76,6 +84,7 @@ def _run(args: argparse.Namespace) -> int:
         resolution=parse_resolution(args.resolution),
         scenario_file=args.scenario,
         library_mode=args.library_mode,
+        cruise_speed_mps=args.cruise_speed,
     )
     console = Console(stderr=True)
     t0 = time.perf_counter()

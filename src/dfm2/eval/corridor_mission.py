@@ -52,6 +52,7 @@ def corridor_mission(scenario: CorridorScenario, calibration_s: float) -> Missio
     return MissionSpec(
         reference_waypoints_m=corridor_mission_waypoints(scenario),
         goal_m=np.array([r.goal_xy_m[0], r.goal_xy_m[1], 0.0]),
+        goal_tolerance_m=r.goal_tolerance_m,
         robot_radius_m=r.width_m / 2.0,
         max_speed_mps=r.max_speed_mps,
         calibration_s=float(calibration_s),

@@ -15,7 +15,9 @@ hands θ to every method.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -38,6 +40,7 @@ def mission_spec(scenario: Scenario, calibration_s: float) -> MissionSpec:
     return MissionSpec(
         reference_waypoints_m=mission_waypoints(scenario),
         goal_m=np.asarray(scenario.robot.goal_m, dtype=float),
+        goal_tolerance_m=scenario.robot.goal_tolerance_m,
         robot_radius_m=scenario.robot.radius_m,
         max_speed_mps=scenario.robot.max_speed_mps,
         calibration_s=calibration_s,
@@ -86,14 +89,19 @@ class MissionRecord:
 
 
 def calibrate_nominal(
-    world: DroneWorld, scenario: Scenario, seed: int, calibration_s: float = 10.0
+    world: DroneWorld,
+    scenario: Scenario,
+    seed: int,
+    calibration_s: float = 10.0,
+    agent_overrides: Mapping[str, Any] | None = None,
 ) -> Calibration | None:
     """θ from one calibration flight in the nominal copy, flown by the geometry-only
     agent (every method's calibration flight is this flight: the planner has no
-    hazard term then); None when there were too few samples."""
+    hazard term then) with ``agent_overrides`` (e.g. the run's cruise speed); None
+    when there were too few samples."""
     from dfm2.agent.methods import make_agent
 
-    agent = make_agent("droan-gl")
+    agent = make_agent("droan-gl", **dict(agent_overrides or {}))
     obs = world.reset(nominal_copy(scenario), seed=seed)
     agent.reset(replace(mission_spec(scenario, calibration_s), label_names=dict(world.label_names)))
     while not agent.calibrated and not obs.done:

@@ -44,6 +44,13 @@ _BODY = (
     "right",
     "ahead-right",
 )
+# How a push in each body direction reads in a sentence ("pushed 0.2 m backward").
+_PUSH_WORDS = {
+    "ahead": "forward",
+    "behind": "backward",
+    "left": "to its left",
+    "right": "to its right",
+}
 SIGNAL_WORDS = {
     "tracking_error": ("tracking error", "m"),
     "cov_trace": ("pose uncertainty (trace of the pose covariance)", "m²"),
@@ -172,9 +179,10 @@ def _tracking_text(f: dict[str, Any], robot: str, name: str) -> str:
                 f"{abs(f['drift_vertical_m']):.2f} m"
             )
         where = f" {f['plan_progress_m']:.1f} m into its plan," if "plan_progress_m" in f else ""
+        push = _push_words(f["drift_body"])
         head = (
             f"While flying {f['heading']} along its plan at {f['speed_mps']:.1f} m/s,{where} "
-            f"the {robot} was pushed {f['drift_horizontal_m']:.2f} m to its {f['drift_body']} "
+            f"the {robot} was pushed {f['drift_horizontal_m']:.2f} m {push} "
             f"({f['drift_world']}){vertical} over {f['duration_s']:.1f} s; "
         )
     else:
@@ -184,6 +192,12 @@ def _tracking_text(f: dict[str, Any], robot: str, name: str) -> str:
         f"{f['threshold']:.2f} {f['unit']} threshold) {f['time_to_peak_s']:.1f} s after onset, "
         f"rising at up to {f['max_rise_rate_per_s']:.2f} {f['unit']}/s."
     )
+
+
+def _push_words(body_direction: str) -> str:
+    """ "left" → "to its left", "behind-right" → "backward and to its right"."""
+    parts = [_PUSH_WORDS.get(p, p) for p in body_direction.split("-")]
+    return " and ".join(parts)
 
 
 def _covariance_text(f: dict[str, Any], robot: str) -> str:
