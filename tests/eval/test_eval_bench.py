@@ -38,6 +38,7 @@ def test_summary_counts_survival_over_all_trials_and_metrics_over_successes() ->
     assert a["crashes"] == 1 and b["crashes"] == 1
     table = markdown_table(s)
     assert "| a | 31.00 ± 1.00 |" in table and "| b |" in table
+    assert "| 4.000 ± 1.000 |" in table  # D keeps 3 decimals: a learner's is centimetres
     json.dumps(s)
 
 

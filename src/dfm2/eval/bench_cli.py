@@ -12,7 +12,14 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from dfm2.eval.bench import DEFAULT_METHODS, BenchConfig, run_bench, summarise, write_run
+from dfm2.eval.bench import (
+    DEFAULT_METHODS,
+    BenchConfig,
+    mean_std,
+    run_bench,
+    summarise,
+    write_run,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -116,17 +123,13 @@ def _run(args: argparse.Namespace) -> int:
     ):
         table.add_column(col, justify="left" if col == "Method" else "right")
     for m, s in summary["methods"].items():
-
-        def ms(key: str, s=s) -> str:
-            return f"{s[key]['mean']:.2f} ± {s[key]['std']:.2f}"
-
         table.add_row(
             m,
-            ms("arrival_time_s"),
-            ms("path_length_m"),
+            mean_std(s["arrival_time_s"], "arrival_time_s"),
+            mean_std(s["path_length_m"], "path_length_m"),
             f"{s['survival_pct']:.1f}",
-            ms("cum_disturbance_m"),
-            ms("norm_cum_disturbance_cm"),
+            mean_std(s["cum_disturbance_m"], "cum_disturbance_m"),
+            mean_std(s["norm_cum_disturbance_cm"], "norm_cum_disturbance_cm"),
         )
     Console().print(table)
     errors = sum(s["errors"] for s in summary["methods"].values())
