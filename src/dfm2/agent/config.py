@@ -189,10 +189,11 @@ class AgentConfig:
     cruise_speed_mps: the planner's top horizontal speed [m/s]: its primitives fly
         0, ⅓, ⅔ and 1 × this (the default library's 0, 0.5, 1.0, 1.5 m/s).
     goal_fade_radius_m: within this horizontal distance of the goal [m] the hazard
-        term's weight fades linearly to 0 at the goal (0 switches it off): the goal
-        has to be reached whatever a field predicts there, so hovering beside it
-        only adds time, not safety. A goal inside a predicted hazard stays reachable
-        (all methods share it; keep-out spheres stay hard; no hazard → no effect).
+        term's weight fades linearly to 0 at the mission's goal tolerance (0 switches
+        it off): the goal has to be reached whatever a field predicts there, so
+        hovering beside it only adds time, not safety. A goal inside a predicted
+        hazard stays reachable (all methods share it; keep-out spheres stay hard; no
+        hazard → no effect).
     """
 
     method: str = "dfm2"

@@ -30,8 +30,8 @@ A sample within ``sample_spacing_m`` of the instance's previous one is skipped: 
 samples 7.5 cm apart (1.5 m/s at 20 Hz), or hundreds taken while hovering in one
 spot, are not independent observations of a field that varies over ℓ ≈ 0.5–1.5 m,
 and counted as such they swamp the event the entry was fitted on (measured: the
-amplitude A of a fan entry halved over four carried missions in which the robot
-passed its fans safely above the jet).
+amplitude A of a fan entry halved over the first five missions of a carried
+benchmark chain, in which the robot passed its fans safely above the jets).
 """
 
 from __future__ import annotations
@@ -169,8 +169,8 @@ class InstanceFields:
         if c.last_x is not None and np.linalg.norm(x - c.last_x) < self.sample_spacing_m:
             return False
         c.last_x = x.copy()
-        c.field.partial_fit(np.asarray(x_m, dtype=float)[None], np.array([float(nu)]))
-        c.pending_x.append(np.asarray(x_m, dtype=float).copy())
+        c.field.partial_fit(x[None], np.array([float(nu)]))
+        c.pending_x.append(x.copy())
         c.pending_d.append(float(nu))
         self.online_samples += 1
         entry_id = self._track_entry[tr.track_id]
