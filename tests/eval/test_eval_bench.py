@@ -109,7 +109,7 @@ def test_tiny_end_to_end_bench_gives_finite_metrics_and_a_table(tmp_path: Path, 
 def _sleep_after_watchdog(fake_parent: int) -> None:
     import time
 
-    from dfm2.eval.bench import exit_with_parent
+    from dfm2.eval.workers import exit_with_parent
 
     exit_with_parent(fake_parent, poll_s=0.1)
     time.sleep(30)
@@ -138,3 +138,28 @@ def test_a_worker_exits_when_its_parent_is_gone() -> None:
 def test_bench_rejects_a_bad_cruise_speed(tmp_path: Path, capsys, args, message) -> None:
     assert main(["bench", "--trials", "1", "--out", str(tmp_path / "x"), *args]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_collect_passes_progress_and_keeps_results_when_the_queue_is_lost() -> None:
+    import queue as queue_module
+    from concurrent.futures import Future
+
+    from dfm2.eval.workers import collect, finite_stat
+
+    done_a, done_b = Future(), Future()
+    done_a.set_result([1, 2])
+    done_b.set_result([3])
+    reports = queue_module.Queue()
+    for r in ("t0", "t1"):
+        reports.put(r)
+    seen: list[str] = []
+    assert sorted(collect([done_a, done_b], reports, seen.append)) == [1, 2, 3]
+    assert seen == ["t0", "t1"]
+
+    class LostManager:
+        def empty(self) -> bool:
+            raise EOFError("manager gone")
+
+    assert collect([done_a], LostManager(), seen.append) == [1, 2]
+    assert finite_stat([1.0, float("nan"), 3.0]) == {"mean": 2.0, "std": 1.0}
+    assert all(math.isnan(v) for v in finite_stat([float("nan")]).values())

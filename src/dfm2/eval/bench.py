@@ -19,17 +19,16 @@ Metrics (docs/bench.md):
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
-import threading
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from dfm2.eval.workers import collect, finite_stat, spawn_pool
 
 DEFAULT_METHODS = (
     "droan-gl",
@@ -288,19 +287,7 @@ def run_bench(
         for methods, trials in jobs:
             results += run_job(methods, trials, config, report=progress, calibrations=cal)
     else:
-        # "spawn", not fork: the parent may already hold torch / OpenMP threads (the
-        # MiniLM encoder), and a forked child of a threaded process can deadlock.
-        context = multiprocessing.get_context("spawn")
-        with (
-            context.Manager() as manager,
-            ProcessPoolExecutor(
-                max_workers=min(config.workers, max(len(jobs), config.trials)),
-                mp_context=context,
-                initializer=exit_with_parent,
-                initargs=(os.getpid(),),
-            ) as pool,
-        ):
-            queue = manager.Queue()
+        with spawn_pool(min(config.workers, max(len(jobs), config.trials))) as (pool, queue):
             cal = None
             if carry:
                 chunks = [range(config.trials)[i :: config.workers] for i in range(config.workers)]
@@ -308,42 +295,9 @@ def run_bench(
                 for part in pool.map(calibrate_trials, [config] * len(chunks), chunks):
                     cal.update(part)
             futures = [pool.submit(_run_job, (m, ts, config, queue, cal)) for m, ts in jobs]
-            pending = set(futures)
-            while pending:
-                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                _drain(queue, progress)
-                for fut in done:
-                    results += fut.result()
-            _drain(queue, progress)
+            results = collect(futures, queue, progress)
     order = {m: i for i, m in enumerate(config.methods)}
     return sorted(results, key=lambda r: (order[r.method], r.trial))
-
-
-def exit_with_parent(parent_pid: int, poll_s: float = 2.0) -> None:
-    """Worker initializer: a daemon thread ends this process once ``parent_pid`` is
-    gone (a killed ``dfm2 bench`` must not leave workers flying missions)."""
-
-    def watch() -> None:
-        while True:
-            time.sleep(poll_s)
-            if os.getppid() != parent_pid:
-                os._exit(1)
-
-    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
-
-
-def _drain(queue: Any, progress: Callable[[TrialResult], None] | None) -> None:
-    while not queue.empty():
-        r = queue.get()
-        if progress is not None:
-            progress(r)
-
-
-def _stat(values: Sequence[float]) -> dict[str, float]:
-    v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
-    if v.size == 0:
-        return {"mean": float("nan"), "std": float("nan")}
-    return {"mean": float(v.mean()), "std": float(v.std())}
 
 
 def summarise(
@@ -356,11 +310,11 @@ def summarise(
         ok = [r for r in rs if r.success]
         methods[m] = {
             "survival_pct": 100.0 * len(ok) / max(len(rs), 1),
-            "arrival_time_s": _stat([r.arrival_time_s for r in ok]),
-            "path_length_m": _stat([r.path_length_m for r in ok]),
-            "cum_disturbance_m": _stat([r.cum_disturbance_m for r in ok]),
-            "norm_cum_disturbance_cm": _stat([r.norm_cum_disturbance_cm for r in ok]),
-            "cum_tracking_error_m": _stat([r.cum_tracking_error_m for r in ok]),
+            "arrival_time_s": finite_stat([r.arrival_time_s for r in ok]),
+            "path_length_m": finite_stat([r.path_length_m for r in ok]),
+            "cum_disturbance_m": finite_stat([r.cum_disturbance_m for r in ok]),
+            "norm_cum_disturbance_cm": finite_stat([r.norm_cum_disturbance_cm for r in ok]),
+            "cum_tracking_error_m": finite_stat([r.cum_tracking_error_m for r in ok]),
             "trials": len(rs),
             "crashes": sum(r.outcome == "crash" for r in rs),
             "errors": sum(r.outcome == "error" for r in rs),

@@ -19,18 +19,16 @@ from __future__ import annotations
 
 import contextlib
 import json
-import multiprocessing
 import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from dfm2.eval.bench import exit_with_parent
+from dfm2.eval.workers import collect, finite_stat, spawn_pool
 
 CORRIDOR_METHODS = ("dwa", "dwa+dfm2")
 METRIC_KEYS = ("inlier_ratio", "cov_trace", "degradation_time_s")
@@ -214,39 +212,11 @@ def run_corridor_bench(
         for method, trials in jobs:
             results += run_trials(method, trials, config, report=progress)
     else:
-        context = multiprocessing.get_context("spawn")
-        with (
-            context.Manager() as manager,
-            ProcessPoolExecutor(
-                min(config.workers, len(jobs)),
-                mp_context=context,
-                initializer=exit_with_parent,
-                initargs=(os.getpid(),),
-            ) as pool,
-        ):
-            queue = manager.Queue()
-            pending = {pool.submit(_job, (m, ts, config, queue)) for m, ts in jobs}
-            live = True  # progress only: a lost manager must not lose the results
-            while pending:
-                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-                try:
-                    while live and not queue.empty():
-                        r = queue.get()
-                        if progress is not None:
-                            progress(r)
-                except (OSError, EOFError):
-                    live = False
-                for fut in done:
-                    results += fut.result()
+        with spawn_pool(min(config.workers, len(jobs))) as (pool, queue):
+            futures = [pool.submit(_job, (m, ts, config, queue)) for m, ts in jobs]
+            results = collect(futures, queue, progress)
     order = {m: i for i, m in enumerate(config.methods)}
     return sorted(results, key=lambda r: (order[r.method], r.trial))
-
-
-def _stat(values: Sequence[float]) -> dict[str, float]:
-    v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
-    if v.size == 0:
-        return {"mean": float("nan"), "std": float("nan")}
-    return {"mean": float(v.mean()), "std": float(v.std())}
 
 
 def summarise_corridor(
@@ -257,14 +227,14 @@ def summarise_corridor(
     for m in config.methods:
         rs = [r for r in results if r.method == m]
         ok = [r for r in rs if r.success]
-        methods[m] = {k: _stat([getattr(r, k) for r in ok]) for k in METRIC_KEYS}
+        methods[m] = {k: finite_stat([getattr(r, k) for r in ok]) for k in METRIC_KEYS}
         methods[m].update(
             success_pct=100.0 * len(ok) / max(len(rs), 1),
             trials=len(rs),
             outcomes={o: sum(r.outcome == o for r in rs) for o in sorted({r.outcome for r in rs})},
-            events=_stat([r.events for r in ok]),
-            max_pose_error_m=_stat([r.max_pose_error_m for r in ok]),
-            duration_s=_stat([r.duration_s for r in ok]),
+            events=finite_stat([r.events for r in ok]),
+            max_pose_error_m=finite_stat([r.max_pose_error_m for r in ok]),
+            duration_s=finite_stat([r.duration_s for r in ok]),
             errors=sum(r.outcome == "error" for r in rs),
         )
     paired = _paired(results, config)
