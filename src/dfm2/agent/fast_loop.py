@@ -250,6 +250,7 @@ class FastLoop:
         offset = np.asarray(position_m, float) - self.reference.goal_m
         fade = 1.0
         if c.goal_fade_radius_m > 0:
+            # a tolerance as wide as the fade would leave no ramp: cap it at half
             tol = min(self.goal_tolerance_m, 0.5 * c.goal_fade_radius_m)
             d_h = float(np.hypot(offset[0], offset[1]))
             fade = float(np.clip((d_h - tol) / (c.goal_fade_radius_m - tol), 0.0, 1.0))

@@ -340,9 +340,11 @@ def write_run(directory: Path, results: Sequence[TrialResult], summary: dict[str
     return directory
 
 
-def mean_std(stat: dict[str, float], key: str) -> str:
-    """ "mean ± std" of one metric, with 3 decimals for the cumulative disturbance
-    (a learning method's is a few centimetres) and 2 for the others."""
+def mean_std(method_summary: dict[str, Any], key: str) -> str:
+    """ "mean ± std" of metric ``key`` of one method's summary, with 3 decimals for
+    the cumulative disturbance (a learning method's is a few centimetres) and 2 for
+    the others."""
+    stat = method_summary[key]
     digits = 3 if key == "cum_disturbance_m" else 2
     return f"{stat['mean']:.{digits}f} ± {stat['std']:.{digits}f}"
 
@@ -355,8 +357,8 @@ def markdown_table(summary: dict[str, Any]) -> str:
     )
     rows = []
     for m, s in summary["methods"].items():
-        cells = [mean_std(s[k], k) for k in ("arrival_time_s", "path_length_m")]
+        cells = [mean_std(s, k) for k in ("arrival_time_s", "path_length_m")]
         cells.append(f"{s['survival_pct']:.1f}")
-        cells += [mean_std(s[k], k) for k in ("cum_disturbance_m", "norm_cum_disturbance_cm")]
+        cells += [mean_std(s, k) for k in ("cum_disturbance_m", "norm_cum_disturbance_cm")]
         rows.append(f"| {m} | " + " | ".join(cells) + " |")
     return head + "\n".join(rows) + "\n"

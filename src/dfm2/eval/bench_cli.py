@@ -125,11 +125,11 @@ def _run(args: argparse.Namespace) -> int:
     for m, s in summary["methods"].items():
         table.add_row(
             m,
-            mean_std(s["arrival_time_s"], "arrival_time_s"),
-            mean_std(s["path_length_m"], "path_length_m"),
+            mean_std(s, "arrival_time_s"),
+            mean_std(s, "path_length_m"),
             f"{s['survival_pct']:.1f}",
-            mean_std(s["cum_disturbance_m"], "cum_disturbance_m"),
-            mean_std(s["norm_cum_disturbance_cm"], "norm_cum_disturbance_cm"),
+            mean_std(s, "cum_disturbance_m"),
+            mean_std(s, "norm_cum_disturbance_cm"),
         )
     Console().print(table)
     errors = sum(s["errors"] for s in summary["methods"].values())
