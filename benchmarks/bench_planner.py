@@ -32,7 +32,7 @@ from rich.console import Console
 from rich.table import Table
 
 from dfm2.disturbance import VoxelKernelField
-from dfm2.eval.synthetic import SyntheticFanConfig, sample_passes
+from dfm2.eval.characterise.synthetic import SyntheticFanConfig, sample_passes
 from dfm2.mapping import OccupancyMap
 from dfm2.planning import (
     FieldHazardCost,

@@ -23,10 +23,10 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from dfm2.sim.scenario import Scenario
-from dfm2.sim.vehicle import quiet_native_output
-from dfm2.sim.warehouse import generate
-from dfm2.sim.world import DroneWorld
+from dfm2.sim.drone.scenario import Scenario
+from dfm2.sim.drone.vehicle import quiet_native_output
+from dfm2.sim.drone.warehouse import generate
+from dfm2.sim.drone.world import DroneWorld
 from dfm2.types import VelocityCommand
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from dfm2.planning.response import QUADX_HORIZONTAL, StepResponse
-from dfm2.sim.identify import measure_step_response
+from dfm2.sim.drone.identify import measure_step_response
 
 PACKAGED = Path(__file__).resolve().parents[1] / "src/dfm2/planning/data/quadx_horizontal_step.json"
 

@@ -15,12 +15,12 @@ from rich.console import Console
 
 # (module, attribute) pairs: each attribute is ``register(subparsers) -> None``.
 _COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
-    ("dfm2.eval.mission_demo", "register"),
-    ("dfm2.eval.synthetic_demo", "register"),
+    ("dfm2.eval.warehouse.demo", "register"),
+    ("dfm2.eval.characterise.cli", "register"),
     ("dfm2.library.cli", "register"),
     ("dfm2.sim.cli", "register"),
-    ("dfm2.eval.attribution_cli", "register"),
-    ("dfm2.eval.bench_cli", "register"),
+    ("dfm2.eval.attribution.cli", "register"),
+    ("dfm2.eval.warehouse.cli", "register"),
 )
 
 

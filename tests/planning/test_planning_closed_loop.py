@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dfm2.disturbance import VoxelKernelField
-from dfm2.eval.synthetic import SyntheticFanConfig, sample_passes
+from dfm2.eval.characterise.synthetic import SyntheticFanConfig, sample_passes
 from dfm2.planning import (
     BoxObstacles,
     FieldHazardCost,

@@ -16,9 +16,9 @@ from pathlib import Path
 from rich.console import Console
 from rich.text import Text
 
-from dfm2.sim.scenario import HAZARD_KINDS, Scenario
-from dfm2.sim.scenario_io import dump_scenario, load_scenario, save_scenario
-from dfm2.sim.warehouse import generate
+from dfm2.sim.drone.scenario import HAZARD_KINDS, Scenario
+from dfm2.sim.drone.scenario_io import dump_scenario, load_scenario, save_scenario
+from dfm2.sim.drone.warehouse import generate
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -99,7 +99,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from dfm2.sim.layout import plot_layout
+    from dfm2.sim.drone.layout import plot_layout
 
     scenario = load_scenario(args.file)
     if args.height is not None and not 0.0 <= args.height <= scenario.world.size_m[2]:

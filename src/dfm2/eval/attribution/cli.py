@@ -1,0 +1,198 @@
+"""`dfm2 attribution`: Table II — post-hoc (DFM2) vs anticipative cause attribution.
+
+Builds the simulated dataset into ``--dataset`` unless it is already there (then it
+is reused; ``--build`` rebuilds it), runs both mechanisms and prints Table II's
+columns; results and the resolved configuration go to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from dfm2.eval.attribution.evaluate import AttributionEvalConfig, AttributionResult, evaluate_attribution
+from dfm2.eval.attribution.dataset import (
+    AttributionDatasetConfig,
+    Dataset,
+    build_dataset,
+    load_dataset,
+)
+from dfm2.reasoning.vlm_registry import (
+    HAZARD_LISTERS,
+    REASONERS,
+    make_hazard_lister,
+    make_reasoner,
+)
+
+DEFAULT_DATASET = Path("dfm2-out/attribution-dataset")
+DEFAULT_OUT = Path("dfm2-out/attribution")
+_BUILD_LEFTOVERS = {"events", "flights", "index.json", "index.tmp"}
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dfm2 attribution`` to the CLI."""
+    p = subparsers.add_parser(
+        "attribution",
+        help="cause attribution: post-hoc (DFM2) vs anticipative querying (Table II)",
+        description=__doc__.split("\n\n")[0] if __doc__ else None,
+    )
+    p.add_argument("--dataset", type=Path, default=DEFAULT_DATASET, help="dataset directory")
+    p.add_argument("--build", action="store_true", help="rebuild the dataset even if present")
+    p.add_argument(
+        "--reasoner", default="offline", help=f"cause reasoner ({', '.join(sorted(REASONERS))})"
+    )
+    p.add_argument(
+        "--lister",
+        default=None,
+        help="anticipative hazard lister (default: the reasoner's name if a lister of that "
+        f"name exists, else offline; {', '.join(sorted(HAZARD_LISTERS))})",
+    )
+    p.add_argument("--model", default=None, help="model id for a VLM reasoner and lister")
+    p.add_argument(
+        "--events", type=int, default=40, help="attributable events to collect when building"
+    )
+    p.add_argument("--max-flights", type=int, default=None, help="flight budget when building")
+    p.add_argument("--json", action="store_true", help="print only the JSON summary")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output directory")
+    p.set_defaults(func=run_cli)
+
+
+def load_or_build(
+    directory: Path, config: AttributionDatasetConfig, rebuild: bool, console: Console
+) -> Dataset:
+    """The dataset in ``directory``: loaded if it has an index.json (unless
+    ``rebuild``), else built there — only into an empty directory or one holding a
+    dataset (or an interrupted build), never over other files."""
+    if directory.exists() and not directory.is_dir():
+        raise ValueError(f"--dataset: {directory} is not a directory")
+    if (directory / "index.json").exists() and not rebuild:
+        return load_dataset(directory)
+    if directory.exists():
+        foreign = sorted(p.name for p in directory.iterdir() if p.name not in _BUILD_LEFTOVERS)
+        if foreign:
+            raise ValueError(
+                f"--dataset: {directory} is not an attribution dataset (no index.json, or "
+                f"other files: {', '.join(foreign[:3])}); refusing to build into it"
+            )
+        (directory / "index.json").unlink(missing_ok=True)  # no stale index if interrupted
+        for name in ("events", "flights"):
+            shutil.rmtree(directory / name, ignore_errors=True)
+    console.print(f"building the attribution dataset in {directory} (a few minutes) ...")
+    build_dataset(directory, config, progress=lambda msg: console.print(f"  {msg}"))
+    return load_dataset(directory)
+
+
+def _backend(kind: str, name: str, model: str | None) -> Any:
+    """A reasoner / lister by registered name, checked (API key) before any work."""
+    make = make_reasoner if kind == "reasoner" else make_hazard_lister
+    registry = REASONERS if kind == "reasoner" else HAZARD_LISTERS
+    if name not in registry:
+        raise ValueError(f"--{kind}: unknown {name!r}; known: {', '.join(sorted(registry))}")
+    try:
+        backend = make(name, model=model) if model else make(name)
+    except TypeError as exc:
+        raise ValueError(f"--model: {kind} {name!r} takes no model ({exc})") from None
+    except ImportError as exc:
+        raise ValueError(f"--{kind}: {exc}") from None
+    check = getattr(backend, "check", None)
+    if callable(check):
+        try:
+            check()
+        except Exception as exc:  # missing API key and the like: one clear line
+            raise ValueError(f"--{kind} {name}: {exc}") from None
+    return backend
+
+
+def _model_name(backend: Any) -> str:
+    model = getattr(getattr(backend, "config", None), "model", None)
+    return str(model) if model else str(getattr(backend, "name", type(backend).__name__))
+
+
+def _config_doc(backend: Any) -> Any:
+    cfg = getattr(backend, "config", None)
+    return dataclasses.asdict(cfg) if dataclasses.is_dataclass(cfg) else None
+
+
+def run_cli(args: argparse.Namespace) -> int:
+    """Entry point of ``dfm2 attribution``."""
+    err = Console(stderr=True)
+    if args.events < 1:
+        raise ValueError(f"--events: must be >= 1, got {args.events}")
+    if args.max_flights is not None and args.max_flights < 1:
+        raise ValueError(f"--max-flights: must be >= 1, got {args.max_flights}")
+    lister_name = args.lister or (args.reasoner if args.reasoner in HAZARD_LISTERS else "offline")
+    reasoner = _backend("reasoner", args.reasoner, args.model)
+    lister = _backend("lister", lister_name, args.model if lister_name != "offline" else None)
+    ds_cfg = AttributionDatasetConfig(n_events_min=args.events)
+    if args.max_flights is not None:
+        ds_cfg = dataclasses.replace(ds_cfg, max_flights=args.max_flights)
+    dataset = load_or_build(args.dataset, ds_cfg, args.build, err)
+    n = len(dataset.attributable_events)
+    if n < args.events:
+        err.print(
+            f"note: {args.dataset} holds {n} attributable events (< --events {args.events}); "
+            "scoring those (--build to rebuild)",
+            soft_wrap=True,
+        )
+    eval_cfg = AttributionEvalConfig()
+    result = evaluate_attribution(dataset, reasoner, lister, eval_cfg)
+    models = {"post_hoc": _model_name(reasoner), "anticipative": _model_name(lister)}
+    summary = {**result.to_json(), "models": models, "dataset": str(args.dataset)}
+    args.out.mkdir(parents=True, exist_ok=True)
+    details = {**result.to_json(details=True), "models": models, "counts": dataset.index.counts}
+    (args.out / "results.json").write_text(json.dumps(details, indent=2))
+    resolved = {
+        "command": {
+            k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items() if k != "func"
+        },
+        "lister": lister_name,
+        "dataset_config": dataset.index.config,
+        "eval_config": dataclasses.asdict(eval_cfg),
+        "reasoner_config": _config_doc(reasoner),
+        "lister_config": _config_doc(lister),
+    }
+    (args.out / "config.json").write_text(json.dumps(resolved, indent=2))
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        _print_table(result, models, dataset, Console())
+        Console().print(f"results: {args.out / 'results.json'}")
+    return 0
+
+
+def _print_table(
+    result: AttributionResult, models: dict[str, str], dataset: Dataset, console: Console
+) -> None:
+    scenes = ", ".join(f"{k} {v}" for k, v in sorted(result.by_scene_counts().items()))
+    table = Table(title=f"Causal attribution on {result.post_hoc.n_events} events ({scenes})")
+    for col in ("Mechanism", "Model", "Prec@1 (%)", "Output prec. (%)", "MRR", "O_p"):
+        table.add_column(col, justify="left" if col in ("Mechanism", "Model") else "right")
+    period = dataset.index.config.get("anticipative_period_s", 4.0)
+    for label, key in (
+        ("Post-hoc (DFM2)", "post_hoc"),
+        (f"Anticipative ({period:g} s)", "anticipative"),
+    ):
+        m = getattr(result, key)
+        table.add_row(
+            label,
+            models[key],
+            f"{100 * m.precision_at_1:.1f}",
+            f"{100 * m.output_precision:.1f}",
+            f"{m.mrr:.2f}",
+            f"{m.outputs_per_query:.1f}",
+        )
+    console.print(table)
+    a = result.anticipative
+    console.print(
+        "offline = the labels + geometry stand-in for a VLM (dfm2.reasoning.offline). "
+        f"O_p = outputs per query (post-hoc: per event; anticipative: per {period:g}-s call); "
+        f"anticipative library per event: {a.outputs_per_event:.1f} hazards over "
+        f"{a.n_queries} calls. Failures: {result.failures}."
+    )

@@ -1,0 +1,106 @@
+"""Figures of a corridor benchmark run: metric bars, trajectories and Tr(Σ) of one trial."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+METRICS = (
+    ("inlier_ratio", "inlier ratio ↑"),
+    ("cov_trace", "covariance trace Tr(Σ) ↓"),
+    ("degradation_time_s", "degradation time (s) ↓"),
+    ("success_pct", "success (%) ↑"),
+)
+_STYLE = {"dwa": "tab:orange", "dwa+dfm2": "tab:blue"}
+
+
+def plot_corridor_bench(
+    directory: Path, results: Sequence[Any], summary: dict[str, Any]
+) -> list[Path]:
+    """Write metrics.png (mean ± std per method), and for the last trial both methods
+    completed trajectories.png (true paths over the corridor) and cov_trace.png
+    (Tr(Σ) against θ); returns the paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    methods = list(summary["methods"])
+    fig, axes = plt.subplots(
+        1, len(METRICS), figsize=(3.6 * len(METRICS), 3.4), constrained_layout=True
+    )
+    for ax, (key, title) in zip(axes, METRICS, strict=True):
+        vals = [summary["methods"][m][key] for m in methods]
+        means = [v if isinstance(v, float) else v["mean"] for v in vals]
+        errs = [0.0 if isinstance(v, float) else v["std"] for v in vals]
+        colors = [_STYLE.get(m, "tab:gray") for m in methods]
+        ax.bar(range(len(methods)), means, yerr=errs, capsize=4, color=colors)
+        ax.set_xticks(range(len(methods)), methods, fontsize=9)
+        ax.set_title(title, fontsize=10)
+    out = [directory / "metrics.png"]
+    fig.suptitle(f"corridor benchmark: {summary['trials']} trials (successful: mean ± std)")
+    fig.savefig(out[0], dpi=100)
+    plt.close(fig)
+
+    trial = _shown_trial(results, methods)
+    if trial is None:
+        return out
+    rs = [r for r in results if r.trial == trial]
+    from dfm2.eval.corridor.bench import trial_scenario
+    from dfm2.sim.ground.corridor import corridor_geometry
+
+    cfg = summary.get("config", {})
+    from dfm2.eval.corridor.bench import CorridorBenchConfig
+
+    bench_cfg = CorridorBenchConfig(
+        **{k: (tuple(v) if isinstance(v, list) else v) for k, v in cfg.items()}
+    )
+    scenario, _ = trial_scenario(bench_cfg, trial)
+    geo = corridor_geometry(scenario)
+    fig, ax = plt.subplots(figsize=(7, 6), constrained_layout=True)
+    for corners, label, kind in zip(geo.boxes.corners_xy(), geo.labels, geo.kinds, strict=True):
+        color = {"wall": "0.6", "surface": "k", "torch": "red", "object": "0.8"}[kind]
+        if kind == "surface" and "white" in label:
+            color = "gold"
+        ax.fill(corners[:, 0], corners[:, 1], color=color)
+    for r in rs:
+        xy = np.asarray(r.trajectory_xy)
+        if len(xy):
+            ax.plot(
+                xy[:, 0], xy[:, 1], color=_STYLE.get(r.method), label=f"{r.method} ({r.outcome})"
+            )
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"trial {trial}: black = black bedsheet, gold = white bedsheet, red = torch")
+    ax.legend(fontsize=8)
+    out.append(directory / "trajectories.png")
+    fig.savefig(out[-1], dpi=100)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(8, 3.4), constrained_layout=True)
+    for r in rs:
+        tr = np.asarray(r.cov_trace_trace)
+        ax.semilogy(0.2 * np.arange(len(tr)), tr, color=_STYLE.get(r.method), label=r.method)
+    ax.axhline(rs[0].theta, color="k", ls="--", lw=1, label="θ (calibrated)")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("Tr(Σ)")
+    ax.set_title(f"trial {trial}: pose covariance trace")
+    ax.legend(fontsize=8)
+    out.append(directory / "cov_trace.png")
+    fig.savefig(out[-1], dpi=100)
+    plt.close(fig)
+    return out
+
+
+def _shown_trial(results: Sequence[Any], methods: list[str]) -> int | None:
+    """The last trial every method completed (with a carried library: the most
+    experienced one)."""
+    trials = sorted({r.trial for r in results}, reverse=True)
+    for t in trials:
+        if all(any(r.trial == t and r.method == m and r.success for r in results) for m in methods):
+            return t
+    return trials[0] if trials else None

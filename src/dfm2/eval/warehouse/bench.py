@@ -1,0 +1,364 @@
+"""The warehouse benchmark (§VI, Table III): every method on the same random trials.
+
+One trial = one freshly generated warehouse (seed = ``first_seed + trial``) whose
+mission traverses one aisle end to end (start in the open area, goal 1 m before the
+rack ends, ≈ 30 m). For each method the agent first flies the calibration flight
+in the same world with its hazards switched off (§III-A), then the mission. Every
+method sees the same seeds. Trials run in worker processes.
+
+Metrics (docs/bench.md):
+* survival (%): trials that reached the goal without a collision or timeout;
+* on successful trials — arrival time T_arr (s), path length L_path (m),
+  cumulative disturbance D = ∫ (ν(t) − θ)⁺ dt, with ν the distance from the plan
+  position the agent committed to and θ its calibrated noise-floor threshold
+  (reported in m: metre-seconds pushed off-plan beyond the noise floor), and
+  normalised cumulative disturbance D / T_arr in cm; the raw ∫ ν dt is kept as
+  ``cum_tracking_error_m``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dfm2.eval.common.workers import collect, finite_stat, spawn_pool
+
+DEFAULT_METHODS = (
+    "droan-gl",
+    "pro-active",
+    "pro-active-avoid",
+    "dfm2-avoid-1.5",
+    "dfm2-avoid-2.5",
+    "dfm2",
+)
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """trials: random warehouses; methods: registered agent names; first_seed: seed
+    of trial 0 (≥ 1); workers: processes; resolution: camera (width, height) [px];
+    scenario_file: fly this scenario instead of generated warehouses (its seed
+    varies per trial); calibration_s: calibration flight length; library_mode:
+    "carry" (default: a learning method's library carries over its trials in
+    order, within one worker — the experience the danger library is for) or
+    "fresh" (every trial starts with an empty library; docs/bench.md);
+    cruise_speed_mps: every method's (and the calibration flight's) planner top speed
+    (None: the agents' default 1.5 m/s; docs/bench.md has the paper's ≈ 1 m/s)."""
+
+    trials: int = 25
+    methods: tuple[str, ...] = DEFAULT_METHODS
+    first_seed: int = 1
+    workers: int = max(1, os.cpu_count() or 1)
+    resolution: tuple[int, int] = (240, 180)
+    scenario_file: str | None = None
+    calibration_s: float = 10.0
+    library_mode: str = "carry"
+    cruise_speed_mps: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.trials < 1:
+            raise ValueError(f"trials: must be >= 1, got {self.trials}")
+        if self.first_seed < 1:
+            raise ValueError(
+                f"first_seed: must be >= 1 (PyFlyt treats 0 as none), got {self.first_seed}"
+            )
+        if self.library_mode not in ("fresh", "carry"):
+            raise ValueError(f"library_mode: 'fresh' or 'carry', got {self.library_mode!r}")
+        if not self.methods:
+            raise ValueError("methods: need at least one method")
+        v = self.cruise_speed_mps
+        if v is not None and not (isinstance(v, int | float) and 0.0 < v <= 5.0):
+            raise ValueError(f"cruise_speed_mps: must be in (0, 5] m/s or None, got {v!r}")
+
+    @property
+    def agent_overrides(self) -> dict[str, Any]:
+        """AgentConfig fields every agent of the run gets (the calibration's too)."""
+        if self.cruise_speed_mps is None:
+            return {}
+        return {"cruise_speed_mps": float(self.cruise_speed_mps)}
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """One method on one trial."""
+
+    method: str
+    trial: int
+    seed: int
+    outcome: str
+    arrival_time_s: float
+    path_length_m: float
+    cum_disturbance_m: float
+    norm_cum_disturbance_cm: float
+    crash_label: str | None
+    wall_time_s: float
+    events: int = 0
+    library_entries: int = 0
+    library: list[str] = field(default_factory=list)
+    trajectory_xy: list[list[float]] = field(default_factory=list)
+    error: str | None = None
+    cum_tracking_error_m: float = float("nan")
+    theta_m: float = float("nan")
+
+    @property
+    def success(self) -> bool:
+        """Reached the goal."""
+        return self.outcome == "goal"
+
+
+def trial_scenario(config: BenchConfig, trial: int):
+    """The scenario of one trial (a generated warehouse, or the given file)."""
+    from dfm2.sim.drone.scenario_io import load_scenario
+    from dfm2.sim.drone.warehouse import generate
+
+    seed = config.first_seed + trial
+    scenario = load_scenario(config.scenario_file) if config.scenario_file else generate(seed)
+    w, h = config.resolution
+    return replace(scenario, camera=replace(scenario.camera, width_px=w, height_px=h)), seed
+
+
+def run_trial(
+    method: str,
+    trial: int,
+    config: BenchConfig,
+    *,
+    agent: Any = None,
+    world: Any = None,
+    calibration: Any = None,
+) -> TrialResult:
+    """Calibrate (unless ``calibration`` is given), then fly the mission of ``trial``
+    with ``method`` (a given agent keeps its danger library from earlier trials; a
+    given world is reused)."""
+    from dfm2.agent.methods import make_agent
+    from dfm2.eval.warehouse.mission import fly_mission
+    from dfm2.sim.drone.world import DroneWorld
+
+    t0 = time.perf_counter()
+    scenario, seed = trial_scenario(config, trial)
+    own_world = world is None
+    world = DroneWorld() if own_world else world
+    try:
+        agent = agent if agent is not None else make_agent(method, **config.agent_overrides)
+        run = fly_mission(world, agent, scenario, seed, config.calibration_s, calibration)
+        res = run.result
+        summary = agent.summary()
+        return TrialResult(
+            method=method,
+            trial=trial,
+            seed=seed,
+            outcome=res.outcome,
+            arrival_time_s=res.duration_s,
+            path_length_m=res.path_length_m,
+            cum_disturbance_m=run.cum_disturbance_m,
+            norm_cum_disturbance_cm=100.0 * run.cum_disturbance_m / max(res.duration_s, 1e-9),
+            crash_label=res.crash_label,
+            wall_time_s=time.perf_counter() - t0,
+            events=len(summary.get("events", [])),
+            library_entries=len(summary.get("library", [])),
+            library=[e["description"] for e in summary.get("library", [])],
+            trajectory_xy=np.round(run.position_m[1::5, :2], 3).tolist(),
+            cum_tracking_error_m=run.cum_tracking_error_m,
+            theta_m=run.theta_m,
+        )
+    except Exception as exc:  # a broken trial is reported, never hides the others
+        return TrialResult(
+            method,
+            trial,
+            seed,
+            "error",
+            np.nan,
+            np.nan,
+            np.nan,
+            np.nan,
+            None,
+            time.perf_counter() - t0,
+            error=f"{type(exc).__name__}: {exc}",
+        )
+    finally:
+        if own_world:
+            world.close()
+
+
+def calibrate_trials(config: BenchConfig, trials: Sequence[int]) -> dict[int, Any]:
+    """{trial: Calibration or None}: each trial's calibration flight, flown once
+    (:func:`~dfm2.eval.warehouse.mission.calibrate_nominal`; it does not depend on the method)."""
+    from dfm2.eval.warehouse.mission import calibrate_nominal
+    from dfm2.sim.drone.world import DroneWorld
+
+    world = DroneWorld()
+    try:
+        out = {}
+        for t in trials:
+            scenario, seed = trial_scenario(config, t)
+            out[t] = calibrate_nominal(
+                world, scenario, seed, config.calibration_s, config.agent_overrides
+            )
+        return out
+    finally:
+        world.close()
+
+
+def run_job(
+    methods: Sequence[str],
+    trials: Sequence[int],
+    config: BenchConfig,
+    report: Callable[[TrialResult], None] | None = None,
+    calibrations: dict[int, Any] | None = None,
+) -> list[TrialResult]:
+    """``methods`` × ``trials`` in one world, trial by trial.
+
+    Each trial's θ comes from ``calibrations`` (see :func:`calibrate_trials`), or
+    from its calibration flight flown here, once for all ``methods``.
+    ``library_mode="fresh"``: every method flies every trial with a new agent.
+    ``"carry"``: one agent per method flies the trials in order, so its danger
+    library grows from trial to trial.
+    """
+    from dfm2.agent.methods import make_agent
+    from dfm2.eval.warehouse.mission import calibrate_nominal
+    from dfm2.sim.drone.world import DroneWorld
+
+    world = DroneWorld()
+    carry = config.library_mode == "carry"
+    extra = config.agent_overrides
+    agents = {m: make_agent(m, library_mode="carry", **extra) for m in methods} if carry else {}
+    out = []
+    try:
+        for t in trials:
+            if calibrations is not None and t in calibrations:
+                calibration = calibrations[t]
+            else:
+                scenario, seed = trial_scenario(config, t)
+                calibration = calibrate_nominal(world, scenario, seed, config.calibration_s, extra)
+            for m in methods:
+                r = run_trial(
+                    m, t, config, agent=agents.get(m), world=world, calibration=calibration
+                )
+                out.append(r)
+                if report is not None:
+                    report(r)
+    finally:
+        world.close()
+    return out
+
+
+def _run_job(args: tuple[Any, ...]) -> list[TrialResult]:
+    methods, trials, config, queue, calibrations = args
+    return run_job(methods, trials, config, report=queue.put, calibrations=calibrations)
+
+
+def _learns(method: str) -> bool:
+    """Whether a method's danger library grows (its slow loop runs); a method this
+    process does not know is assumed to learn."""
+    from dfm2.agent.methods import METHODS, method_config
+
+    return method not in METHODS or method_config(method).slow_loop
+
+
+def bench_jobs(config: BenchConfig) -> list[tuple[tuple[str, ...], tuple[int, ...]]]:
+    """The work units (methods, trials): with a carried library each *learning*
+    method's trials run in order in one job (deterministic growth of its library),
+    queued first; everything else is one job per trial with those methods."""
+    trials = tuple(range(config.trials))
+    chained: list[str] = []
+    if config.library_mode == "carry":
+        chained = [m for m in config.methods if _learns(m)]
+    rest = tuple(m for m in config.methods if m not in chained)
+    return [((m,), trials) for m in chained] + ([(rest, (t,)) for t in trials] if rest else [])
+
+
+def run_bench(
+    config: BenchConfig, progress: Callable[[TrialResult], None] | None = None
+) -> list[TrialResult]:
+    """Every (method, trial) pair, in parallel worker processes when workers > 1;
+    ``progress`` is called once per finished trial. With a carried library the
+    calibration flights are flown first, in parallel, and shared by the methods."""
+    jobs = bench_jobs(config)
+    carry = config.library_mode == "carry"
+    results: list[TrialResult] = []
+    if config.workers <= 1:
+        cal = calibrate_trials(config, range(config.trials)) if carry else None
+        for methods, trials in jobs:
+            results += run_job(methods, trials, config, report=progress, calibrations=cal)
+    else:
+        with spawn_pool(min(config.workers, max(len(jobs), config.trials))) as (pool, queue):
+            cal = None
+            if carry:
+                chunks = [range(config.trials)[i :: config.workers] for i in range(config.workers)]
+                cal = {}
+                for part in pool.map(calibrate_trials, [config] * len(chunks), chunks):
+                    cal.update(part)
+            futures = [pool.submit(_run_job, (m, ts, config, queue, cal)) for m, ts in jobs]
+            results = collect(futures, queue, progress)
+    order = {m: i for i, m in enumerate(config.methods)}
+    return sorted(results, key=lambda r: (order[r.method], r.trial))
+
+
+def summarise(
+    results: Sequence[TrialResult], config: BenchConfig, wall_time_s: float
+) -> dict[str, Any]:
+    """The JSON summary: per method survival and metrics on successful trials."""
+    methods: dict[str, Any] = {}
+    for m in config.methods:
+        rs = [r for r in results if r.method == m]
+        ok = [r for r in rs if r.success]
+        methods[m] = {
+            "survival_pct": 100.0 * len(ok) / max(len(rs), 1),
+            "arrival_time_s": finite_stat([r.arrival_time_s for r in ok]),
+            "path_length_m": finite_stat([r.path_length_m for r in ok]),
+            "cum_disturbance_m": finite_stat([r.cum_disturbance_m for r in ok]),
+            "norm_cum_disturbance_cm": finite_stat([r.norm_cum_disturbance_cm for r in ok]),
+            "cum_tracking_error_m": finite_stat([r.cum_tracking_error_m for r in ok]),
+            "trials": len(rs),
+            "crashes": sum(r.outcome == "crash" for r in rs),
+            "errors": sum(r.outcome == "error" for r in rs),
+        }
+    return {
+        "suite": "warehouse",
+        "trials": config.trials,
+        "wall_time_s": wall_time_s,
+        "methods": methods,
+        "config": asdict(config),
+    }
+
+
+def write_run(directory: Path, results: Sequence[TrialResult], summary: dict[str, Any]) -> Path:
+    """Write summary.json, trials.json, table.md and figures into ``directory``."""
+    directory.mkdir(parents=True, exist_ok=True)
+    (directory / "summary.json").write_text(json.dumps(summary, indent=2))
+    (directory / "trials.json").write_text(json.dumps([asdict(r) for r in results], indent=1))
+    (directory / "table.md").write_text(markdown_table(summary))
+    from dfm2.eval.warehouse.figures import plot_bench
+
+    plot_bench(directory, results, summary)
+    return directory
+
+
+def mean_std(method_summary: dict[str, Any], key: str) -> str:
+    """ "mean ± std" of metric ``key`` of one method's summary, with 3 decimals for
+    the cumulative disturbance (a learning method's is a few centimetres) and 2 for
+    the others."""
+    stat = method_summary[key]
+    digits = 3 if key == "cum_disturbance_m" else 2
+    return f"{stat['mean']:.{digits}f} ± {stat['std']:.{digits}f}"
+
+
+def markdown_table(summary: dict[str, Any]) -> str:
+    """Table III as Markdown (mean ± std on successful trials)."""
+    head = (
+        "| Method | Arrival T (s) ↓ | Path L (m) ↓ | Survival (%) ↑ | Cum. dist. (m) ↓ "
+        "| Norm. cum. dist. (cm) ↓ |\n|---|---|---|---|---|---|\n"
+    )
+    rows = []
+    for m, s in summary["methods"].items():
+        cells = [mean_std(s, k) for k in ("arrival_time_s", "path_length_m")]
+        cells.append(f"{s['survival_pct']:.1f}")
+        cells += [mean_std(s, k) for k in ("cum_disturbance_m", "norm_cum_disturbance_cm")]
+        rows.append(f"| {m} | " + " | ".join(cells) + " |")
+    return head + "\n".join(rows) + "\n"

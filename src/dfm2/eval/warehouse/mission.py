@@ -1,0 +1,150 @@
+"""One mission in the embedded simulator: calibration flight, then the mission (§III-A).
+
+Used by ``dfm2 demo`` and ``dfm2 bench`` so both fly exactly the same protocol:
+
+1. the world is reset to a *nominal* copy of the scenario — every hazard switched
+   off (same objects, same instance ids, no wind) — and the agent flies its
+   calibration flight there until it has calibrated θ;
+2. the world is reset to the real scenario and the agent flies the mission; every
+   step's time, position and ν (distance from the committed plan) is recorded.
+
+The calibration flight does not depend on the method (no hazard term is planned
+with then), so a benchmark flies it once per trial (:func:`calibrate_nominal`) and
+hands θ to every method.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dfm2.agent.base import Agent, MissionSpec
+from dfm2.eval.warehouse.flight import mission_waypoints
+from dfm2.monitor import Calibration
+from dfm2.sim.drone.episode import EpisodeResult
+from dfm2.sim.drone.scenario import Scenario
+from dfm2.sim.drone.world import DroneWorld
+
+
+def nominal_copy(scenario: Scenario) -> Scenario:
+    """The scenario with every hazard switched off: the anomaly-free space of §III-A."""
+    return replace(scenario, hazards=tuple(replace(h, strength_mps=0.0) for h in scenario.hazards))
+
+
+def mission_spec(scenario: Scenario, calibration_s: float) -> MissionSpec:
+    """What the agent is told: the scenario's reference path, goal, radius, speed limit."""
+    return MissionSpec(
+        reference_waypoints_m=mission_waypoints(scenario),
+        goal_m=np.asarray(scenario.robot.goal_m, dtype=float),
+        goal_tolerance_m=scenario.robot.goal_tolerance_m,
+        robot_radius_m=scenario.robot.radius_m,
+        max_speed_mps=scenario.robot.max_speed_mps,
+        calibration_s=calibration_s,
+    )
+
+
+@dataclass(frozen=True)
+class MissionRecord:
+    """One flown mission: t_s (N,) sim time [s]; position_m (N, 3) world ENU; nu_m (N,)
+    distance from the committed plan [m] (0 before a plan exists); sample 0 is the
+    mission's start; result: the episode's outcome record; theta_m: the agent's
+    calibrated threshold θ [m] (0 when it has none)."""
+
+    t_s: NDArray[np.float64]
+    position_m: NDArray[np.float64]
+    nu_m: NDArray[np.float64]
+    result: EpisodeResult
+    theta_m: float = 0.0
+
+    def _integral(self, values: NDArray[np.float64]) -> float:
+        dt = np.diff(self.t_s, prepend=self.t_s[0] if self.t_s.size else 0.0)
+        return float(np.dot(values, dt))
+
+    @property
+    def cum_disturbance_m(self) -> float:
+        """∫ (ν − θ)⁺ dt over the mission [m·s, reported in m as in Table III]: how far
+        the world pushed the robot beyond the calibrated noise floor (docs/bench.md)."""
+        return self._integral(np.maximum(self.nu_m - self.theta_m, 0.0))
+
+    @property
+    def cum_tracking_error_m(self) -> float:
+        """∫ ν dt over the mission [m·s]: the raw tracking error, noise floor included."""
+        return self._integral(self.nu_m)
+
+    def peak_nu_near(self, point_xy_m: ArrayLike, radius_m: float = 3.0) -> float:
+        """Largest ν while the robot was within ``radius_m`` (horizontally) of
+        ``point_xy_m`` (0 if it never was)."""
+        d = np.linalg.norm(self.position_m[:, :2] - np.asarray(point_xy_m, float)[:2], axis=1)
+        near = d < radius_m
+        return float(self.nu_m[near].max()) if near.any() else 0.0
+
+    def nearest_approach_index(self, point_xy_m: ArrayLike) -> int:
+        """Index of the sample closest (horizontally) to ``point_xy_m``."""
+        d = np.linalg.norm(self.position_m[:, :2] - np.asarray(point_xy_m, float)[:2], axis=1)
+        return int(np.argmin(d))
+
+
+def calibrate_nominal(
+    world: DroneWorld,
+    scenario: Scenario,
+    seed: int,
+    calibration_s: float = 10.0,
+    agent_overrides: Mapping[str, Any] | None = None,
+) -> Calibration | None:
+    """θ from one calibration flight in the nominal copy, flown by the geometry-only
+    agent (every method's calibration flight is this flight: the planner has no
+    hazard term then) with ``agent_overrides`` (e.g. the run's cruise speed); None
+    when there were too few samples."""
+    from dfm2.agent.methods import make_agent
+
+    agent = make_agent("droan-gl", **dict(agent_overrides or {}))
+    obs = world.reset(nominal_copy(scenario), seed=seed)
+    agent.reset(replace(mission_spec(scenario, calibration_s), label_names=dict(world.label_names)))
+    while not agent.calibrated and not obs.done:
+        obs = world.step(agent.act(obs))
+    agent.start_mission(obs)  # closes the calibration
+    return agent.calibration  # type: ignore[attr-defined]
+
+
+def fly_mission(
+    world: DroneWorld,
+    agent: Agent,
+    scenario: Scenario,
+    seed: int,
+    calibration_s: float = 10.0,
+    calibration: Calibration | None = None,
+) -> MissionRecord:
+    """Calibrate the agent in the nominal copy (unless ``calibration`` is given: then
+    it starts calibrated), then fly the mission; see module doc."""
+    spec = replace(mission_spec(scenario, calibration_s), calibration=calibration)
+    if calibration is None:
+        obs = world.reset(nominal_copy(scenario), seed=seed)
+        agent.reset(replace(spec, label_names=dict(world.label_names)))
+        while not agent.calibrated and not obs.done:
+            obs = world.step(agent.act(obs))
+    obs = world.reset(scenario, seed=seed)
+    if calibration is not None:
+        agent.reset(replace(spec, label_names=dict(world.label_names)))
+    agent.start_mission(obs)
+    ts, xs, nus = [obs.t_s], [obs.state.position_m], [0.0]
+    while not obs.done:
+        obs = world.step(agent.act(obs))
+        nu = agent.tracking_error_m
+        ts.append(obs.t_s)
+        xs.append(obs.state.position_m)
+        nus.append(0.0 if nu is None else float(nu))
+    result = world.result
+    if result is None:  # pragma: no cover - the loop only ends on done
+        raise RuntimeError("fly_mission: the episode ended without a result")
+    cal = getattr(agent, "calibration", None)
+    return MissionRecord(
+        t_s=np.asarray(ts, dtype=float),
+        position_m=np.asarray(xs, dtype=float).reshape(-1, 3),
+        nu_m=np.asarray(nus, dtype=float),
+        result=result,
+        theta_m=0.0 if cal is None else float(cal.threshold),
+    )
