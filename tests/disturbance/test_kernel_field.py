@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dfm2.disturbance import FieldParams, KernelFieldConfig, VoxelKernelField
+from dfm2.disturbance import FieldParams, KernelFieldConfig, NotFittedError, VoxelKernelField
 from dfm2.disturbance.kernel import anisotropic_kernel_sum
-from dfm2.eval.synthetic import SyntheticFanConfig, sample_passes, truth_mean
+from dfm2.eval.characterise.synthetic import SyntheticFanConfig, sample_passes, truth_mean
 
 ISSUE_CASE = SyntheticFanConfig(intensity=0.8, offset=0.05, noise_std=0.05)
 
@@ -188,10 +188,11 @@ def test_unfitted_and_bad_config_errors(clean) -> None:
     c, X, d = clean
     with pytest.raises(ValueError, match="not fitted"):
         VoxelKernelField().predict(X)
-    with pytest.raises(ValueError, match="^centers:"):
+    with pytest.raises(NotFittedError, match="centers=.*fixed_length_scales_m"):
         VoxelKernelField().partial_fit(X, d)
+    bad_shape = VoxelKernelField(fixed_length_scales_m=(0.5, -1.0))  # stored, not checked
     with pytest.raises(ValueError, match="^fixed_length_scales_m:"):
-        VoxelKernelField(fixed_length_scales_m=(0.5, -1.0))
+        bad_shape.fit(c, X, d)
     with pytest.raises(ValueError, match="^length_scale_bounds_m:"):
         KernelFieldConfig(length_scale_bounds_m=(2.0, 1.0))
     field = VoxelKernelField().fit(c, X, d)
@@ -216,8 +217,9 @@ def test_instance_spread_widens_the_std_where_the_field_is_and_nowhere_else() ->
     np.testing.assert_allclose(s1[:5], want, rtol=1e-12)
     np.testing.assert_allclose(s1[5:], s0[5:], rtol=1e-12)  # away from it: only the floor
     assert wide.transfer(far).instance_spread == 0.5
+    negative = VoxelKernelField(instance_spread=-0.1)  # stored, checked by fit
     with pytest.raises(ValueError, match="^instance_spread"):
-        VoxelKernelField(instance_spread=-0.1)
+        negative.fit(data.centers_m, data.X_m, data.d)
 
 
 def test_voxel_weight_scales_the_template_and_is_learned_through() -> None:
@@ -236,5 +238,6 @@ def test_voxel_weight_scales_the_template_and_is_learned_through() -> None:
     assert heavy.length_scales_m == pytest.approx(field.length_scales_m, rel=1e-3)
     assert heavy.intensity_ == pytest.approx(field.intensity_ / 2.0, rel=1e-3)
     np.testing.assert_allclose(heavy.predict(X), field.predict(X), rtol=1e-3, atol=1e-6)
+    zero = VoxelKernelField(voxel_weight=0.0)  # stored, checked by fit
     with pytest.raises(ValueError, match="^voxel_weight"):
-        VoxelKernelField(voxel_weight=0.0)
+        zero.fit(data2.centers_m, data2.X_m, data2.d)

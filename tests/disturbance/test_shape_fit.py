@@ -10,7 +10,7 @@ from scipy.optimize import minimize
 from dfm2.disturbance import KernelFieldConfig, VoxelKernelField
 from dfm2.disturbance.kernel import KernelPairs, anisotropic_kernel_sum
 from dfm2.disturbance.posterior import IntensityProfile
-from dfm2.eval.synthetic import SyntheticFanConfig, sample_passes
+from dfm2.eval.characterise.synthetic import SyntheticFanConfig, sample_passes
 
 REALISTIC = SyntheticFanConfig(intensity=0.06, noise_std=0.02)
 
@@ -86,8 +86,8 @@ def _best_cost(data, cfg: KernelFieldConfig) -> tuple[float, IntensityProfile, K
     lo, hi = np.log(cfg.length_scale_bounds_m)
     best = np.inf
     for start in np.stack(np.meshgrid(*[np.linspace(lo, hi, 7)] * 2), -1).reshape(-1, 2):
-        res = minimize(cost, start, jac=True, method="SLSQP", bounds=[(lo, hi)] * 2,
-                       options={"ftol": 1e-15, "maxiter": 500})  # fmt: skip
+        tight = {"ftol": 1e-15, "maxiter": 500}
+        res = minimize(cost, start, jac=True, method="SLSQP", bounds=[(lo, hi)] * 2, options=tight)
         best = min(best, cost(res.x)[0])
     return best, profile, pairs
 

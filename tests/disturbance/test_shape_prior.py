@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dfm2.disturbance import ShapePrior, ShapePriorTable, VoxelKernelField
-from dfm2.eval.synthetic import SyntheticFanConfig, sample_passes
+from dfm2.eval.characterise.synthetic import SyntheticFanConfig, sample_passes
 
 
 def test_prior_fixes_shape_of_new_fields_and_pools_fits() -> None:

@@ -1,7 +1,7 @@
 """Disturbance characterisation (§IV-D): voxel-centric anisotropic kernel field
 with a Bayesian intensity posterior and per-class shape priors."""
 
-from dfm2.disturbance.base import DisturbanceModel, FieldParams
+from dfm2.disturbance.base import DisturbanceModel, FieldParams, NotFittedError
 from dfm2.disturbance.kernel import KernelTemplate, anisotropic_kernel_sum
 from dfm2.disturbance.kernel_field import KernelFieldConfig, VoxelKernelField
 from dfm2.disturbance.posterior import IntensityPosterior
@@ -13,6 +13,7 @@ __all__ = [
     "IntensityPosterior",
     "KernelFieldConfig",
     "KernelTemplate",
+    "NotFittedError",
     "ShapePrior",
     "ShapePriorTable",
     "VoxelKernelField",

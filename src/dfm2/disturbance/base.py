@@ -1,4 +1,5 @@
-"""Interface of a disturbance model and the plain-data form the danger library stores.
+"""Interface of a disturbance model, the plain-data form the danger library stores,
+and the error a model raises when asked for what it has not learned yet.
 
 A disturbance model maps world positions (N, 3) [m, world frame ENU] to the
 predicted value of the operational signal ν there (tracking error in metres,
@@ -13,6 +14,14 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from sklearn.exceptions import NotFittedError as _SklearnNotFittedError
+
+
+class NotFittedError(_SklearnNotFittedError):
+    """A model was asked for something it learns (a prediction, a learned attribute, a
+    transfer) before ``fit``. Both a ``ValueError`` and an ``AttributeError`` (so
+    ``hasattr(model, "intensity_")`` is False until it is fitted), and a
+    ``sklearn.exceptions.NotFittedError``, which it subclasses."""
 
 
 @runtime_checkable
