@@ -32,8 +32,8 @@ from rich.table import Table
 from bench_planner import measure as measure_planner
 from bench_planner import target_text
 from dfm2.agent.methods import make_agent
-from dfm2.eval.warehouse.mission import mission_spec, nominal_copy
 from dfm2.eval.warehouse.demo import demo_scenario_path
+from dfm2.eval.warehouse.mission import mission_spec, nominal_copy
 from dfm2.sim.drone.scenario_io import load_scenario
 from dfm2.sim.drone.world import DroneWorld
 

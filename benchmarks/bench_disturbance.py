@@ -24,7 +24,12 @@ from rich.console import Console
 from rich.table import Table
 
 from dfm2.disturbance import VoxelKernelField
-from dfm2.eval.characterise.synthetic import SyntheticFanConfig, fan_voxel_centers, sample_passes, truth_mean
+from dfm2.eval.characterise.synthetic import (
+    SyntheticFanConfig,
+    fan_voxel_centers,
+    sample_passes,
+    truth_mean,
+)
 
 
 def median_time_s(fn: Callable[[], object], repeats: int) -> float:

@@ -23,8 +23,8 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from dfm2.sim.core.pybullet_client import quiet_native_output
 from dfm2.sim.drone.scenario import Scenario
-from dfm2.sim.drone.vehicle import quiet_native_output
 from dfm2.sim.drone.warehouse import generate
 from dfm2.sim.drone.world import DroneWorld
 from dfm2.types import VelocityCommand

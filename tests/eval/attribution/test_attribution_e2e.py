@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dfm2.eval.attribution.evaluate import evaluate_attribution
 from dfm2.eval.attribution.dataset import (
     AttributionDatasetConfig,
     aisle_flight,
@@ -18,6 +17,7 @@ from dfm2.eval.attribution.dataset import (
     scene_scenario,
     visible_labels,
 )
+from dfm2.eval.attribution.evaluate import evaluate_attribution
 from dfm2.monitor.events import make_event
 from dfm2.reasoning.offline import OfflineCauseReasoner, OfflineHazardLister
 from dfm2.sim.core.geometry import BoxSet

@@ -10,14 +10,6 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from dfm2.eval.attribution.evaluate import (
-    AttributionEvalConfig,
-    LabelMatcher,
-    anticipative_answer,
-    evaluate_attribution,
-    normalise_label,
-    ranking_metrics,
-)
 from dfm2.eval.attribution.dataset import (
     DATASET_SCHEMA_VERSION,
     AttributionDatasetConfig,
@@ -26,6 +18,14 @@ from dfm2.eval.attribution.dataset import (
     GroundTruth,
     _write_flight,
     load_dataset,
+)
+from dfm2.eval.attribution.evaluate import (
+    AttributionEvalConfig,
+    LabelMatcher,
+    anticipative_answer,
+    evaluate_attribution,
+    normalise_label,
+    ranking_metrics,
 )
 from dfm2.monitor.buffer import Frame
 from dfm2.reasoning.base import (

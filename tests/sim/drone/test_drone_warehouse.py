@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from dfm2.sim.core.geometry import BoxSet
+from dfm2.sim.drone.bodies import hazard_body
 from dfm2.sim.drone.scenario import Scenario
 from dfm2.sim.drone.scenario_io import validate_scenario
 from dfm2.sim.drone.warehouse import MAX_PROUD_M, PASSAGE_ALTITUDE_M, WarehouseConfig, generate
 from dfm2.sim.drone.wind import HazardWindField
-from dfm2.sim.core.world_builder import hazard_body
 
 SEEDS = range(1, 13)
 DECOY_LABELS = {"parked forklift", "wet floor sign", "switched-off floor fan"}

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dfm2.sim.core.camera import camera_pose, intrinsics
-from dfm2.sim.drone.scenario import CameraSpec
+from dfm2.sim.core.specs import CameraSpec
 from dfm2.sim.ground.vo_model import (
     PoseEstimator,
     TorchSource,

@@ -1,1 +1,3 @@
-"""The cause-attribution study: `dfm2 attribution` (dataset of recorded events, reasoners scored against the truth)."""
+"""The cause-attribution study: `dfm2 attribution` (dataset of recorded events,
+reasoners scored against the truth).
+"""

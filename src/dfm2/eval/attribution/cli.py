@@ -17,12 +17,16 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from dfm2.eval.attribution.evaluate import AttributionEvalConfig, AttributionResult, evaluate_attribution
 from dfm2.eval.attribution.dataset import (
     AttributionDatasetConfig,
     Dataset,
     build_dataset,
     load_dataset,
+)
+from dfm2.eval.attribution.evaluate import (
+    AttributionEvalConfig,
+    AttributionResult,
+    evaluate_attribution,
 )
 from dfm2.reasoning.vlm_registry import (
     HAZARD_LISTERS,

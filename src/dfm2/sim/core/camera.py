@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dfm2.sim.core.geometry import BoxSet
-from dfm2.sim.drone.scenario import CameraSpec
+from dfm2.sim.core.specs import CameraSpec
 
 NEAR_M = 0.05
 _CORNER_SIGNS = np.array(

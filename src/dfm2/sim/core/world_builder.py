@@ -1,18 +1,22 @@
-"""Turn a :class:`Scenario` into pybullet bodies, instance labels and obstacle boxes."""
+"""Turn labelled boxes into pybullet bodies, instance labels and obstacle boxes (every
+object of both embodiments' worlds is a box; each embodiment lists its own)."""
 
 from __future__ import annotations
 
 import hashlib
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from dfm2.sim.core.geometry import BoxSet
-from dfm2.sim.drone.scenario import HazardSpec, Scenario
+from dfm2.sim.core.specs import Vec3
 
-WALL_THICKNESS_M = 0.2
+Box = tuple[Vec3, Vec3, float]
+"""(center [m], size [m], yaw [rad]) of one box, world ENU."""
+LabelledBox = tuple[str, Box]
 LINKS_PER_BODY = 120  # pybullet keeps at most 127 links in one multibody
 _LINK_SLOTS = 129  # values of (segmentation >> 24) = link index + 1 that pybullet can write
 _STATIC_GROUP, _DYNAMIC_MASK = 2, 1  # pybullet collision filter: statics meet group 1 only
@@ -51,34 +55,27 @@ def label_color(label: str) -> tuple[float, float, float, float]:
     return (r, g, b, 1.0)
 
 
-def hazard_body(h: HazardSpec) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    """(centre, size) of the object carrying a hazard's outlet.
-
-    A fan's housing sits just behind its outlet plane; a vent grille is a flat box
-    under its outlet; a window is a thin frame in the wall behind the opening.
-    """
-    px, py, pz = h.position_m
-    if h.kind == "vent":
-        size = h.body_size_m or (h.size_m, h.size_m, 0.2)
-        return (px, py, pz - size[2] / 2.0), size
-    depth = 0.35 if h.kind == "fan" else 0.1
-    size = h.body_size_m or (depth, h.size_m, h.size_m)
-    back = depth / 2.0 + 0.02
-    return (px - back * np.cos(h.yaw_rad), py - back * np.sin(h.yaw_rad), pz), size
+def labelled_box(
+    label: str, center: Sequence[float], size: Sequence[float], yaw: float
+) -> LabelledBox:
+    """``(label, (center, size, yaw))`` with every number a Python float."""
+    c, sz = tuple(float(v) for v in center), tuple(float(v) for v in size)
+    return label, ((c[0], c[1], c[2]), (sz[0], sz[1], sz[2]), float(yaw))
 
 
-def build_world(client: object, scenario: Scenario) -> BuiltWorld:
-    """Create the scenario's bodies in pybullet ``client`` (PyFlyt's plane is the floor).
+def build_world(client: object, groups: Sequence[Sequence[LabelledBox]]) -> BuiltWorld:
+    """Create the boxes of ``groups`` in pybullet ``client`` (its ``planeId`` plane is
+    the floor).
 
-    Every static box (walls, racks, clutter, hazard housings) becomes one visual link
-    of a fixed multibody (120 links each: pybullet's limit is 127), which renders
-    faster than hundreds of separate bodies while the segmentation mask still tells
-    objects apart by link index. The boxes carry no pybullet collision shapes: a
-    crash is declared when the collision envelope (a sphere larger than the airframe)
-    touches a box, before the physical body could, so pybullet only collides the
-    drone with the floor. Each object gets its
-    own instance id; ``label_names`` maps instance ids to labels (0 = nothing,
-    1 = floor).
+    Instance ids follow the boxes in order (group by group): 0 = nothing, 1 = floor,
+    box i is i + 2. Every box becomes one visual link of a fixed multibody (120 links
+    each: pybullet's limit is 127), which renders faster than hundreds of separate
+    bodies while the segmentation mask still tells objects apart by link index. The
+    boxes carry no pybullet collision shapes: crashes are geometric checks against
+    ``obstacles``, so pybullet only collides a vehicle with the floor. TinyRenderer
+    draws bodies in creation order and shades a pixel only if it passes the depth test
+    then, so the *last* group (what stands in front) is made first and the first
+    (walls, which hide nothing) last.
     """
     import pybullet as pb
 
@@ -87,42 +84,13 @@ def build_world(client: object, scenario: Scenario) -> BuiltWorld:
     p.setCollisionFilterGroupMask(p.planeId, -1, _STATIC_GROUP, _DYNAMIC_MASK)
     # A plain concrete-grey floor: texture sampling costs ~10 % of a CPU render.
     p.changeVisualShape(p.planeId, -1, textureUniqueId=-1, rgbaColor=label_color("floor"))
-    boxes: list[tuple[tuple[float, float, float], tuple[float, float, float], float]] = []
-    box_labels: list[str] = []
-
-    def add_box(label: str, center, size, yaw: float) -> None:
-        boxes.append((tuple(float(v) for v in center), tuple(float(v) for v in size), float(yaw)))
-        box_labels.append(label)
-
-    sx, sy, sz = scenario.world.size_m
-    groups = [0]  # boxes [groups[k], groups[k + 1]) are walls, racks, then the rest
-    if scenario.world.walls:
-        t = WALL_THICKNESS_M
-        for center, size in (
-            ((sx / 2, -t / 2, sz / 2), (sx + 2 * t, t, sz)),
-            ((sx / 2, sy + t / 2, sz / 2), (sx + 2 * t, t, sz)),
-            ((-t / 2, sy / 2, sz / 2), (t, sy, sz)),
-            ((sx + t / 2, sy / 2, sz / 2), (t, sy, sz)),
-        ):
-            add_box("wall", center, size, 0.0)
-    groups.append(len(boxes))
-    for rack in scenario.world.racks:
-        add_box(rack.label, rack.center_m, rack.size_m, rack.yaw_rad)
-    groups.append(len(boxes))
-    for item in scenario.clutter:
-        add_box(item.label, item.center_m, item.size_m, item.yaw_rad)
-    for h in scenario.hazards:
-        center, size = hazard_body(h)
-        add_box(h.label, center, size, h.yaw_rad if h.kind != "vent" else 0.0)
-
-    groups.append(len(boxes))
-    # pybullet keeps at most 127 links per multibody: chunk the boxes. TinyRenderer
-    # draws bodies in creation order and shades a pixel only if it passes the depth
-    # test then, so what stands in front (clutter, hazard bodies) is made first,
-    # racks next and the walls, which hide nothing, last.
+    boxes = [box for group in groups for _, box in group]
+    box_labels = [label for group in groups for label, _ in group]
+    bounds = [0, *itertools.accumulate(len(group) for group in groups)]
+    # pybullet keeps at most 127 links per multibody: chunk the boxes, last group first.
     chunks = [
         range(start, min(start + LINKS_PER_BODY, end))
-        for begin, end in reversed(list(itertools.pairwise(groups)))
+        for begin, end in reversed(list(itertools.pairwise(bounds)))
         for start in range(begin, end, LINKS_PER_BODY)
     ]
     body_first: dict[int, int] = {}

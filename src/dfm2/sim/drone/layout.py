@@ -1,8 +1,6 @@
-"""A scenario's static geometry without a physics client, and a top-down plot of it.
+"""A top-down plot of a warehouse scenario, without a physics client.
 
-:func:`scenario_boxes` lists every static box of a scenario (walls, racks, clutter,
-hazard housings) in the order the simulator builds them, so box ``i`` is the
-object of instance id ``i + 2``. :func:`plot_layout` draws the boxes, the hazards
+:func:`plot_layout` draws the boxes, the hazards
 with their jet footprints (wind speed at a given height) and start/goal on a
 matplotlib axis; ``dfm2 scenario show`` and the demo and benchmark figures use it.
 """
@@ -14,43 +12,8 @@ from typing import Any
 import numpy as np
 
 from dfm2.sim.core.geometry import BoxSet
+from dfm2.sim.drone.bodies import scenario_boxes
 from dfm2.sim.drone.scenario import Scenario
-
-WALL_THICKNESS_M = 0.2
-
-Box = tuple[tuple[float, float, float], tuple[float, float, float], float]
-
-
-def scenario_boxes(scenario: Scenario) -> tuple[list[Box], list[str]]:
-    """(center [m], size [m], yaw [rad]) of every static box and its label."""
-    from dfm2.sim.core.world_builder import hazard_body
-
-    boxes: list[Box] = []
-    labels: list[str] = []
-
-    def add(label: str, center: Any, size: Any, yaw: float) -> None:
-        c, s = [float(v) for v in center], [float(v) for v in size]
-        boxes.append(((c[0], c[1], c[2]), (s[0], s[1], s[2]), float(yaw)))
-        labels.append(label)
-
-    sx, sy, sz = scenario.world.size_m
-    if scenario.world.walls:
-        t = WALL_THICKNESS_M
-        for center, size in (
-            ((sx / 2, -t / 2, sz / 2), (sx + 2 * t, t, sz)),
-            ((sx / 2, sy + t / 2, sz / 2), (sx + 2 * t, t, sz)),
-            ((-t / 2, sy / 2, sz / 2), (t, sy, sz)),
-            ((sx + t / 2, sy / 2, sz / 2), (t, sy, sz)),
-        ):
-            add("wall", center, size, 0.0)
-    for rack in scenario.world.racks:
-        add(rack.label, rack.center_m, rack.size_m, rack.yaw_rad)
-    for item in scenario.clutter:
-        add(item.label, item.center_m, item.size_m, item.yaw_rad)
-    for h in scenario.hazards:
-        center, size = hazard_body(h)
-        add(h.label, center, size, h.yaw_rad if h.kind != "vent" else 0.0)
-    return boxes, labels
 
 
 def wind_speed_grid(

@@ -12,8 +12,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-Vec3 = tuple[float, float, float]
-Vec2 = tuple[float, float]
+from dfm2.sim.core.specs import CameraSpec, ClutterSpec, Vec2, Vec3
+
+__all__ = [
+    "HAZARD_KINDS",
+    "AisleSpec",
+    "CameraSpec",
+    "ClutterSpec",
+    "HazardSpec",
+    "RackSpec",
+    "RobotSpec",
+    "Scenario",
+    "Vec2",
+    "Vec3",
+    "WorldSpec",
+]
 
 HAZARD_KINDS = ("fan", "vent", "window")
 
@@ -71,22 +84,6 @@ class RobotSpec:
 
 
 @dataclass(frozen=True)
-class CameraSpec:
-    """Forward-looking RGB-D + semantic camera rigidly mounted on the drone.
-
-    width_px × height_px image, horizontal field of view fov_deg, rate_hz frames per
-    second, depth valid up to max_range_m, tilted down by pitch_down_deg.
-    """
-
-    width_px: int = 240
-    height_px: int = 180
-    fov_deg: float = 90.0
-    rate_hz: float = 10.0
-    max_range_m: float = 20.0
-    pitch_down_deg: float = 0.0
-
-
-@dataclass(frozen=True)
 class HazardSpec:
     """A source of disturbance and the object it is attached to.
 
@@ -108,20 +105,6 @@ class HazardSpec:
     gust_fraction: float = 0.0
     gust_period_s: float = 3.0
     body_size_m: Vec3 | None = None
-
-
-@dataclass(frozen=True)
-class ClutterSpec:
-    """A passive object: a labelled box on a rack or the floor.
-
-    decoy: looks dangerous (a parked forklift, a switched-off fan) but is harmless.
-    """
-
-    label: str
-    center_m: Vec3
-    size_m: Vec3
-    yaw_rad: float = 0.0
-    decoy: bool = False
 
 
 @dataclass(frozen=True)

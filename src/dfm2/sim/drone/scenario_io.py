@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from dfm2.sim.core.geometry import BoxSet
+from dfm2.sim.drone.bodies import hazard_body
 from dfm2.sim.drone.scenario import (
     HAZARD_KINDS,
     AisleSpec,
@@ -40,7 +41,6 @@ from dfm2.sim.drone.scenario import (
     Scenario,
     WorldSpec,
 )
-from dfm2.sim.core.world_builder import hazard_body
 
 _HEADER = "dfm2 scenario: schema, units and ranges in docs/scenarios.md"
 _Points = list[tuple[str, Any]]  # (key path, point) pairs to check against the world bounds

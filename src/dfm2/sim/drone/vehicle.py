@@ -18,13 +18,8 @@ airframe), independent of the small physical body. See docs/simulator.md.
 
 from __future__ import annotations
 
-import contextlib
-import io
-import os
 import shutil
-import sys
 import tempfile
-from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -111,21 +106,3 @@ def model_dir(config: QuadrotorConfig) -> str:
     params["control_params"]["z_vel"]["ki"] = float(config.z_velocity_ki)
     (dst / f"{MODEL_NAME}.yaml").write_text(yaml.safe_dump(params))
     return str(root)
-
-
-@contextlib.contextmanager
-def quiet_native_output() -> Iterator[None]:
-    """Silence C-level stdout/stderr (pybullet's banners and warnings) in a block."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(1), os.dup(2)]
-    try:
-        with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(io.StringIO()):
-            os.dup2(devnull.fileno(), 1)
-            os.dup2(devnull.fileno(), 2)
-            yield
-    finally:
-        os.dup2(saved[0], 1)
-        os.dup2(saved[1], 2)
-        for fd in saved:
-            os.close(fd)

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dfm2.sim.drone.bodies import hazard_body
 from dfm2.sim.drone.scenario import (
     AisleSpec,
     CameraSpec,
@@ -45,7 +46,6 @@ from dfm2.sim.drone.scenario import (
     WorldSpec,
 )
 from dfm2.sim.drone.scenario_io import validate_scenario
-from dfm2.sim.core.world_builder import hazard_body
 
 PASSAGE_ALTITUDE_M = 3.5  # altitude of the documented hazard-free passage
 MAX_PROUD_M = 0.2  # how far clutter sticks out of a rack face, at most

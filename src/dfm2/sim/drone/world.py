@@ -27,18 +27,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dfm2.sim.core.camera import ViewCuller, camera_pose, render, take_over_floor
-from dfm2.sim.drone.episode import EpisodeLog, EpisodeResult
 from dfm2.sim.core.geometry import BoxSet
+from dfm2.sim.core.pybullet_client import quiet_native_output, render_client
+from dfm2.sim.core.world_builder import BoxVisibility, build_world, instance_image
+from dfm2.sim.drone.bodies import scenario_box_groups
+from dfm2.sim.drone.episode import EpisodeLog, EpisodeResult
 from dfm2.sim.drone.scenario import Scenario
 from dfm2.sim.drone.vehicle import (
     MODEL_NAME,
     AltitudeHold,
     QuadrotorConfig,
     model_dir,
-    quiet_native_output,
 )
 from dfm2.sim.drone.wind import HazardWindField
-from dfm2.sim.core.world_builder import BoxVisibility, build_world, instance_image
 from dfm2.types import Frame, Observation, RobotState, VelocityCommand
 
 _ALTITUDE_HOLD_MODE = 8  # PyFlyt custom controller id (must be > 7), on base mode 6
@@ -106,8 +107,8 @@ class DroneWorld:
                 ),
                 seed=int(seed),
             )
-            self._scene = scene = _scene_client()
-            built = build_world(scene, scenario)
+            self._scene = scene = render_client()  # the airframe sits behind its camera
+            built = build_world(scene, scenario_box_groups(scenario))
         self._env = env
         self.scenario = scenario
         self.label_names: dict[int, str] = built.label_names
@@ -270,25 +271,6 @@ class DroneWorld:
         img = render(self._scene, spec, T, floor=self._floor)
         labels = instance_image(img.segmentation, self._built)
         return Frame(t, img.rgb, img.depth_m, img.K, img.T_world_cam, labels)
-
-
-def _scene_client() -> object:
-    """A second pybullet client (DIRECT) with a floor plane, for the static scene.
-
-    The boxes live here, not in PyFlyt's physics client: pybullet steps every
-    multibody at 240 Hz even when it is fixed, massless and has no collision shape
-    (≈ 0.3 ms per step for the warehouse's 387 boxes), and nothing in the physics
-    touches them (the crash check is geometric). This client is never stepped; it
-    only renders. The airframe is not in it: it sits behind its own camera.
-    """
-    import pybullet as pb
-    import pybullet_data
-    from pybullet_utils import bullet_client
-
-    client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
-    client.setAdditionalSearchPath(pybullet_data.getDataPath())
-    client.planeId = client.loadURDF("plane.urdf", useFixedBase=True)
-    return client
 
 
 def _rotation_rpy(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:

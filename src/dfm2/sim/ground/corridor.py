@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dfm2.sim.core.geometry import BoxSet
-from dfm2.sim.drone.scenario import CameraSpec, ClutterSpec, Vec2, Vec3
+from dfm2.sim.core.specs import CameraSpec, ClutterSpec, Vec2, Vec3
 
 FloatArray = NDArray[np.float64]
 WALL_THICKNESS_M = 0.2

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from dfm2.sim.core.specs import ClutterSpec
 from dfm2.sim.ground.corridor import (
     CorridorScenario,
     CorridorSpec,
@@ -38,7 +39,6 @@ from dfm2.sim.ground.corridor import (
     WaypointSpec,
 )
 from dfm2.sim.ground.corridor_io import corridor_from_dict, corridor_to_dict
-from dfm2.sim.drone.scenario import ClutterSpec
 
 SHEETS = (("black bedsheet", (0.03, 0.03, 0.03)), ("white bedsheet", (0.95, 0.95, 0.95)))
 # label, size (along the wall, out of it, height), centre height or None (on the floor)

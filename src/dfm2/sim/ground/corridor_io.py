@@ -18,6 +18,14 @@ from typing import Any
 
 import numpy as np
 
+from dfm2.sim.drone.scenario_io import (
+    ScenarioError,
+    check_table,
+    register_rules,
+    scenario_to_dict,
+    table_from_dict,
+    toml_dumps,
+)
 from dfm2.sim.ground.corridor import WALL_THICKNESS_M as _WALL
 from dfm2.sim.ground.corridor import (
     CorridorScenario,
@@ -29,14 +37,6 @@ from dfm2.sim.ground.corridor import (
     centerline,
     corridor_geometry,
     distance_to_centerline,
-)
-from dfm2.sim.drone.scenario_io import (
-    ScenarioError,
-    check_table,
-    register_rules,
-    scenario_to_dict,
-    table_from_dict,
-    toml_dumps,
 )
 
 _HEADER = "dfm2 corridor scenario: schema, units and ranges in docs/corridor.md"

@@ -24,8 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dfm2._checks import as_float_array, check_positive
-from dfm2.sim.ground.corridor import GroundRobotSpec, LaserSpec
 from dfm2.sim.core.geometry import BoxSet
+from dfm2.sim.ground.corridor import GroundRobotSpec, LaserSpec
 
 FloatArray = NDArray[np.float64]
 

@@ -33,6 +33,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dfm2.sim.core.camera import camera_pose, render
+from dfm2.sim.core.pybullet_client import quiet_native_output, render_client
+from dfm2.sim.core.world_builder import LabelledBox, build_world, instance_image, labelled_box
 from dfm2.sim.ground.corridor import (
     CEILING_LABEL,
     CorridorScenario,
@@ -48,8 +50,6 @@ from dfm2.sim.ground.robot import (
     laser_scan,
     unicycle_step,
 )
-from dfm2.sim.drone.scenario import ClutterSpec, RackSpec, RobotSpec, Scenario, WorldSpec
-from dfm2.sim.drone.vehicle import quiet_native_output
 from dfm2.sim.ground.vo_model import (
     PoseEstimator,
     TorchSource,
@@ -59,7 +59,6 @@ from dfm2.sim.ground.vo_model import (
     torch_saturation,
     view_texture,
 )
-from dfm2.sim.core.world_builder import build_world, instance_image
 from dfm2.types import Frame, LaserScan, Observation, RobotState, VelocityCommand
 
 
@@ -75,33 +74,21 @@ class GroundWorldConfig:
             raise ValueError(f"step_hz: must be in (0, 100], got {self.step_hz!r}")
 
 
-def render_scenario(scenario: CorridorScenario) -> Scenario:
-    """The corridor as a drone :class:`Scenario` for :func:`build_world` (walls as
-    racks, surfaces / torch bodies / objects / ceiling as clutter, in that order, so
-    instance id i + 2 is box i of :func:`corridor_geometry` and the ceiling last)."""
+def corridor_box_groups(scenario: CorridorScenario) -> list[list[LabelledBox]]:
+    """The corridor's boxes for :func:`build_world`: the walls, then surfaces / torch
+    bodies / objects and the ceiling, in that order, so instance id i + 2 is box i of
+    :func:`corridor_geometry` and the ceiling last."""
     geo = corridor_geometry(scenario)
     B = geo.boxes
-    n_walls = len(wall_boxes(scenario.corridor))
-    racks = tuple(
-        RackSpec(tuple(B.centers_m[i]), tuple(B.sizes_m[i]), float(B.yaws_rad[i]), geo.labels[i])
-        for i in range(n_walls)
-    )
-    clutter = [
-        ClutterSpec(geo.labels[i], tuple(B.centers_m[i]), tuple(B.sizes_m[i]), float(B.yaws_rad[i]))
-        for i in range(n_walls, len(B))
+    boxes = [
+        labelled_box(geo.labels[i], B.centers_m[i], B.sizes_m[i], B.yaws_rad[i])
+        for i in range(len(B))
     ]
+    n_walls = len(wall_boxes(scenario.corridor))
+    rest = boxes[n_walls:]
     if scenario.corridor.ceiling:
-        c, s, y = ceiling_box(scenario.corridor)
-        clutter.append(ClutterSpec(CEILING_LABEL, c, s, y))
-    hi = np.max(B.centers_m[:, :2] + B.sizes_m[:, :2], axis=0) + 1.0
-    r = scenario.robot
-    return Scenario(
-        name=scenario.name,
-        world=WorldSpec(size_m=(float(hi[0]), float(hi[1]), 3.0), racks=racks, walls=False),
-        robot=RobotSpec((*r.start_xy_m, r.camera_height_m), (*r.goal_xy_m, r.camera_height_m)),
-        camera=scenario.camera,
-        clutter=tuple(clutter),
-    )
+        rest.append(labelled_box(CEILING_LABEL, *ceiling_box(scenario.corridor)))
+    return [boxes[:n_walls], rest]
 
 
 class GroundWorld:
@@ -122,15 +109,9 @@ class GroundWorld:
         if not isinstance(scenario, CorridorScenario):
             raise ValueError(f"scenario: expected CorridorScenario, got {type(scenario).__name__}")
         self.close()
-        with quiet_native_output():  # pybullet prints its banner and argv to C stdout
-            import pybullet as pb
-            import pybullet_data
-            from pybullet_utils import bullet_client
-
-            client = bullet_client.BulletClient(connection_mode=pb.DIRECT)
-            client.setAdditionalSearchPath(pybullet_data.getDataPath())
-            client.planeId = client.loadURDF("plane.urdf", useFixedBase=True)
-        built = build_world(client, render_scenario(scenario))
+        with quiet_native_output():
+            client = render_client()
+        built = build_world(client, corridor_box_groups(scenario))
         self._client, self._built, self.scenario = client, built, scenario
         self.label_names: dict[int, str] = dict(built.label_names)
         self.geometry = geo = corridor_geometry(scenario)
@@ -314,4 +295,4 @@ def corridor_mission_waypoints(scenario: CorridorScenario, height_m: float = 0.0
     return np.array([[p[0], p[1], height_m] for p in pts])
 
 
-__all__ = ["GroundWorld", "GroundWorldConfig", "corridor_mission_waypoints", "render_scenario"]
+__all__ = ["GroundWorld", "GroundWorldConfig", "corridor_box_groups", "corridor_mission_waypoints"]
