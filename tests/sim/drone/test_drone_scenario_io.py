@@ -9,16 +9,15 @@ from pathlib import Path
 import pytest
 from drone_scenes import DEFAULT_FAN, WEAK_VENT, aisle, box_ahead
 
+from dfm2.sim.core.schema import ScenarioError, toml_dumps
 from dfm2.sim.drone.scenario import HazardSpec, Scenario
 from dfm2.sim.drone.scenario_io import (
-    ScenarioError,
     dump_scenario,
     load_scenario,
     loads_scenario,
     save_scenario,
     scenario_from_dict,
     scenario_to_dict,
-    toml_dumps,
 )
 from dfm2.sim.drone.warehouse import generate
 

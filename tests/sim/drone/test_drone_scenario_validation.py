@@ -7,12 +7,11 @@ from pathlib import Path
 
 import pytest
 
+from dfm2.sim.core.schema import ScenarioError, toml_dumps
 from dfm2.sim.drone.scenario_io import (
-    ScenarioError,
     load_scenario,
     loads_scenario,
     scenario_to_dict,
-    toml_dumps,
     validate_scenario,
 )
 

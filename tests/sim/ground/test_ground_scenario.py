@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from dfm2.sim.drone.scenario_io import ScenarioError, toml_dumps
+from dfm2.sim.core.schema import ScenarioError, toml_dumps
 from dfm2.sim.ground.corridor import arc_length, corridor_geometry, distance_to_centerline
 from dfm2.sim.ground.corridor_gen import generate_corridor, nominal_corridor
 from dfm2.sim.ground.corridor_io import (

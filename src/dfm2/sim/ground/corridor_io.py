@@ -1,8 +1,8 @@
 """Read, write and validate corridor scenario files (TOML); schema in ``docs/corridor.md``.
 
-The same machinery as the warehouse files (:mod:`dfm2.sim.drone.scenario_io`): types follow
+The machinery is :mod:`dfm2.sim.core.schema`, as for the warehouse files: types follow
 the dataclasses' hints, every problem is a
-:class:`~dfm2.sim.drone.scenario_io.ScenarioError` whose message starts with the key path
+:class:`~dfm2.sim.core.schema.ScenarioError` whose message starts with the key path
 (``surfaces[1].texture: must be in [0, 1], got 2``), preceded by the file name for
 files, and dump → load gives an equal :class:`CorridorScenario`.
 """
@@ -10,21 +10,21 @@ files, and dump → load gives an equal :class:`CorridorScenario`.
 from __future__ import annotations
 
 import math
-import os
-import tomllib
-from collections.abc import Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from dfm2.sim.drone.scenario_io import (
+from dfm2.sim.core.schema import (
+    GT0,
+    LABEL,
+    POSITIVE,
+    UNIT,
+    WORLD,
     ScenarioError,
+    ScenarioFormat,
     check_table,
+    fmt_num,
     register_rules,
-    scenario_to_dict,
-    table_from_dict,
-    toml_dumps,
 )
 from dfm2.sim.ground.corridor import WALL_THICKNESS_M as _WALL
 from dfm2.sim.ground.corridor import (
@@ -40,44 +40,42 @@ from dfm2.sim.ground.corridor import (
 )
 
 _HEADER = "dfm2 corridor scenario: schema, units and ranges in docs/corridor.md"
-_GT0, _POS, _WORLD, _LABEL = (0.0, None, True, False), "positive", "world", "label"
-_UNIT = (0.0, 1.0, False, False)
 register_rules(
     {
-        (CorridorScenario, "name"): _LABEL,
-        (CorridorScenario, "time_limit_s"): _GT0,
+        (CorridorScenario, "name"): LABEL,
+        (CorridorScenario, "time_limit_s"): GT0,
         (CorridorScenario, "seed"): (0, None, False, False),
         (CorridorSpec, "width_m"): (0.5, 10.0, False, False),
         (CorridorSpec, "wall_height_m"): (0.5, 10.0, False, False),
-        (CorridorSpec, "wall_label"): _LABEL,
-        (SurfaceSpec, "label"): _LABEL,
-        (SurfaceSpec, "center_m"): _WORLD,
-        (SurfaceSpec, "size_m"): _POS,
-        (SurfaceSpec, "texture"): _UNIT,
-        (TorchSpec, "position_m"): _WORLD,
-        (TorchSpec, "label"): _LABEL,
+        (CorridorSpec, "wall_label"): LABEL,
+        (SurfaceSpec, "label"): LABEL,
+        (SurfaceSpec, "center_m"): WORLD,
+        (SurfaceSpec, "size_m"): POSITIVE,
+        (SurfaceSpec, "texture"): UNIT,
+        (TorchSpec, "position_m"): WORLD,
+        (TorchSpec, "label"): LABEL,
         (TorchSpec, "beam_half_angle_deg"): (0.0, 90.0, True, True),
-        (TorchSpec, "range_m"): _GT0,
-        (TorchSpec, "intensity"): _UNIT,
+        (TorchSpec, "range_m"): GT0,
+        (TorchSpec, "intensity"): UNIT,
         (GroundRobotSpec, "width_m"): (0.0, 2.0, True, False),
         (GroundRobotSpec, "max_speed_mps"): (0.0, 5.0, True, False),
         (GroundRobotSpec, "max_yaw_rate_radps"): (0.0, 10.0, True, False),
-        (GroundRobotSpec, "max_accel_mps2"): _GT0,
-        (GroundRobotSpec, "max_yaw_accel_radps2"): _GT0,
-        (GroundRobotSpec, "goal_tolerance_m"): _GT0,
-        (GroundRobotSpec, "max_goal_error_m"): _GT0,
+        (GroundRobotSpec, "max_accel_mps2"): GT0,
+        (GroundRobotSpec, "max_yaw_accel_radps2"): GT0,
+        (GroundRobotSpec, "goal_tolerance_m"): GT0,
+        (GroundRobotSpec, "max_goal_error_m"): GT0,
         (GroundRobotSpec, "camera_height_m"): (0.0, 3.0, True, False),
         (GroundRobotSpec, "camera_forward_m"): (0.0, 1.0, False, False),
         (GroundRobotSpec, "laser_height_m"): (0.0, 3.0, True, False),
         (LaserSpec, "n_beams"): (3, 4000, False, False),
         (LaserSpec, "fov_deg"): (0.0, 360.0, True, False),
-        (LaserSpec, "max_range_m"): _GT0,
+        (LaserSpec, "max_range_m"): GT0,
     }
 )
 
 
 def _num(v: float) -> str:
-    return str(int(v)) if float(v).is_integer() else f"{v:.4g}"
+    return fmt_num(v, digits=4)
 
 
 def _check_corridor(c: CorridorSpec) -> None:
@@ -157,60 +155,17 @@ def validate_corridor(scenario: CorridorScenario) -> None:
     _check_places(scenario, points)
 
 
-def corridor_from_dict(data: Mapping[str, Any]) -> CorridorScenario:
-    """Build and validate a :class:`CorridorScenario` from nested plain data."""
-    scenario = table_from_dict(CorridorScenario, data)
-    validate_corridor(scenario)
-    return scenario
-
-
-def corridor_to_dict(scenario: CorridorScenario) -> dict[str, Any]:
-    """Nested plain data; ``None`` fields omitted."""
-    return scenario_to_dict(scenario)
-
-
-def dump_corridor(scenario: CorridorScenario) -> str:
-    """Validate and return TOML text (``loads_corridor`` inverts it)."""
-    validate_corridor(scenario)
-    return toml_dumps(corridor_to_dict(scenario), header=_HEADER)
-
-
-def loads_corridor(text: str, source: str = "<string>") -> CorridorScenario:
-    """Parse and validate TOML text; every error is prefixed by ``source``."""
-    if not isinstance(text, str):
-        raise ScenarioError("text", f"expected a str, got {type(text).__name__}", source)
-    try:
-        return corridor_from_dict(tomllib.loads(text))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError("", f"invalid TOML: {exc}", source) from None
-    except ScenarioError as exc:
-        raise ScenarioError(exc.key_path, exc.problem, source) from None
-
-
-def load_corridor(path: str | os.PathLike[str]) -> CorridorScenario:
-    """Read, parse and validate a corridor scenario file; errors name the file."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError("", f"cannot read ({exc})", str(p)) from None
-    return loads_corridor(text, source=str(p))
-
-
-def save_corridor(scenario: CorridorScenario, path: str | os.PathLike[str]) -> Path:
-    """Validate and write ``scenario`` to ``path`` (via a temporary file and a rename)."""
-    p, text = Path(path), dump_corridor(scenario)
-    tmp = p.with_name(f".{p.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, p)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise ScenarioError("", f"cannot write ({exc.strerror or exc})", str(p)) from None
-    return p
+CORRIDOR_FORMAT = ScenarioFormat(CorridorScenario, validate_corridor, _HEADER)
+corridor_from_dict = CORRIDOR_FORMAT.from_dict
+corridor_to_dict = CORRIDOR_FORMAT.to_dict
+dump_corridor = CORRIDOR_FORMAT.dumps
+loads_corridor = CORRIDOR_FORMAT.loads
+load_corridor = CORRIDOR_FORMAT.load
+save_corridor = CORRIDOR_FORMAT.save
 
 
 __all__ = [
+    "CORRIDOR_FORMAT",
     "corridor_from_dict",
     "corridor_to_dict",
     "dump_corridor",
