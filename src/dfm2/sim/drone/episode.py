@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
+
+from dfm2.sim.core.episode import EpisodeRecord, StepLog, last_time_s, path_length_m
 
 if TYPE_CHECKING:
     from dfm2.sim.drone.scenario import Scenario
@@ -16,10 +16,13 @@ if TYPE_CHECKING:
 
 
 @dataclass
-class EpisodeLog:
+class EpisodeLog(StepLog):
     """Ground truth at every ``step``: time, position, velocity, command, wind at the
     drone, clearance of the body centre to the nearest obstacle and whether the
-    physical body touched anything (lists, stacked by :meth:`arrays`)."""
+    physical body touched anything (lists; :meth:`arrays` stacks them: t_s (T,),
+    position_m (T, 3), velocity_mps (T, 3), yaw_rad (T,), command (T, 4) [vx, vy, vz,
+    yaw_rate], wind_mps (T, 3), clearance_m (T,), physical_contact (T,) 1.0 where
+    pybullet reported a contact of the body)."""
 
     t_s: list[float] = field(default_factory=list)
     position_m: list[NDArray[np.float64]] = field(default_factory=list)
@@ -49,37 +52,9 @@ class EpisodeLog:
         self.clearance_m.append(float(clearance_m))
         self.physical_contact.append(float(physical_contact))
 
-    def __len__(self) -> int:
-        return len(self.t_s)
-
-    def arrays(self) -> dict[str, NDArray[np.float64]]:
-        """Stacked arrays: t_s (T,), position_m (T, 3), velocity_mps (T, 3), yaw_rad (T,),
-        command (T, 4) [vx, vy, vz, yaw_rate], wind_mps (T, 3), clearance_m (T,),
-        physical_contact (T,) 1.0 where pybullet reported a contact of the body."""
-        out = {}
-        for key in (
-            "t_s",
-            "position_m",
-            "velocity_mps",
-            "yaw_rad",
-            "command",
-            "wind_mps",
-            "clearance_m",
-            "physical_contact",
-        ):
-            values = getattr(self, key)
-            out[key] = np.asarray(values, dtype=float) if values else np.zeros((0,))
-        return out
-
-    def save(self, path: str | Path) -> Path:
-        """Write the arrays as a compressed ``.npz``."""
-        path = Path(path)
-        np.savez_compressed(path, **self.arrays())
-        return path
-
 
 @dataclass(frozen=True)
-class EpisodeResult:
+class EpisodeResult(EpisodeRecord):
     """How an episode ended and what it cost."""
 
     outcome: str  # "goal", "crash", "out_of_bounds", "timeout"
@@ -90,30 +65,19 @@ class EpisodeResult:
     max_wind_mps: float
     scenario: str
 
-    @property
-    def success(self) -> bool:
-        """Reached the goal without crashing."""
-        return self.outcome == "goal"
-
     @classmethod
     def from_log(
         cls, log: EpisodeLog, outcome: str, crash_label: str | None, scenario: Scenario
     ) -> EpisodeResult:
         """Summarise a finished log."""
         a = log.arrays()
-        pos = a["position_m"].reshape(-1, 3)
-        length = float(np.linalg.norm(np.diff(pos, axis=0), axis=1).sum()) if len(pos) > 1 else 0.0
         wind = a["wind_mps"].reshape(-1, 3)
         return cls(
             outcome=outcome,
-            duration_s=float(a["t_s"][-1]) if len(a["t_s"]) else 0.0,
-            path_length_m=length,
+            duration_s=last_time_s(a["t_s"]),
+            path_length_m=path_length_m(a["position_m"].reshape(-1, 3)),
             crash_label=crash_label,
             min_clearance_m=float(a["clearance_m"].min()) if len(a["clearance_m"]) else np.inf,
             max_wind_mps=float(np.linalg.norm(wind, axis=1).max()) if len(wind) else 0.0,
             scenario=scenario.name,
         )
-
-    def to_json(self) -> str:
-        """The record as JSON text."""
-        return json.dumps(asdict(self))

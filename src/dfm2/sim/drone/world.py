@@ -19,7 +19,6 @@ an identical trajectory, in this process or another.
 
 from __future__ import annotations
 
-import contextlib
 import math
 from dataclasses import dataclass, field
 
@@ -29,6 +28,7 @@ from numpy.typing import NDArray
 from dfm2.sim.core.camera import ViewCuller, camera_pose, render, take_over_floor
 from dfm2.sim.core.geometry import BoxSet
 from dfm2.sim.core.pybullet_client import quiet_native_output, render_client
+from dfm2.sim.core.world import EpisodeWorld, check_seed
 from dfm2.sim.core.world_builder import BoxVisibility, build_world, instance_image
 from dfm2.sim.drone.bodies import scenario_box_groups
 from dfm2.sim.drone.episode import EpisodeLog, EpisodeResult
@@ -69,7 +69,7 @@ class DroneWorldConfig:
     quadrotor: QuadrotorConfig = field(default_factory=QuadrotorConfig)
 
 
-class DroneWorld:
+class DroneWorld(EpisodeWorld):
     """PyFlyt/pybullet world for one scenario at a time (see module docstring)."""
 
     def __init__(self, config: DroneWorldConfig | None = None) -> None:
@@ -88,8 +88,7 @@ class DroneWorld:
     # ------------------------------------------------------------------ episode
     def reset(self, scenario: Scenario, seed: int) -> Observation:
         """Build ``scenario`` and return the first observation (t = 0, with a frame)."""
-        if int(seed) != seed or seed < 1:
-            raise ValueError(f"seed: must be an integer >= 1 (PyFlyt treats 0 as none), got {seed}")
+        seed = check_seed(seed)
         self.close()
         cfg = self.config
         robot = scenario.robot
@@ -145,13 +144,7 @@ class DroneWorld:
 
     def step(self, command: VelocityCommand) -> Observation:
         """Apply a world-frame velocity command for 1/step_hz seconds."""
-        if self._env is None or self.scenario is None:
-            raise ValueError("world: call reset(scenario, seed) before step")
-        if self._outcome != "running":
-            raise ValueError(f"world: the episode has ended ({self._outcome}); call reset")
-        if not isinstance(command, VelocityCommand):
-            raise ValueError(f"command: expected VelocityCommand, got {type(command).__name__}")
-        cmd = command.validated(self.scenario.robot.max_speed_mps)
+        cmd = self._checked_command(command)
         # PyFlyt mode-6 order is (vx, vy, yaw_rate, vz).
         self._env.set_setpoint(
             0, np.array([cmd.vx_mps, cmd.vy_mps, cmd.yaw_rate_radps, cmd.vz_mps])
@@ -179,9 +172,8 @@ class DroneWorld:
                     client.disconnect()
         self._env = self._scene = None
 
-    def __del__(self) -> None:
-        with contextlib.suppress(Exception):  # the interpreter may be shutting down
-            self.close()
+    def _ready(self) -> bool:
+        return self._env is not None and self.scenario is not None
 
     # ------------------------------------------------------------------ helpers
     @property

@@ -2,40 +2,23 @@
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
+from dfm2.sim.core.episode import EpisodeRecord, StepLog, last_time_s
+
 if TYPE_CHECKING:
     from dfm2.monitor.buffer import Frame
     from dfm2.sim.ground.vo_model import PoseEstimator, VOMeasurement
 
-_KEYS = (
-    "t_s",
-    "true_pose",
-    "est_pose",
-    "cov_trace",
-    "inlier_ratio",
-    "n_matches",
-    "n_inliers",
-    "textured",
-    "aliasing",
-    "saturation",
-    "vo_updated",
-    "command_vw",
-    "clearance_m",
-    "aliasing_id",
-    "torch_index",
-)
-
 
 @dataclass
-class GroundEpisodeLog:
-    """Ground truth and estimator state at every step (lists; :meth:`arrays` stacks).
+class GroundEpisodeLog(StepLog):
+    """Ground truth and estimator state at every step (lists; :meth:`arrays` stacks:
+    t_s (T,), true_pose / est_pose (T, 3), command_vw (T, 2), the others (T,)).
 
     true_pose, est_pose: (x, y, yaw); cov_trace: Tr(Σ); inlier_ratio, n_matches,
     n_inliers, textured, aliasing, saturation: the last VO measurement (NaN before
@@ -92,23 +75,9 @@ class GroundEpisodeLog:
         sat = np.zeros(0) if vo is None else vo.per_torch
         self.torch_index.append(int(np.argmax(sat)) if sat.size and sat.max() > 0 else -1)
 
-    def __len__(self) -> int:
-        return len(self.t_s)
-
-    def arrays(self) -> dict[str, NDArray[np.float64]]:
-        """Stacked arrays: t_s (T,), true_pose / est_pose (T, 3), command_vw (T, 2),
-        the others (T,)."""
-        return {k: np.asarray(getattr(self, k), dtype=float) for k in _KEYS}
-
-    def save(self, path: str | Path) -> Path:
-        """Write the arrays as a compressed ``.npz``."""
-        path = Path(path)
-        np.savez_compressed(path, **self.arrays())
-        return path
-
 
 @dataclass(frozen=True)
-class GroundEpisodeResult:
+class GroundEpisodeResult(EpisodeRecord):
     """How a corridor episode ended: outcome, duration [s], true path length [m],
     crash label, minimum clearance [m], final true distance to the goal [m], largest
     estimate error [m], mean inlier ratio and mean Tr(Σ) over the episode."""
@@ -123,11 +92,6 @@ class GroundEpisodeResult:
     mean_inlier_ratio: float
     mean_cov_trace: float
     scenario: str
-
-    @property
-    def success(self) -> bool:
-        """Reached the goal without crashing."""
-        return self.outcome == "goal"
 
     @classmethod
     def from_log(
@@ -146,7 +110,7 @@ class GroundEpisodeResult:
         ratio = a["inlier_ratio"][np.isfinite(a["inlier_ratio"])]
         return cls(
             outcome=outcome,
-            duration_s=float(a["t_s"][-1]) if len(a["t_s"]) else 0.0,
+            duration_s=last_time_s(a["t_s"]),
             path_length_m=float(steps.sum()),
             crash_label=crash_label,
             min_clearance_m=float(a["clearance_m"].min()) if len(true) else float("inf"),
@@ -158,7 +122,3 @@ class GroundEpisodeResult:
             mean_cov_trace=float(a["cov_trace"].mean()) if len(true) else float("nan"),
             scenario=scenario,
         )
-
-    def to_json(self) -> str:
-        """The record as JSON text."""
-        return json.dumps(asdict(self))

@@ -34,6 +34,7 @@ import numpy as np
 
 from dfm2.sim.core.camera import camera_pose, render
 from dfm2.sim.core.pybullet_client import quiet_native_output, render_client
+from dfm2.sim.core.world import EpisodeWorld, check_seed
 from dfm2.sim.core.world_builder import LabelledBox, build_world, instance_image, labelled_box
 from dfm2.sim.ground.corridor import (
     CEILING_LABEL,
@@ -91,7 +92,7 @@ def corridor_box_groups(scenario: CorridorScenario) -> list[list[LabelledBox]]:
     return [boxes[:n_walls], rest]
 
 
-class GroundWorld:
+class GroundWorld(EpisodeWorld):
     """pybullet-rendered corridor world for one scenario at a time (module docstring)."""
 
     def __init__(self, config: GroundWorldConfig | None = None) -> None:
@@ -104,8 +105,7 @@ class GroundWorld:
     # ------------------------------------------------------------------ episode
     def reset(self, scenario: CorridorScenario, seed: int) -> Observation:
         """Build ``scenario`` and return the first observation (t = 0, with a frame)."""
-        if isinstance(seed, bool) or int(seed) != seed or seed < 1:
-            raise ValueError(f"seed: must be an integer >= 1, got {seed!r}")
+        seed = check_seed(seed)
         if not isinstance(scenario, CorridorScenario):
             raise ValueError(f"scenario: expected CorridorScenario, got {type(scenario).__name__}")
         self.close()
@@ -154,13 +154,7 @@ class GroundWorld:
 
     def step(self, command: VelocityCommand) -> Observation:
         """Apply a velocity command for 1/step_hz seconds (see module docstring)."""
-        if self._client is None or self.scenario is None:
-            raise ValueError("world: call reset(scenario, seed) before step")
-        if self._outcome != "running":
-            raise ValueError(f"world: the episode has ended ({self._outcome}); call reset")
-        if not isinstance(command, VelocityCommand):
-            raise ValueError(f"command: expected VelocityCommand, got {type(command).__name__}")
-        cmd = command.validated(self.scenario.robot.max_speed_mps)
+        cmd = self._checked_command(command)
         yaw_hat = float(self.estimator.mean[2])
         v_cmd = cmd.vx_mps * np.cos(yaw_hat) + cmd.vy_mps * np.sin(yaw_hat)
         self._truth = unicycle_step(
@@ -177,9 +171,8 @@ class GroundWorld:
                 self._client.disconnect()
             self._client = None
 
-    def __del__(self) -> None:
-        with contextlib.suppress(Exception):
-            self.close()
+    def _ready(self) -> bool:
+        return self._client is not None and self.scenario is not None
 
     # ------------------------------------------------------------------ helpers
     @property
