@@ -13,13 +13,13 @@ from dataclasses import asdict, dataclass, fields, replace
 from dataclasses import field as dc_field
 from typing import Any
 
+from dfm2.agent.hazard_terms import HazardTerm, hazard_term_class
+from dfm2.agent.targets import FIT_TARGETS
 from dfm2.disturbance import KernelFieldConfig
 from dfm2.perception import HotspotConfig
 
-HAZARD_TERMS = ("none", "field", "sphere", "anticipative-gaussian", "anticipative-sphere")
 LIBRARY_MODES = ("fresh", "carry")
 FIT_POSITIONS = ("plan", "observed")
-FIT_TARGETS = ("peak", "nu")
 
 _POSITIVE = (
     "sphere_radius_m",
@@ -78,7 +78,9 @@ class AgentConfig:
     """What one method does (see docs/agent.md).
 
     method: name written into summaries.
-    hazard_term: what enters the planner's hazard cost — ``"none"`` (droan-gl),
+    hazard_term: the registered :class:`~dfm2.agent.hazard_terms.HazardTerm` that
+        builds the planner's hazard cost (:data:`HAZARD_TERMS`; add one with
+        ``register_hazard_term``). Built in: ``"none"`` (droan-gl),
         ``"field"`` (dfm2: w·(μ + κσ) of every instance's transferred field),
         ``"sphere"`` (dfm2-avoid-R: keep-out spheres of ``sphere_radius_m`` around
         the matched voxels), ``"anticipative-gaussian"`` (pro-active: Gaussians at
@@ -268,10 +270,7 @@ class AgentConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.method, str) or not self.method.strip():
             raise ValueError(f"method: must be a non-empty string, got {self.method!r}")
-        if self.hazard_term not in HAZARD_TERMS:
-            raise ValueError(
-                f"hazard_term: must be one of {HAZARD_TERMS}, got {self.hazard_term!r}"
-            )
+        hazard_term_class(self.hazard_term)
         if self.library_mode not in LIBRARY_MODES:
             raise ValueError(
                 f"library_mode: must be one of {LIBRARY_MODES}, got {self.library_mode!r}"
@@ -281,7 +280,9 @@ class AgentConfig:
                 f"fit_positions: must be one of {FIT_POSITIONS}, got {self.fit_positions!r}"
             )
         if self.fit_target not in FIT_TARGETS:
-            raise ValueError(f"fit_target: must be one of {FIT_TARGETS}, got {self.fit_target!r}")
+            raise ValueError(
+                f"fit_target: unknown fit target {self.fit_target!r}; known: {sorted(FIT_TARGETS)}"
+            )
         for name in _POSITIVE:
             _check_number(self, name, strictly=True)
         for name in _NON_NEGATIVE:
@@ -314,14 +315,19 @@ class AgentConfig:
                 raise ValueError(f"{name}: must be a dict")
 
     @property
+    def term_class(self) -> type[HazardTerm]:
+        """The registered :class:`~dfm2.agent.hazard_terms.HazardTerm` of ``hazard_term``."""
+        return hazard_term_class(self.hazard_term)
+
+    @property
     def anticipative(self) -> bool:
-        """Whether the method lists hazards pre-emptively (the pro-active baselines)."""
-        return self.hazard_term.startswith("anticipative")
+        """Whether the method lists hazards pre-emptively (its term ``uses_lister``)."""
+        return self.term_class.uses_lister
 
     @property
     def needs_perception(self) -> bool:
-        """Whether camera frames are encoded (anything but pure geometry)."""
-        return self.hazard_term != "none" or self.slow_loop
+        """Whether camera frames are encoded (the term needs them, or the slow loop)."""
+        return self.term_class.needs_perception() or self.slow_loop
 
     def with_overrides(self, **overrides: Any) -> AgentConfig:
         """A copy with some fields replaced; unknown names raise ``ValueError``."""

@@ -7,7 +7,7 @@ pre-emptively. The run follows :mod:`dfm2.agent.base`:
 * **Calibration flight** (until ``MissionSpec.calibration_s`` of sim time, or the
   episode ends): the planner flies the reference with no hazard term, occupancy
   only; ν after ``calibration_warmup_s`` (the start-up lag, see
-  :mod:`dfm2.eval.flight`) is recorded and :func:`dfm2.monitor.calibrate` gives θ.
+  :mod:`dfm2.eval.warehouse.flight`) is recorded and :func:`dfm2.monitor.calibrate` gives θ.
   Too few samples → θ = ``fallback_threshold_m`` and the reason in the summary.
 * **Mission**: fast loop every tick (:class:`~dfm2.agent.fast_loop.FastLoop`), ν fed
   to the slow loop (:class:`~dfm2.agent.slow_loop.SlowLoop`) once armed; slow-loop
@@ -30,7 +30,7 @@ from dfm2.agent.config import AgentConfig
 from dfm2.agent.fast_loop import FastLoop
 from dfm2.agent.slow_loop import PendingResult, SlowLoop
 from dfm2.agent.summary import GEOMETRY_ONLY_SPACE, build_summary
-from dfm2.agent.targets import PeakHoldStream
+from dfm2.agent.targets import make_fit_target
 from dfm2.disturbance import ShapePriorTable, VoxelKernelField
 from dfm2.library import DangerLibrary
 from dfm2.monitor import Calibration, CalibrationConfig, calibrate
@@ -59,6 +59,7 @@ class ExperienceAgent(Agent):
             raise ValueError(f"config: expected an AgentConfig, got {type(config).__name__}")
         c = self.config
         self.name = c.method
+        self._target = make_fit_target(c.fit_target, c)
         if encoder is None and c.needs_perception:
             encoder = make_encoder(c.encoder, **c.encoder_options)
         self.encoder = encoder
@@ -184,7 +185,7 @@ class ExperienceAgent(Agent):
                 else self.config.fallback_threshold_m
             )
             self.slow.start(theta, m.label_names, self._mission_t0)
-        self._online_stream = PeakHoldStream(self.config.peak_window_s)
+        self._online_stream = self._target.stream()
         self._in_mission = True
         self._finished = False
 
@@ -242,15 +243,12 @@ class ExperienceAgent(Agent):
                 self._apply(p, t)
             self._slow_s += time.perf_counter() - t0
         hazard = None
-        if self.config.hazard_term != "none" or slow is not None:
+        if fast.term.builds_cost or slow is not None:
             hazard = self._guarded("hazard", t, fast.hazard, t)
         self._note_instances()
         if nu is not None and slow is not None and t >= slow.armed_from_s:
             x_fit = x_plan if self.config.fit_positions == "plan" else state.position_m
-            if self.config.fit_target == "peak":
-                released = self._online_stream.push(t, x_fit, nu)
-            else:
-                released = [(np.asarray(x_fit, dtype=float), nu)]
+            released = self._online_stream.push(t, x_fit, nu)
             for x_s, d_s in released:
                 fast.fields.observe(x_s, d_s, fast.tracks)
         cmd = self._control(obs, hazard)

@@ -7,7 +7,7 @@ semantic voxel map (:class:`~dfm2.agent.hazard_map.HazardVoxelMap`); the pro-act
 baselines ground their listed hazards the same way
 (:class:`~dfm2.agent.anticipative.AnticipativeHazards`). Every ``instances_every``
 encoded frames the instances are re-extracted and the method's hazard term is
-rebuilt (:mod:`dfm2.agent.hazard_terms`). Every control tick the shared
+rebuilt (the method's :class:`~dfm2.agent.hazard_terms.HazardTerm`). Every control tick the shared
 trajectory-library planner steps with the reference from the mission spec.
 
 ν: :meth:`FastLoop.tracking_error` is ‖x_obs(t) − x_plan(t)‖ with x_plan the
@@ -25,10 +25,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dfm2.agent.anticipative import AnticipativeHazards
+from dfm2.agent.anticipative import AnticipativeHazards, ListedEntry
 from dfm2.agent.config import AgentConfig
 from dfm2.agent.hazard_map import HazardVoxelMap, InstanceTrack
-from dfm2.agent.hazard_terms import field_cost, gaussian_cost, sphere_cost
+from dfm2.agent.hazard_terms import HazardContext, HazardTerm, hazard_term_class
 from dfm2.agent.instance_fields import InstanceFields
 from dfm2.library import DangerLibrary
 from dfm2.mapping import OccupancyMap, OccupancyMapConfig
@@ -59,6 +59,7 @@ class FastLoop:
         self.config, self.library, self.encoder = config, library, encoder
         dim = library.embedding_dim
         c = config
+        self.term: HazardTerm = hazard_term_class(c.hazard_term)(c)
 
         def new_map() -> HazardVoxelMap:
             return HazardVoxelMap(
@@ -157,7 +158,7 @@ class FastLoop:
         assert self.encoder is not None
         feats = self.encoder.encode_frame(frame)
         t2 = time.perf_counter()
-        if c.hazard_term in ("field", "sphere") or c.slow_loop:
+        if self.term.maps_library() or c.slow_loop:
             self.hazard_map.integrate(feats, frame, self.library.embeddings())
         if self.anticipative is not None:
             self.anticipative.on_frame(float(frame.t_s), frame, feats)
@@ -193,25 +194,22 @@ class FastLoop:
             return self._hazard
         t0 = time.perf_counter()
         self._hazard_dirty = False
-        c = self.config
-        term = c.hazard_term
-        cost: HazardCost | None = None
-        if term in ("field", "sphere") or (c.slow_loop and self.perceive_on):
+        c, term = self.config, self.term
+        tracks: list[InstanceTrack] = []
+        listed: list[tuple[InstanceTrack, ListedEntry]] = []
+        if term.maps_library() or (c.slow_loop and self.perceive_on):
             tracks = self.hazard_map.refresh(t_s)
-            if term == "field":
-                cost = field_cost(self.fields.fields_for(tracks), c.kappa)
-            elif term == "sphere":
-                cost = sphere_cost(tracks, c.sphere_radius_m, c.sphere_cell_m)
-        elif self.anticipative is not None:
-            tracks = self.anticipative.tracks(t_s)
-            listed = self.anticipative.entries
-            clear = [listed[tr.entry_index].clearance_m for tr in tracks]
-            if term == "anticipative-sphere":
-                cost = sphere_cost(tracks, clear, c.sphere_cell_m)
-            else:
-                sig = [c.gaussian_sigma_per_clearance * r for r in clear]
-                w = [c.gaussian_weight * listed[tr.entry_index].confidence for tr in tracks]
-                cost = gaussian_cost(tracks, sig, w)
+        if term.uses_lister and self.anticipative is not None:
+            entries = self.anticipative.entries
+            listed = [(tr, entries[tr.entry_index]) for tr in self.anticipative.tracks(t_s)]
+        ctx = HazardContext(
+            t_s,
+            tracks if term.maps_library() else [],
+            listed,
+            c.hazard_term,
+            self.fields.fields_for if term.uses_fields else None,
+        )
+        cost = term.build(ctx)
         self._hazard = cost
         self.ms["hazard_build"].append(1e3 * (time.perf_counter() - t0))
         return cost

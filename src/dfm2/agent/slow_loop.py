@@ -49,7 +49,7 @@ from numpy.typing import NDArray
 from dfm2.agent.config import AgentConfig, simulated_latency_s
 from dfm2.agent.learning import field_summary, fit_cause_field
 from dfm2.agent.stages import StageError, attribution_record, check_field, localise_event
-from dfm2.agent.targets import peak_hold
+from dfm2.agent.targets import make_fit_target
 from dfm2.disturbance import ShapePriorTable
 from dfm2.library import DangerEntry, DangerLibrary
 from dfm2.monitor import BreachDetector, BufferConfig, Calibration, DetectorConfig, FrameRingBuffer
@@ -90,6 +90,7 @@ class SlowLoop:
     ) -> None:
         self.config, self.encoder, self.library = config, encoder, library
         self.reasoner, self.priors = reasoner, priors
+        self.target = make_fit_target(config.fit_target, config)
         self.records: list[dict[str, Any]] = []
         self.failures: list[dict[str, Any]] = []
         self.start(1.0, None, 0.0)
@@ -244,8 +245,7 @@ class SlowLoop:
 
         rec["stage"] = "fit"
         t, X, d = self._samples(event.onset_s - c.fit_window_pre_s, closed_at_s)
-        if c.fit_target == "peak":
-            d = peak_hold(t, d, c.peak_window_s)
+        d = self.target.batch(t, d)
         if len(d) < 2:
             raise StageError("fit", f"only {len(d)} (x, ν) samples around the event")
         field, info = fit_cause_field(

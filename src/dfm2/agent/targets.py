@@ -12,11 +12,19 @@ also what the planner must weigh when it considers a primitive through here.
 Measured (the two-fan test aisle and generated warehouse trials): raw ν placed the
 disturbance downstream of generated-warehouse fans so far that A came out ≤ 0;
 the forward peak-hold puts it on the fan (``fit_target="nu"`` keeps raw ν).
+
+Targets are registered by name (:data:`FIT_TARGETS`, :func:`register_fit_target`):
+a :class:`FitTarget` turns an event's (t, ν) history into the fit's target
+(:meth:`FitTarget.batch`) and streams online samples the same way
+(:meth:`FitTarget.stream`, an object with ``push(t_s, x_m, nu) -> [(x, target)]``).
+``AgentConfig.fit_target`` names one; its factory gets the agent's config.
 """
 
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -61,3 +69,76 @@ class PeakHoldStream:
             out.append((xc, peak))
             self._buf.popleft()
         return out
+
+
+class TargetStream(Protocol):
+    """Online counterpart of a target: samples in, final (x, target) samples out."""
+
+    def push(self, t_s: float, x_m: ArrayLike, nu: float) -> list[tuple[FloatArray, float]]:
+        """Add one sample; returns the samples whose target is final."""
+        ...
+
+
+class FitTarget(Protocol):
+    """What a field is fitted to (module docstring)."""
+
+    def batch(self, t_s: FloatArray, nu: FloatArray) -> FloatArray:
+        """(N,) targets of the (N,) history t_s [s] (increasing), ν."""
+        ...
+
+    def stream(self) -> TargetStream:
+        """A fresh online stream (one per mission)."""
+        ...
+
+
+class _RawStream:
+    def push(self, t_s: float, x_m: ArrayLike, nu: float) -> list[tuple[FloatArray, float]]:
+        return [(np.asarray(x_m, dtype=float), nu)]
+
+
+class RawTarget:
+    """``"nu"``: ν itself."""
+
+    def __init__(self, config: Any = None) -> None:
+        self.config = config
+
+    def batch(self, t_s: FloatArray, nu: FloatArray) -> FloatArray:
+        return nu
+
+    def stream(self) -> TargetStream:
+        return _RawStream()
+
+
+class PeakTarget:
+    """``"peak"``: the largest ν within the next ``config.peak_window_s``."""
+
+    def __init__(self, config: Any) -> None:
+        self.window_s = float(config.peak_window_s)
+
+    def batch(self, t_s: FloatArray, nu: FloatArray) -> FloatArray:
+        return peak_hold(t_s, nu, self.window_s)
+
+    def stream(self) -> TargetStream:
+        return PeakHoldStream(self.window_s)
+
+
+FitTargetFactory = Callable[[Any], FitTarget]
+FIT_TARGETS: dict[str, FitTargetFactory] = {"peak": PeakTarget, "nu": RawTarget}
+
+
+def register_fit_target(name: str, factory: FitTargetFactory, *, overwrite: bool = False) -> None:
+    """Make ``factory(config)`` the fit target called ``name`` (``AgentConfig.fit_target``)."""
+    if not isinstance(name, str) or not name.strip():
+        raise ValueError(f"name: must be a non-empty string, got {name!r}")
+    if not callable(factory):
+        raise ValueError(f"factory: must be callable, got {factory!r}")
+    if name in FIT_TARGETS and not overwrite:
+        raise ValueError(f"fit_target: {name!r} is already registered (pass overwrite=True)")
+    FIT_TARGETS[name] = factory
+
+
+def make_fit_target(name: str, config: Any, where: str = "fit_target") -> FitTarget:
+    """The registered target ``name`` built for ``config``; unknown names list the known."""
+    if name not in FIT_TARGETS:
+        raise ValueError(f"{where}: unknown fit target {name!r}; known: {sorted(FIT_TARGETS)}")
+    return FIT_TARGETS[name](config)

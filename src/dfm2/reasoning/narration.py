@@ -10,7 +10,8 @@ the same facts as JSON-able values, e.g.
      to its left (north) over 1.8 s; tracking error peaked at 0.62 m (4.1× the
      0.15 m threshold) 1.1 s after onset, rising at up to 0.9 m/s."
 
-Covariance-trace events get their own wording ("pose uncertainty rose 4.2× while
+Signals that are not a push (``SignalKind.displaces`` False: covariance-trace
+events) get their own wording ("pose uncertainty rose 4.2× while
 turning left facing north-east …"). World frame ENU: +x east, +y north.
 """
 
@@ -23,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dfm2.monitor.events import AdversityEvent
+from dfm2.reasoning.signal_kinds import signal_kind as lookup_signal_kind
 
 _COMPASS = (
     "east",
@@ -50,10 +52,6 @@ _PUSH_WORDS = {
     "behind": "backward",
     "left": "to its left",
     "right": "to its right",
-}
-SIGNAL_WORDS = {
-    "tracking_error": ("tracking error", "m"),
-    "cov_trace": ("pose uncertainty (trace of the pose covariance)", "m²"),
 }
 
 
@@ -89,17 +87,18 @@ def narrate(
 ) -> Narration:
     """Narrate one event.
 
-    signal_kind: "tracking_error" (uses the event's x_obs / x_ref samples) or
-    "cov_trace"; heading_rad: robot heading at onset (else taken from the plan's
-    direction of travel); yaw_rate_radps: turning rate at onset (for wording);
+    signal_kind: a registered :class:`~dfm2.reasoning.signal_kinds.SignalKind` —
+    "tracking_error" (a push: uses the event's x_obs / x_ref samples) or
+    "cov_trace" (an estimation-quality signal); heading_rad: robot heading at
+    onset (else taken from the plan's direction of travel); yaw_rate_radps:
+    turning rate at onset (for wording);
     baseline_nu: the calibration median, for "rose N×" (default: the threshold);
     plan_progress_m: how far along the plan the breach began.
     """
-    if signal_kind not in SIGNAL_WORDS:
-        raise ValueError(f"signal_kind: unknown {signal_kind!r}; known: {sorted(SIGNAL_WORDS)}")
+    kind = lookup_signal_kind(signal_kind)
     s = event.samples
     t, nu = s.t_s, s.nu
-    name, unit = SIGNAL_WORDS[signal_kind]
+    name, unit = kind.words, kind.unit
     rate = np.diff(nu) / np.diff(t) if len(t) > 1 else np.zeros(0)
     facts: dict[str, Any] = {
         "signal_kind": signal_kind,
@@ -119,7 +118,7 @@ def narrate(
         facts["plan_progress_m"] = round(float(plan_progress_m), 2)
     motion = _motion_facts(event, heading_rad)
     facts.update(motion)
-    if signal_kind == "tracking_error":
+    if kind.displaces:
         text = _tracking_text(facts, robot, name)
     else:
         base = float(baseline_nu) if baseline_nu is not None else float(event.threshold)

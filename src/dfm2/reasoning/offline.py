@@ -6,13 +6,15 @@ weighted sum and turned into confidences with a softmax:
 
 (a) proximity — exp(−d / ``proximity_scale_m``), d the candidate's distance from
     where the breach began;
-(b) drift consistency — a pushing source lies up-drift of the robot: the cosine
+(b) drift consistency — for a signal that is a push (``SignalKind.displaces``)
+    a pushing source lies up-drift of the robot: the cosine
     between the drift direction and the direction from the candidate to the onset
     position, mapped to [0, 1]. For covariance events (no push) the cue is whether
     the candidate was in front of the camera at onset;
 (c) mechanism prior — language similarity (the packaged MiniLM space) between the
     candidate's label and phrases the signal kind implies: airflow sources for
-    tracking error, textureless / reflective / bright things for pose covariance.
+    tracking error, textureless / reflective / bright things for pose covariance
+    (``SignalKind.mechanism_phrases``, :mod:`dfm2.reasoning.signal_kinds`).
 
 Candidates within ``keep_ratio`` of the best score and above ``min_confidence``
 are returned, best first, at most ``max_causes``. A candidate whose mechanism prior
@@ -50,25 +52,10 @@ from dfm2.reasoning.base import (
     ListedHazard,
     RankedCause,
 )
+from dfm2.reasoning.signal_kinds import SIGNAL_KINDS
+from dfm2.reasoning.signal_kinds import signal_kind as lookup_signal_kind
 
 TextEmbed = Callable[[Sequence[str]], NDArray[np.float32]]
-
-MECHANISM_PHRASES: dict[str, tuple[str, ...]] = {
-    "tracking_error": (
-        "a fan blowing strong wind",
-        "an air vent blowing air",
-        "an open window letting in gusts of wind",
-        "an open door letting in a draught of wind",
-        "a machine that pushes air",
-    ),
-    "cov_trace": (
-        "a blank textureless white surface",
-        "a plain black sheet with no texture",
-        "a shiny reflective surface",
-        "a bright light shining into the camera",
-        "a torch or flashlight shining into the camera",
-    ),
-}
 
 # (category phrase, clearance radius [m]) for the anticipative lister.
 HAZARD_CATEGORIES: tuple[tuple[str, float], ...] = (
@@ -125,10 +112,11 @@ class OfflineCauseReasoner(CauseReasoner):
 
     def mechanism_prior(self, labels: Sequence[str], signal_kind: str) -> NDArray[np.float64]:
         """(C,) in [0, 1]: how well each label fits the mechanism of the signal kind."""
-        if signal_kind not in MECHANISM_PHRASES:
-            raise ValueError(f"signal_kind: unknown {signal_kind!r}")
+        phrases = lookup_signal_kind(signal_kind).mechanism_phrases
+        if not phrases:
+            raise ValueError(f"signal_kind: {signal_kind!r} has no mechanism_phrases")
         if signal_kind not in self._phrase_cache:
-            self._phrase_cache[signal_kind] = self._text(MECHANISM_PHRASES[signal_kind])
+            self._phrase_cache[signal_kind] = self._text(phrases)
         sims = self._text(labels) @ self._phrase_cache[signal_kind].T  # (C, P)
         return np.clip(sims.max(axis=1).astype(np.float64), 0.0, 1.0)
 
@@ -158,7 +146,9 @@ class OfflineCauseReasoner(CauseReasoner):
         rel = np.array([c.relative_m for c in cands], dtype=float)
         drift = experience.drift_direction_world
         onset = experience.onset_position_m
-        if experience.signal_kind == "tracking_error" and drift is not None and onset is not None:
+        kind = SIGNAL_KINDS.get(experience.signal_kind)
+        pushes = kind is not None and kind.displaces
+        if pushes and drift is not None and onset is not None:
             d = np.asarray(drift, dtype=float)[:2]
             if np.linalg.norm(d) > 1e-9:
                 pos = np.array([c.position_m for c in cands], dtype=float)[:, :2]
@@ -166,7 +156,7 @@ class OfflineCauseReasoner(CauseReasoner):
                 norm = np.linalg.norm(to_robot, axis=1)
                 cos = (to_robot @ (d / np.linalg.norm(d))) / np.maximum(norm, 1e-9)
                 return 0.5 * (1.0 + cos)
-        # covariance events (or no drift): was the candidate in front of the robot?
+        # not a push (covariance events) or no drift: was the candidate in front?
         bearing = np.arctan2(rel[:, 1], rel[:, 0])
         return 0.5 * (1.0 + np.cos(bearing))
 

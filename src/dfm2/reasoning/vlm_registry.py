@@ -60,16 +60,18 @@ REASONERS: dict[str, ReasonerFactory] = {name: _vlm_factory(name) for name in _V
 HAZARD_LISTERS: dict[str, HazardListerFactory] = {name: _vlm_factory(name) for name in _VLM_CLASSES}
 
 
-def register_reasoner(name: str, factory: ReasonerFactory) -> None:
-    """Add a cause reasoner; refuses to replace an existing name."""
-    if name in REASONERS:
+def register_reasoner(name: str, factory: ReasonerFactory, *, overwrite: bool = False) -> None:
+    """Add a cause reasoner; refuses to replace an existing name unless ``overwrite``."""
+    if name in REASONERS and not overwrite:
         raise ValueError(f"reasoner {name!r} is already registered")
     REASONERS[name] = factory
 
 
-def register_hazard_lister(name: str, factory: HazardListerFactory) -> None:
-    """Add a hazard lister; refuses to replace an existing name."""
-    if name in HAZARD_LISTERS:
+def register_hazard_lister(
+    name: str, factory: HazardListerFactory, *, overwrite: bool = False
+) -> None:
+    """Add a hazard lister; refuses to replace an existing name unless ``overwrite``."""
+    if name in HAZARD_LISTERS and not overwrite:
         raise ValueError(f"hazard lister {name!r} is already registered")
     HAZARD_LISTERS[name] = factory
 

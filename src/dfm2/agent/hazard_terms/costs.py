@@ -1,17 +1,12 @@
-"""The hazard term each method hands the shared planner (DESIGN.md "Methods compared").
+"""The cost builders the hazard terms share (:mod:`dfm2.agent.hazard_terms.builtin`).
 
-* ``field`` (dfm2): :class:`~dfm2.planning.FieldHazardCost` over the transferred
-  field of every tracked instance — w·(μ + κσ) above each field's floor.
-* ``sphere`` (dfm2-avoid-R): keep-out spheres of the fixed radius R around the
-  instances' matched *voxels* (not their centroids): the union of spheres is the
-  object dilated by R, so a large object keeps R of clearance all round, as the
-  paper's "spheres of fixed radius around matched hazard voxels". The voxels are
-  thinned to one per ``cell_m`` cube first (bounded cost; the union moves by at
-  most cell·√3/2).
-* ``anticipative-sphere`` (pro-active-avoid): the same spheres around the grounded
-  listed hazards, with the clearance radius the lister gave each.
-* ``anticipative-gaussian`` (pro-active, Language-as-Cost style): one Gaussian per
-  grounded listed hazard at its voxels' centroid, σ = clearance × scale.
+* :func:`field_cost` — :class:`~dfm2.planning.FieldHazardCost` over fitted fields.
+* :func:`sphere_cost` — keep-out spheres around each track's *voxels* (not their
+  centroids): the union of spheres is the object dilated by R, so a large object
+  keeps R of clearance all round, as the paper's "spheres of fixed radius around
+  matched hazard voxels". The voxels are thinned to one per ``cell_m`` cube first
+  (bounded cost; the union moves by at most cell·√3/2).
+* :func:`gaussian_cost` — one Gaussian per track at its voxels' centroid.
 """
 
 from __future__ import annotations

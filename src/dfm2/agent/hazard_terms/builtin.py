@@ -1,0 +1,93 @@
+"""The five hazard terms of Table I (DESIGN.md "Methods compared"), registered by name.
+
+* ``none`` (droan-gl): geometry only.
+* ``field`` (dfm2): :class:`~dfm2.planning.FieldHazardCost` over the transferred
+  field of every tracked instance — w·(μ + κσ) above each field's floor.
+* ``sphere`` (dfm2-avoid-R): keep-out spheres of the fixed radius R
+  (``config.hazard.sphere_radius_m``) around the instances' matched voxels.
+* ``anticipative-sphere`` (pro-active-avoid): the same spheres around the grounded
+  listed hazards, with the clearance radius the lister gave each.
+* ``anticipative-gaussian`` (pro-active, Language-as-Cost style): one Gaussian per
+  grounded listed hazard at its voxels' centroid, σ = clearance × scale, peak =
+  weight × the lister's confidence.
+"""
+
+from __future__ import annotations
+
+from dfm2.agent.hazard_terms.base import (
+    HAZARD_TERMS,
+    HazardContext,
+    HazardTerm,
+    register_hazard_term,
+)
+from dfm2.agent.hazard_terms.costs import field_cost, gaussian_cost, sphere_cost
+from dfm2.planning import HazardCost
+
+
+class NoHazardTerm(HazardTerm):
+    """Geometry only (droan-gl)."""
+
+    builds_cost = False
+
+    def build(self, ctx: HazardContext) -> HazardCost | None:
+        return None
+
+
+class FieldTerm(HazardTerm):
+    """Learned fields, w·(μ + κσ) (dfm2)."""
+
+    uses_library = True
+    uses_fields = True
+
+    def build(self, ctx: HazardContext) -> HazardCost | None:
+        return field_cost(ctx.fields(), self.config.kappa)
+
+
+class SphereTerm(HazardTerm):
+    """Keep-out spheres of a fixed radius around matched voxels (dfm2-avoid-R)."""
+
+    uses_library = True
+
+    def build(self, ctx: HazardContext) -> HazardCost | None:
+        c = self.config
+        return sphere_cost(list(ctx.tracks), c.sphere_radius_m, c.sphere_cell_m)
+
+
+class ListedSphereTerm(HazardTerm):
+    """Keep-out spheres of the listed clearance around listed hazards (pro-active-avoid)."""
+
+    uses_lister = True
+
+    def build(self, ctx: HazardContext) -> HazardCost | None:
+        tracks = [tr for tr, _ in ctx.listed]
+        clear = [e.clearance_m for _, e in ctx.listed]
+        return sphere_cost(tracks, clear, self.config.sphere_cell_m)
+
+
+class ListedGaussianTerm(HazardTerm):
+    """Gaussians at the listed hazards' centroids (pro-active)."""
+
+    uses_lister = True
+
+    def build(self, ctx: HazardContext) -> HazardCost | None:
+        h = self.config
+        tracks = [tr for tr, _ in ctx.listed]
+        sig = [h.gaussian_sigma_per_clearance * e.clearance_m for _, e in ctx.listed]
+        w = [h.gaussian_weight * e.confidence for _, e in ctx.listed]
+        return gaussian_cost(tracks, sig, w)
+
+
+BUILTIN_HAZARD_TERMS: dict[str, type[HazardTerm]] = {
+    "none": NoHazardTerm,
+    "field": FieldTerm,
+    "sphere": SphereTerm,
+    "anticipative-gaussian": ListedGaussianTerm,
+    "anticipative-sphere": ListedSphereTerm,
+}
+
+
+def register_builtin_hazard_terms() -> None:
+    """Register the five built-in terms (idempotent; a user's override is kept)."""
+    for name, cls in BUILTIN_HAZARD_TERMS.items():
+        if name not in HAZARD_TERMS:
+            register_hazard_term(name, cls)
