@@ -20,7 +20,7 @@ _COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
     ("dfm2.library.cli", "register"),
     ("dfm2.sim.cli", "register"),
     ("dfm2.eval.attribution.cli", "register"),
-    ("dfm2.eval.warehouse.cli", "register"),
+    ("dfm2.eval.bench_cli", "register"),
 )
 
 

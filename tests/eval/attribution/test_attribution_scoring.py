@@ -10,14 +10,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from dfm2.eval.attribution.dataset import (
+from dfm2.eval.attribution.dataset import load_dataset
+from dfm2.eval.attribution.records import (
     DATASET_SCHEMA_VERSION,
     AttributionDatasetConfig,
     Dataset,
     FlightInfo,
     GroundTruth,
-    _write_flight,
-    load_dataset,
+    write_flight,
 )
 from dfm2.eval.attribution.evaluate import (
     AttributionEvalConfig,
@@ -120,7 +120,7 @@ def write_small_dataset(root: Path, attributable: bool = True) -> Path:
             events.append(eid)
         info = FlightInfo(fid, scene, 1, "aisle 1", "goal", 10.0, 0.2, tuple(evs))
         frames = [_view(t, v, names) for t, v in views.items()]
-        _write_flight(
+        write_flight(
             root / "flights" / fid, info, SimpleNamespace(frames=frames, label_names=names), cfg
         )
     index = {

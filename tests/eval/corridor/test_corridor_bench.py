@@ -9,13 +9,8 @@ from pathlib import Path
 import pytest
 
 from dfm2.cli import main
-from dfm2.eval.corridor.bench import (
-    CorridorBenchConfig,
-    CorridorTrialResult,
-    corridor_jobs,
-    markdown_table,
-    summarise_corridor,
-)
+from dfm2.eval.corridor.bench import corridor_jobs, markdown_table, summarise_corridor
+from dfm2.eval.corridor.config import CorridorBenchConfig, CorridorTrialResult
 
 
 def _r(method: str, trial: int, deg: float, outcome: str = "goal") -> CorridorTrialResult:

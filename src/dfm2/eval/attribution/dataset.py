@@ -16,23 +16,34 @@ positions x_obs is strongest, if above ``min_wind_mps`` (else "unexplained"). Ev
 
 from __future__ import annotations
 
-import json
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, replace
-from itertools import zip_longest
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from dfm2._checks import check_positive
+from dfm2.eval.attribution.records import (
+    DATASET_SCHEMA_VERSION,
+    AnticipativeQuery,
+    AttributionDatasetConfig,
+    Dataset,
+    DatasetEvent,
+    DatasetIndex,
+    FlightInfo,
+    GroundTruth,
+    QueryRecorder,
+    load_query,
+    read_json,
+    visible_labels,
+    write_flight,
+    write_json,
+)
 from dfm2.eval.attribution.wheeled import add_wheeled_events
 from dfm2.eval.warehouse.flight import calibration_flight, fly_path
-from dfm2.monitor.buffer import Frame
 from dfm2.monitor.events import AdversityEvent
-from dfm2.reasoning.base import Experience
 from dfm2.reasoning.experience import (
     build_experience,
     candidates_from_frames,
@@ -44,143 +55,9 @@ from dfm2.sim.drone.scenario import AisleSpec, HazardSpec, Scenario
 from dfm2.sim.drone.warehouse import generate
 from dfm2.sim.drone.wind import HazardWindField
 from dfm2.sim.drone.world import DroneWorld
-from dfm2.types import Observation, VelocityCommand
 
-DATASET_SCHEMA_VERSION = 1
 KIND = "tracking_error"  # the signal the quadrotor monitors
 Progress = Callable[[str], None]
-
-
-def _is_count(v: object) -> bool:
-    return isinstance(v, int | np.integer) and not isinstance(v, bool) and v >= 1
-
-
-@dataclass(frozen=True)
-class AttributionDatasetConfig:
-    """How the dataset is made (see module docstring); lengths [m], times [s]."""
-
-    n_events_min: int = 40
-    cluttered_seeds: tuple[int, ...] = tuple(range(1, 31))
-    sparse_seeds: tuple[int, ...] = tuple(range(101, 131))
-    max_flights: int = 60
-    min_wind_mps: float = 1.0
-    aisles_per_scene: int = 4
-    sparse_keep_fraction: float = 0.1
-    aisle_clutter_margin_m: float = 1.5
-    cruise_altitude_m: float = 1.5
-    max_speed_mps: float = 3.0
-    entry_offset_m: float = 2.0
-    calibration_s: float = 8.0
-    anticipative_period_s: float = 4.0
-    min_visible_pixels: int = 20
-    ignore_labels: tuple[str, ...] = ("floor", "wall")
-    robot: str = "quadrotor"
-    wheeled_seeds: tuple[int, ...] = (1, 2, 3, 4)  # corridor runs: attribution_wheeled
-
-    def __post_init__(self) -> None:
-        for key in ("cluttered_seeds", "sparse_seeds", "ignore_labels", "wheeled_seeds"):
-            object.__setattr__(self, key, tuple(getattr(self, key)))
-        for key in ("n_events_min", "max_flights", "aisles_per_scene", "min_visible_pixels"):
-            if not _is_count(getattr(self, key)):
-                raise ValueError(f"{key}: must be an integer >= 1, got {getattr(self, key)!r}")
-        seeds = self.cluttered_seeds + self.sparse_seeds
-        if not seeds or not all(_is_count(v) for v in seeds):
-            raise ValueError(f"cluttered_seeds / sparse_seeds: need integers >= 1, got {seeds}")
-        for key in ("min_wind_mps", "aisle_clutter_margin_m", "entry_offset_m"):
-            check_positive(getattr(self, key), key, allow_zero=True)
-        for key in ("cruise_altitude_m", "max_speed_mps", "calibration_s", "anticipative_period_s"):
-            check_positive(getattr(self, key), key)
-        if not 0.0 <= self.sparse_keep_fraction <= 1.0:
-            raise ValueError(
-                f"sparse_keep_fraction: must be in [0, 1], got {self.sparse_keep_fraction}"
-            )
-
-    def scenes(self) -> list[tuple[str, int]]:
-        """(kind, seed) in build order: cluttered and sparse scenes alternate."""
-        c = [("cluttered", s) for s in self.cluttered_seeds]
-        s = [("sparse", v) for v in self.sparse_seeds]
-        return [x for pair in zip_longest(c, s) for x in pair if x is not None]
-
-
-@dataclass(frozen=True)
-class GroundTruth:
-    """truth.json of one event; ``true_label`` is None for an unexplained event."""
-
-    true_label: str | None
-    true_position_m: tuple[float, float, float] | None
-    hazard_kind: str | None
-    scene: str
-    seed: int
-    wind_mps: float
-    flight_id: str = ""
-    onset_s: float = 0.0
-    offset_s: float = 0.0
-    runner_up_label: str | None = None
-    runner_up_wind_mps: float = 0.0
-
-
-@dataclass(frozen=True)
-class DatasetEvent:
-    """One event: its experience and the ground truth."""
-
-    event_id: str
-    experience: Experience
-    truth: GroundTruth
-
-    @property
-    def attributable(self) -> bool:
-        """Whether a hazard explains the event (truth.true_label is set)."""
-        return self.truth.true_label is not None
-
-
-@dataclass(frozen=True)
-class AnticipativeQuery:
-    """One periodic view of a flight: time [s], frame and the labels visible in it."""
-
-    t_s: float
-    visible_labels: tuple[str, ...]
-    frame: Frame
-
-
-@dataclass(frozen=True)
-class FlightInfo:
-    """One flight: where it flew, how it ended, its events and (loaded) its views."""
-
-    flight_id: str
-    scene: str
-    seed: int
-    aisle: str
-    outcome: str
-    duration_s: float
-    threshold_m: float
-    event_ids: tuple[str, ...]
-    queries: tuple[AnticipativeQuery, ...] = ()
-
-
-@dataclass(frozen=True)
-class DatasetIndex:
-    """What :func:`build_dataset` wrote (index.json)."""
-
-    directory: Path
-    config: dict[str, Any]
-    scenes: tuple[dict[str, Any], ...]  # scene, seed, aisles (1-based), threshold_m
-    flight_ids: tuple[str, ...]
-    event_ids: tuple[str, ...]
-    counts: dict[str, Any]
-
-
-@dataclass(frozen=True)
-class Dataset:
-    """A loaded dataset: index, events (experience + truth) and flights."""
-
-    index: DatasetIndex
-    events: tuple[DatasetEvent, ...]
-    flights: tuple[FlightInfo, ...] = ()
-
-    @property
-    def attributable_events(self) -> tuple[DatasetEvent, ...]:
-        """The events a hazard explains (the ones the metrics are computed on)."""
-        return tuple(e for e in self.events if e.attributable)
 
 
 def scene_scenario(base: Scenario, kind: str, seed: int, keep_fraction: float) -> Scenario:
@@ -248,63 +125,6 @@ def event_truth(
     )
 
 
-def visible_labels(
-    frame: Frame, label_names: dict[int, str], cfg: AttributionDatasetConfig
-) -> list[str]:
-    """Distinct labels with >= min_visible_pixels pixels in ``frame``, sorted."""
-    ids, n = np.unique(frame.labels if frame.labels is not None else [], return_counts=True)
-    names = {label_names.get(int(i), "") for i in ids[n >= cfg.min_visible_pixels]}
-    return sorted(v for v in names if v and v not in cfg.ignore_labels)
-
-
-class _QueryRecorder:
-    """Forwards to a DroneWorld and keeps the first frame of every period [s]."""
-
-    def __init__(self, world: DroneWorld, period_s: float) -> None:
-        self._world, self._period = world, period_s
-        self.frames: list[Frame] = []
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._world, name)
-
-    def _keep(self, obs: Observation) -> Observation:
-        if obs.frame is not None and obs.t_s + 1e-9 >= len(self.frames) * self._period:
-            self.frames.append(obs.frame)
-        return obs
-
-    def reset(self, scenario: Scenario, seed: int) -> Observation:
-        self.frames = []
-        return self._keep(self._world.reset(scenario, seed=seed))
-
-    def step(self, command: VelocityCommand) -> Observation:
-        return self._keep(self._world.step(command))
-
-
-def _write_json(path: Path, doc: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(doc, indent=2))
-    tmp.replace(path)
-
-
-def _write_flight(
-    fdir: Path, info: FlightInfo, rec: _QueryRecorder, cfg: AttributionDatasetConfig
-) -> None:
-    """queries.json (+ one PNG and NPZ per periodic view) of one flight."""
-    from PIL import Image
-
-    fdir.mkdir(parents=True, exist_ok=True)
-    queries = []
-    for i, f in enumerate(rec.frames):
-        Image.fromarray(np.asarray(f.rgb)).save(fdir / f"q{i:02d}.png")
-        arrays = {"depth_m": f.depth_m, "K": f.K, "T_world_cam": f.T_world_cam}
-        labels = np.zeros(0, np.int32) if f.labels is None else f.labels
-        np.savez_compressed(fdir / f"q{i:02d}.npz", **arrays, labels=labels)
-        seen = visible_labels(f, rec.label_names, cfg)
-        queries.append({"t_s": float(f.t_s), "stem": f"q{i:02d}", "visible_labels": seen})
-    _write_json(fdir / "queries.json", {**asdict(info), "queries": queries})
-
-
 def build_dataset(
     directory: str | Path,
     config: AttributionDatasetConfig | None = None,
@@ -317,7 +137,7 @@ def build_dataset(
         raise ValueError(f"config: expected AttributionDatasetConfig, got {type(cfg).__name__}")
     root, say, t0 = Path(directory), progress or (lambda _msg: None), time.perf_counter()
     world = DroneWorld()
-    recorder = _QueryRecorder(world, cfg.anticipative_period_s)
+    recorder = QueryRecorder(world, cfg.anticipative_period_s)
     scenes: list[dict[str, Any]] = []
     flights: list[FlightInfo] = []
     truths: dict[str, GroundTruth] = {}
@@ -356,12 +176,12 @@ def build_dataset(
                     cands = candidates_from_frames(frames, rec.label_names, onset, heading)
                     exp = replace(exp, candidates=cands)
                 write_experience(exp, root / "events" / eid)
-                _write_json(root / "events" / eid / "truth.json", asdict(truths[eid]))
+                write_json(root / "events" / eid / "truth.json", asdict(truths[eid]))
                 ids.append(eid)
             aisle, dur = scene.world.aisles[a].name, float(rec.t_s[-1])
             info = FlightInfo(fid, kind, seed, aisle, rec.outcome, dur, cal.threshold, tuple(ids))
             flights.append(info)
-            _write_flight(root / "flights" / fid, info, recorder, cfg)
+            write_flight(root / "flights" / fid, info, recorder, cfg)
             n_ok = sum(t.true_label is not None for t in truths.values())
             say(f"{fid}: {rec.outcome}, {len(ids)} event(s), {n_ok} attributable so far")
     world.close()
@@ -376,7 +196,7 @@ def build_dataset(
     )
     lists = {"scenes": scenes, "flights": list(index.flight_ids), "events": list(truths)}
     doc = {"schema_version": DATASET_SCHEMA_VERSION, "config": index.config, **lists}
-    _write_json(root / "index.json", {**doc, "counts": counts})
+    write_json(root / "index.json", {**doc, "counts": counts})
     return index
 
 
@@ -394,31 +214,12 @@ def _counts(truths: list[GroundTruth], n_flights: int, cfg: AttributionDatasetCo
     }
 
 
-def _load_query(fdir: Path, q: dict[str, Any]) -> AnticipativeQuery:
-    from PIL import Image
-
-    rgb = np.asarray(Image.open(fdir / f"{q['stem']}.png").convert("RGB"))
-    with np.load(fdir / f"{q['stem']}.npz", allow_pickle=False) as arr:
-        labels = arr["labels"] if arr["labels"].ndim == 2 else None
-        frame = Frame(float(q["t_s"]), rgb, arr["depth_m"], arr["K"], arr["T_world_cam"], labels)
-    return AnticipativeQuery(float(q["t_s"]), tuple(q["visible_labels"]), frame)
-
-
-def _read_json(path: Path, what: str) -> Any:
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{what}: {path} not found") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{what}: {path} is not valid JSON ({exc})") from None
-
-
 def load_dataset(directory: str | Path) -> Dataset:
     """Read a dataset written by :func:`build_dataset`; errors name the file."""
     root = Path(directory)
     if not root.is_dir():
         raise FileNotFoundError(f"dataset: {root} is not a directory")
-    doc = _read_json(root / "index.json", "dataset index")
+    doc = read_json(root / "index.json", "dataset index")
     if not isinstance(doc, dict) or doc.get("schema_version") != DATASET_SCHEMA_VERSION:
         version = doc.get("schema_version") if isinstance(doc, dict) else None
         raise ValueError(
@@ -430,15 +231,15 @@ def load_dataset(directory: str | Path) -> Dataset:
         index = DatasetIndex(root, doc["config"], *lists, doc["counts"])
         events = []
         for eid in index.event_ids:
-            t = _read_json(root / "events" / eid / "truth.json", "event truth")
+            t = read_json(root / "events" / eid / "truth.json", "event truth")
             pos = t.get("true_position_m")
             truth = GroundTruth(**{**t, "true_position_m": None if pos is None else tuple(pos)})
             events.append(DatasetEvent(eid, read_experience(root / "events" / eid), truth))
         flights = []
         for fid in index.flight_ids:
             fdir = root / "flights" / fid
-            f = _read_json(fdir / "queries.json", "flight queries")
-            queries = tuple(_load_query(fdir, q) for q in f["queries"])
+            f = read_json(fdir / "queries.json", "flight queries")
+            queries = tuple(load_query(fdir, q) for q in f["queries"])
             flights.append(
                 FlightInfo(**{**f, "event_ids": tuple(f["event_ids"]), "queries": queries})
             )
@@ -447,3 +248,17 @@ def load_dataset(directory: str | Path) -> Dataset:
     except OSError as exc:
         raise ValueError(f"dataset: {root} has an unreadable file ({exc})") from None
     return Dataset(index, tuple(events), tuple(flights))
+
+
+__all__ = [
+    "AnticipativeQuery",
+    "AttributionDatasetConfig",
+    "Dataset",
+    "DatasetEvent",
+    "DatasetIndex",
+    "FlightInfo",
+    "GroundTruth",
+    "build_dataset",
+    "load_dataset",
+    "visible_labels",
+]

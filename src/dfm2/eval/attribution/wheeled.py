@@ -25,6 +25,13 @@ from typing import Any
 
 import numpy as np
 
+from dfm2.eval.attribution.records import (
+    FlightInfo,
+    GroundTruth,
+    QueryRecorder,
+    write_flight,
+    write_json,
+)
 from dfm2.monitor import BreachDetector, BufferConfig, DetectorConfig, FrameRingBuffer
 from dfm2.reasoning.experience import build_experience, candidates_from_frames, write_experience
 
@@ -35,16 +42,13 @@ MIN_WEIGHT = 0.1  # mean per-step textureless fraction / saturation of a cause (
 
 def _truth_of(event: Any, log: dict[str, np.ndarray], scenario: Any, world: Any, **where: Any):
     """GroundTruth of one event from the degradation model's per-step causes."""
-    from dfm2.eval.attribution.dataset import GroundTruth
     from dfm2.sim.ground.corridor import corridor_geometry
 
     t = log["t_s"]
     m = (t >= event.onset_s) & (t <= event.offset_s)
     weights: dict[tuple[str, int], float] = {}
-    for aid, a, ti, s in zip(
-        log["aliasing_id"][m], log["aliasing"][m], log["torch_index"][m], log["saturation"][m],
-        strict=True,
-    ):  # fmt: skip
+    columns = (log[k][m] for k in ("aliasing_id", "aliasing", "torch_index", "saturation"))
+    for aid, a, ti, s in zip(*columns, strict=True):
         if aid >= 0 and np.isfinite(a):
             weights[("surface", int(aid))] = weights.get(("surface", int(aid)), 0.0) + float(a)
         if ti >= 0 and np.isfinite(s):
@@ -89,13 +93,12 @@ def add_wheeled_events(
     and append their scenes, runs ("flights") and events to the dataset being built
     under ``root`` (module docstring)."""
     from dfm2.agent.ground.agent import make_ground_agent
-    from dfm2.eval.attribution.dataset import FlightInfo, _QueryRecorder, _write_flight, _write_json
     from dfm2.eval.corridor.mission import drive_corridor
     from dfm2.sim.ground.corridor_gen import generate_corridor
     from dfm2.sim.ground.world import GroundWorld
 
     world = GroundWorld()
-    recorder = _QueryRecorder(world, cfg.anticipative_period_s)  # type: ignore[arg-type]
+    recorder = QueryRecorder(world, cfg.anticipative_period_s)  # type: ignore[arg-type]
     try:
         for seed in cfg.wheeled_seeds:
             if len(flights) >= cfg.max_flights:
@@ -147,15 +150,21 @@ def add_wheeled_events(
                     )
                     exp = replace(exp, candidates=cands)
                 write_experience(exp, root / "events" / eid)
-                _write_json(root / "events" / eid / "truth.json", asdict(truths[eid]))
+                write_json(root / "events" / eid / "truth.json", asdict(truths[eid]))
                 ids.append(eid)
             res = run.result
             info = FlightInfo(
-                fid, "corridor", int(seed), "corridor", res.outcome, res.duration_s, run.theta,
-                tuple(ids),
-            )  # fmt: skip
+                flight_id=fid,
+                scene="corridor",
+                seed=int(seed),
+                aisle="corridor",
+                outcome=res.outcome,
+                duration_s=res.duration_s,
+                threshold_m=run.theta,
+                event_ids=tuple(ids),
+            )
             flights.append(info)
-            _write_flight(root / "flights" / fid, info, recorder, cfg)  # type: ignore[arg-type]
+            write_flight(root / "flights" / fid, info, recorder, cfg)  # type: ignore[arg-type]
             n_ok = sum(t.true_label is not None for t in truths.values())
             say(f"{fid}: {res.outcome}, {len(ids)} event(s), {n_ok} attributable so far")
     finally:

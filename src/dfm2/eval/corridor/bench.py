@@ -17,95 +17,28 @@ Metrics on successful trials (mean ± std): inlier ratio ↑, covariance trace T
 
 from __future__ import annotations
 
-import contextlib
-import json
-import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from dfm2.eval.common.workers import collect, finite_stat, spawn_pool
-
-CORRIDOR_METHODS = ("dwa", "dwa+dfm2")
-METRIC_KEYS = ("inlier_ratio", "cov_trace", "degradation_time_s")
-
-
-@dataclass(frozen=True)
-class CorridorBenchConfig:
-    """trials: corridors; methods: ground-agent names; first_seed: seed of trial 0
-    (≥ 1); workers: processes; resolution: camera (width, height) [px];
-    scenario_file: drive this corridor file in every trial; calibration_s: length of
-    the calibration run [s]; library_mode: ``"carry"`` or ``"fresh"`` (module
-    docstring)."""
-
-    trials: int = 40
-    methods: tuple[str, ...] = CORRIDOR_METHODS
-    first_seed: int = 1
-    workers: int = max(1, os.cpu_count() or 1)
-    resolution: tuple[int, int] = (160, 120)
-    scenario_file: str | None = None
-    calibration_s: float = 10.0
-    library_mode: str = "carry"
-
-    def __post_init__(self) -> None:
-        from dfm2.agent.ground.agent import GROUND_METHODS
-
-        if isinstance(self.trials, bool) or int(self.trials) != self.trials or self.trials < 1:
-            raise ValueError(f"trials: must be an integer >= 1, got {self.trials!r}")
-        if self.first_seed < 1:
-            raise ValueError(f"first_seed: must be >= 1, got {self.first_seed}")
-        if self.library_mode not in ("fresh", "carry"):
-            raise ValueError(f"library_mode: 'fresh' or 'carry', got {self.library_mode!r}")
-        if not self.methods:
-            raise ValueError("methods: need at least one method")
-        unknown = [m for m in self.methods if m not in GROUND_METHODS]
-        if unknown:
-            raise ValueError(f"methods: unknown {unknown}; known: {sorted(GROUND_METHODS)}")
-        if not (np.isfinite(self.calibration_s) and self.calibration_s > 0):
-            raise ValueError(f"calibration_s: must be > 0, got {self.calibration_s!r}")
-
-
-@dataclass(frozen=True)
-class CorridorTrialResult:
-    """One method on one trial (metrics of the mission, see the module docstring)."""
-
-    method: str
-    trial: int
-    seed: int
-    outcome: str
-    duration_s: float
-    path_length_m: float
-    inlier_ratio: float
-    cov_trace: float
-    degradation_time_s: float
-    theta: float
-    max_pose_error_m: float
-    wall_time_s: float
-    events: int = 0
-    library: list[str] = field(default_factory=list)
-    trajectory_xy: list[list[float]] = field(default_factory=list)
-    cov_trace_trace: list[float] = field(default_factory=list)
-    error: str | None = None
-
-    @property
-    def success(self) -> bool:
-        """Reached the goal (and truly there)."""
-        return self.outcome == "goal"
-
-
-def trial_scenario(config: CorridorBenchConfig, trial: int) -> tuple[Any, int]:
-    """(scenario, seed) of one trial, camera at the configured resolution."""
-    from dfm2.sim.ground.corridor_gen import generate_corridor
-    from dfm2.sim.ground.corridor_io import load_corridor
-
-    seed = config.first_seed + trial
-    sc = load_corridor(config.scenario_file) if config.scenario_file else generate_corridor(seed)
-    w, h = config.resolution
-    return replace(sc, camera=replace(sc.camera, width_px=w, height_px=h)), seed
+from dfm2.eval.common.suite import (
+    JobRunner,
+    failed_trial,
+    in_method_order,
+    outcome_counts,
+    write_suite_run,
+)
+from dfm2.eval.common.workers import finite_stat
+from dfm2.eval.corridor.config import (
+    METRIC_KEYS,
+    CorridorBenchConfig,
+    CorridorTrialResult,
+    trial_scenario,
+)
 
 
 def run_trial(
@@ -147,11 +80,10 @@ def run_trial(
             cov_trace_trace=np.round(run.log["cov_trace"][::2], 5).tolist(),
         )
     except Exception as exc:  # one broken trial must not hide the others
-        nan = float("nan")
-        return CorridorTrialResult(
-            method, trial, seed, "error", nan, nan, nan, nan, nan, nan, nan,
-            time.perf_counter() - t0, error=f"{type(exc).__name__}: {exc}",
-        )  # fmt: skip
+        wall = time.perf_counter() - t0
+        return failed_trial(
+            CorridorTrialResult, exc, method=method, trial=trial, seed=seed, wall_time_s=wall
+        )
     finally:
         if own:
             world.close()
@@ -161,6 +93,7 @@ def run_trials(
     method: str,
     trials: Sequence[int],
     config: CorridorBenchConfig,
+    *,
     report: Callable[[CorridorTrialResult], None] | None = None,
 ) -> list[CorridorTrialResult]:
     """``method`` on ``trials`` in order in one world; with ``library_mode="carry"``
@@ -191,32 +124,15 @@ def corridor_jobs(config: CorridorBenchConfig) -> list[tuple[str, tuple[int, ...
     return [(m, (t,)) for t in trials for m in config.methods]
 
 
-def _job(args: tuple[str, tuple[int, ...], CorridorBenchConfig, Any]) -> list[CorridorTrialResult]:
-    method, trials, config, queue = args
-
-    def report(r: CorridorTrialResult) -> None:
-        with contextlib.suppress(OSError, EOFError):  # progress channel gone: keep working
-            queue.put(r)
-
-    return run_trials(method, trials, config, report=report)
-
-
 def run_corridor_bench(
     config: CorridorBenchConfig, progress: Callable[[CorridorTrialResult], None] | None = None
 ) -> list[CorridorTrialResult]:
     """Every (method, trial) pair, in spawn-context worker processes when workers > 1
     (a forked child of a process holding torch threads can deadlock)."""
     jobs = corridor_jobs(config)
-    results: list[CorridorTrialResult] = []
-    if config.workers <= 1:
-        for method, trials in jobs:
-            results += run_trials(method, trials, config, report=progress)
-    else:
-        with spawn_pool(min(config.workers, len(jobs))) as (pool, queue):
-            futures = [pool.submit(_job, (m, ts, config, queue)) for m, ts in jobs]
-            results = collect(futures, queue, progress)
-    order = {m: i for i, m in enumerate(config.methods)}
-    return sorted(results, key=lambda r: (order[r.method], r.trial))
+    with JobRunner(config.workers, min(config.workers, len(jobs))) as runner:
+        results = runner.run(run_trials, [(m, ts, config) for m, ts in jobs], progress)
+    return in_method_order(results, config.methods)
 
 
 def summarise_corridor(
@@ -231,7 +147,7 @@ def summarise_corridor(
         methods[m].update(
             success_pct=100.0 * len(ok) / max(len(rs), 1),
             trials=len(rs),
-            outcomes={o: sum(r.outcome == o for r in rs) for o in sorted({r.outcome for r in rs})},
+            outcomes=outcome_counts(rs),
             events=finite_stat([r.events for r in ok]),
             max_pose_error_m=finite_stat([r.max_pose_error_m for r in ok]),
             duration_s=finite_stat([r.duration_s for r in ok]),
@@ -300,11 +216,6 @@ def write_corridor_run(
     directory: Path, results: Sequence[CorridorTrialResult], summary: dict[str, Any]
 ) -> Path:
     """Write summary.json, trials.json, table.md and figures into ``directory``."""
-    directory.mkdir(parents=True, exist_ok=True)
-    (directory / "summary.json").write_text(json.dumps(summary, indent=2))
-    (directory / "trials.json").write_text(json.dumps([asdict(r) for r in results], indent=1))
-    (directory / "table.md").write_text(markdown_table(summary))
     from dfm2.eval.corridor.figures import plot_corridor_bench
 
-    plot_corridor_bench(directory, results, summary)
-    return directory
+    return write_suite_run(directory, results, summary, markdown_table, plot_corridor_bench)

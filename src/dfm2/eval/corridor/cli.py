@@ -1,6 +1,6 @@
 """``dfm2 bench --suite corridor``: the wheeled-robot benchmark of Table IV.
 
-Options shared with the warehouse suite (``dfm2.eval.warehouse.cli``); corridor
+Options: :mod:`dfm2.eval.bench_cli`; corridor
 defaults: 40 trials, methods ``dwa,dwa+dfm2``, 160×120 camera, library carried.
 """
 
@@ -9,30 +9,30 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from pathlib import Path
 
 import numpy as np
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from dfm2.eval.corridor.bench import (
-    CORRIDOR_METHODS,
-    METRIC_KEYS,
-    CorridorBenchConfig,
-    run_corridor_bench,
-    summarise_corridor,
-    write_corridor_run,
+from dfm2.eval.common.cli import (
+    parse_resolution,
+    print_footer,
+    run_folder,
+    run_with_progress,
+    split_methods,
 )
+from dfm2.eval.corridor.bench import run_corridor_bench, summarise_corridor, write_corridor_run
+from dfm2.eval.corridor.config import CORRIDOR_METHODS, METRIC_KEYS, CorridorBenchConfig
 
 
 def run_corridor_cli(args: argparse.Namespace) -> int:
     """Run the corridor suite from parsed ``dfm2 bench`` arguments."""
     from dfm2.agent.ground.agent import GROUND_METHODS
-    from dfm2.eval.warehouse.cli import parse_resolution
 
+    if args.cruise_speed is not None:
+        raise ValueError("--cruise-speed: only the warehouse suite takes it")
     text = args.methods if args.methods is not None else ",".join(CORRIDOR_METHODS)
-    methods = tuple(m.strip() for m in text.split(",") if m.strip())
+    methods = split_methods(text)
     unknown = [m for m in methods if m not in GROUND_METHODS]
     if unknown:
         raise ValueError(
@@ -49,17 +49,14 @@ def run_corridor_cli(args: argparse.Namespace) -> int:
     )
     console = Console(stderr=True)
     t0 = time.perf_counter()
-    columns = (
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
+    results = run_with_progress(
+        config.trials * len(methods),
+        lambda advance: run_corridor_bench(config, progress=advance),
+        console,
+        quiet=args.json,
     )
-    with Progress(*columns, console=console, disable=args.json) as progress:
-        task = progress.add_task("trials", total=config.trials * len(methods))
-        results = run_corridor_bench(config, progress=lambda r: progress.advance(task))
     summary = summarise_corridor(results, config, time.perf_counter() - t0)
-    out = args.out or Path("runs") / time.strftime("bench-corridor-%Y%m%d-%H%M%S")
+    out = run_folder(args.out, "bench-corridor")
     write_corridor_run(out, results, summary)
     if args.json:
         keep = ("suite", "trials", "wall_time_s", "methods", "paired")
@@ -71,11 +68,7 @@ def run_corridor_cli(args: argparse.Namespace) -> int:
         print(json.dumps(doc, indent=2))
         return 0
     Console().print(rich_table(summary))
-    errors = sum(s["errors"] for s in summary["methods"].values())
-    console.print(
-        f"run folder: {out}  (wall {summary['wall_time_s']:.0f} s, library {config.library_mode}"
-        + (f", {errors} trial errors — see trials.json)" if errors else ")")
-    )
+    print_footer(console, out, summary, note=f", library {config.library_mode}")
     return 0
 
 

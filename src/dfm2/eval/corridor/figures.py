@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from dfm2.eval.common.figures import plot_metric_bars
+
 METRICS = (
     ("inlier_ratio", "inlier ratio ↑"),
     ("cov_trace", "covariance trace Tr(Σ) ↓"),
@@ -29,31 +31,26 @@ def plot_corridor_bench(
     import matplotlib.pyplot as plt
 
     methods = list(summary["methods"])
-    fig, axes = plt.subplots(
-        1, len(METRICS), figsize=(3.6 * len(METRICS), 3.4), constrained_layout=True
+    title = f"corridor benchmark: {summary['trials']} trials (successful: mean ± std)"
+    bars = plot_metric_bars(
+        directory / "metrics.png",
+        summary,
+        METRICS,
+        panel_in=(3.6, 3.4),
+        colors=_STYLE,
+        rotate_names=False,
+        title=title,
     )
-    for ax, (key, title) in zip(axes, METRICS, strict=True):
-        vals = [summary["methods"][m][key] for m in methods]
-        means = [v if isinstance(v, float) else v["mean"] for v in vals]
-        errs = [0.0 if isinstance(v, float) else v["std"] for v in vals]
-        colors = [_STYLE.get(m, "tab:gray") for m in methods]
-        ax.bar(range(len(methods)), means, yerr=errs, capsize=4, color=colors)
-        ax.set_xticks(range(len(methods)), methods, fontsize=9)
-        ax.set_title(title, fontsize=10)
-    out = [directory / "metrics.png"]
-    fig.suptitle(f"corridor benchmark: {summary['trials']} trials (successful: mean ± std)")
-    fig.savefig(out[0], dpi=100)
-    plt.close(fig)
+    out = [bars]
 
     trial = _shown_trial(results, methods)
     if trial is None:
         return out
     rs = [r for r in results if r.trial == trial]
-    from dfm2.eval.corridor.bench import trial_scenario
+    from dfm2.eval.corridor.config import CorridorBenchConfig, trial_scenario
     from dfm2.sim.ground.corridor import corridor_geometry
 
     cfg = summary.get("config", {})
-    from dfm2.eval.corridor.bench import CorridorBenchConfig
 
     bench_cfg = CorridorBenchConfig(
         **{k: (tuple(v) if isinstance(v, list) else v) for k, v in cfg.items()}

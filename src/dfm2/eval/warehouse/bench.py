@@ -18,17 +18,24 @@ Metrics (docs/bench.md):
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from dfm2.eval.common.workers import collect, finite_stat, spawn_pool
+from dfm2.eval.common.suite import (
+    JobRunner,
+    at_resolution,
+    check_suite_config,
+    failed_trial,
+    in_method_order,
+    write_suite_run,
+)
+from dfm2.eval.common.workers import finite_stat
 
 DEFAULT_METHODS = (
     "droan-gl",
@@ -63,16 +70,7 @@ class BenchConfig:
     cruise_speed_mps: float | None = None
 
     def __post_init__(self) -> None:
-        if self.trials < 1:
-            raise ValueError(f"trials: must be >= 1, got {self.trials}")
-        if self.first_seed < 1:
-            raise ValueError(
-                f"first_seed: must be >= 1 (PyFlyt treats 0 as none), got {self.first_seed}"
-            )
-        if self.library_mode not in ("fresh", "carry"):
-            raise ValueError(f"library_mode: 'fresh' or 'carry', got {self.library_mode!r}")
-        if not self.methods:
-            raise ValueError("methods: need at least one method")
+        check_suite_config(self)
         v = self.cruise_speed_mps
         if v is not None and not (isinstance(v, int | float) and 0.0 < v <= 5.0):
             raise ValueError(f"cruise_speed_mps: must be in (0, 5] m/s or None, got {v!r}")
@@ -120,8 +118,7 @@ def trial_scenario(config: BenchConfig, trial: int):
 
     seed = config.first_seed + trial
     scenario = load_scenario(config.scenario_file) if config.scenario_file else generate(seed)
-    w, h = config.resolution
-    return replace(scenario, camera=replace(scenario.camera, width_px=w, height_px=h)), seed
+    return at_resolution(scenario, config.resolution), seed
 
 
 def run_trial(
@@ -168,18 +165,9 @@ def run_trial(
             theta_m=run.theta_m,
         )
     except Exception as exc:  # a broken trial is reported, never hides the others
-        return TrialResult(
-            method,
-            trial,
-            seed,
-            "error",
-            np.nan,
-            np.nan,
-            np.nan,
-            np.nan,
-            None,
-            time.perf_counter() - t0,
-            error=f"{type(exc).__name__}: {exc}",
+        wall = time.perf_counter() - t0
+        return failed_trial(
+            TrialResult, exc, method=method, trial=trial, seed=seed, wall_time_s=wall
         )
     finally:
         if own_world:
@@ -209,8 +197,9 @@ def run_job(
     methods: Sequence[str],
     trials: Sequence[int],
     config: BenchConfig,
-    report: Callable[[TrialResult], None] | None = None,
     calibrations: dict[int, Any] | None = None,
+    *,
+    report: Callable[[TrialResult], None] | None = None,
 ) -> list[TrialResult]:
     """``methods`` × ``trials`` in one world, trial by trial.
 
@@ -248,11 +237,6 @@ def run_job(
     return out
 
 
-def _run_job(args: tuple[Any, ...]) -> list[TrialResult]:
-    methods, trials, config, queue, calibrations = args
-    return run_job(methods, trials, config, report=queue.put, calibrations=calibrations)
-
-
 def _learns(method: str) -> bool:
     """Whether a method's danger library grows (its slow loop runs); a method this
     process does not know is assumed to learn."""
@@ -280,24 +264,16 @@ def run_bench(
     ``progress`` is called once per finished trial. With a carried library the
     calibration flights are flown first, in parallel, and shared by the methods."""
     jobs = bench_jobs(config)
-    carry = config.library_mode == "carry"
-    results: list[TrialResult] = []
-    if config.workers <= 1:
-        cal = calibrate_trials(config, range(config.trials)) if carry else None
-        for methods, trials in jobs:
-            results += run_job(methods, trials, config, report=progress, calibrations=cal)
-    else:
-        with spawn_pool(min(config.workers, max(len(jobs), config.trials))) as (pool, queue):
-            cal = None
-            if carry:
-                chunks = [range(config.trials)[i :: config.workers] for i in range(config.workers)]
-                cal = {}
-                for part in pool.map(calibrate_trials, [config] * len(chunks), chunks):
-                    cal.update(part)
-            futures = [pool.submit(_run_job, (m, ts, config, queue, cal)) for m, ts in jobs]
-            results = collect(futures, queue, progress)
-    order = {m: i for i, m in enumerate(config.methods)}
-    return sorted(results, key=lambda r: (order[r.method], r.trial))
+    n = max(1, config.workers)
+    with JobRunner(config.workers, min(n, max(len(jobs), config.trials))) as runner:
+        cal = None
+        if config.library_mode == "carry":
+            chunks = [range(config.trials)[i::n] for i in range(n)]
+            cal = {}
+            for part in runner.map(calibrate_trials, [config] * len(chunks), chunks):
+                cal.update(part)
+        results = runner.run(run_job, [(m, ts, config, cal) for m, ts in jobs], progress)
+    return in_method_order(results, config.methods)
 
 
 def summarise(
@@ -330,14 +306,9 @@ def summarise(
 
 def write_run(directory: Path, results: Sequence[TrialResult], summary: dict[str, Any]) -> Path:
     """Write summary.json, trials.json, table.md and figures into ``directory``."""
-    directory.mkdir(parents=True, exist_ok=True)
-    (directory / "summary.json").write_text(json.dumps(summary, indent=2))
-    (directory / "trials.json").write_text(json.dumps([asdict(r) for r in results], indent=1))
-    (directory / "table.md").write_text(markdown_table(summary))
     from dfm2.eval.warehouse.figures import plot_bench
 
-    plot_bench(directory, results, summary)
-    return directory
+    return write_suite_run(directory, results, summary, markdown_table, plot_bench)
 
 
 def mean_std(method_summary: dict[str, Any], key: str) -> str:

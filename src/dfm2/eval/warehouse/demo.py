@@ -61,7 +61,7 @@ def demo_scenario_path() -> Path:
 
 
 def _run_cli(args: argparse.Namespace) -> int:
-    from dfm2.eval.warehouse.cli import parse_resolution
+    from dfm2.eval.common.cli import parse_resolution
 
     if args.seed < 1:
         raise ValueError(f"--seed: must be >= 1 (PyFlyt treats 0 as none), got {args.seed}")

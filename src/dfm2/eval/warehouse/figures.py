@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from dfm2.eval.common.figures import plot_metric_bars
+
 METRICS = (
     ("survival_pct", "survival (%)"),
     ("arrival_time_s", "arrival time (s)"),
@@ -24,20 +26,7 @@ def plot_bench(directory: Path, results: Sequence[Any], summary: dict[str, Any])
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    methods = list(summary["methods"])
-    fig, axes = plt.subplots(
-        1, len(METRICS), figsize=(4 * len(METRICS), 3.6), constrained_layout=True
-    )
-    for ax, (key, title) in zip(axes, METRICS, strict=True):
-        vals = [summary["methods"][m][key] for m in methods]
-        means = [v if isinstance(v, float) else v["mean"] for v in vals]
-        errs = [0.0 if isinstance(v, float) else v["std"] for v in vals]
-        ax.bar(range(len(methods)), means, yerr=errs, capsize=3, color="tab:blue")
-        ax.set_xticks(range(len(methods)), methods, rotation=45, ha="right", fontsize=8)
-        ax.set_title(title, fontsize=10)
-    metrics_png = directory / "metrics.png"
-    fig.savefig(metrics_png, dpi=100)
-    plt.close(fig)
+    metrics_png = plot_metric_bars(directory / "metrics.png", summary, METRICS)
 
     fig, ax = plt.subplots(figsize=(8, 4), constrained_layout=True)
     first = min((r.trial for r in results), default=0)

@@ -1,0 +1,52 @@
+"""``dfm2 bench``: one command for every benchmark suite. The options are shared; each
+suite (``--suite``) reads them with its own defaults:
+
+* ``warehouse`` — the drone's six methods of Table III (:mod:`dfm2.eval.warehouse.cli`);
+* ``corridor`` — the wheeled robot's Table IV (:mod:`dfm2.eval.corridor.cli`).
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from pathlib import Path
+
+from dfm2.eval.corridor.cli import run_corridor_cli
+from dfm2.eval.warehouse.bench import BenchConfig
+from dfm2.eval.warehouse.cli import run_warehouse_cli
+
+SUITES: dict[str, Callable[[argparse.Namespace], int]] = {
+    "warehouse": run_warehouse_cli,
+    "corridor": run_corridor_cli,
+}
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``dfm2 bench`` to the CLI."""
+    p = subparsers.add_parser(
+        "bench", help="benchmarks: warehouse (six methods of Table I) or corridor (Table IV)"
+    )
+    p.add_argument("--suite", choices=tuple(SUITES), default="warehouse")
+    p.add_argument("--trials", type=int, default=None, help="default 25 (warehouse), 40 (corridor)")
+    p.add_argument("--methods", default=None, help="comma-separated names (default: the suite's)")
+    p.add_argument("--workers", type=int, default=BenchConfig.workers, help="processes")
+    p.add_argument("--first-seed", type=int, default=1, help="seed of trial 0 (>= 1)")
+    p.add_argument("--scenario", default=None, help="fly this scenario file in every trial")
+    p.add_argument(
+        "--resolution", default=None, help="camera WIDTHxHEIGHT (240x180; corridor 160x120)"
+    )
+    p.add_argument(
+        "--library-mode",
+        choices=("fresh", "carry"),
+        default=None,
+        help="carry (default: libraries carry over trials) or fresh (empty every trial)",
+    )
+    p.add_argument(
+        "--cruise-speed",
+        type=float,
+        default=None,
+        help="planner top speed [m/s] of every method (default 1.5; the paper flies ≈ 1)",
+    )
+    p.add_argument("--out", type=Path, default=None, help="run folder (default runs/bench-<time>)")
+    p.add_argument("--json", action="store_true", help="print only the JSON summary")
+    p.set_defaults(func=lambda args: SUITES[args.suite](args))

@@ -1,0 +1,59 @@
+"""What every study's command line shares: option parsing, the progress bar over a
+run's trials, the run folder and the closing line."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+R = TypeVar("R")
+
+
+def parse_resolution(text: str) -> tuple[int, int]:
+    """``"240x180"`` → (240, 180); a clear error naming ``--resolution`` otherwise."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ValueError(
+            f"--resolution: expected WIDTHxHEIGHT like 240x180, got {text!r}"
+        ) from None
+    if not (16 <= w <= 4096 and 16 <= h <= 4096):
+        raise ValueError(f"--resolution: sizes must be in [16, 4096], got {text!r}")
+    return w, h
+
+
+def split_methods(text: str) -> tuple[str, ...]:
+    """``--methods "a, b,"`` → ("a", "b")."""
+    return tuple(m.strip() for m in text.split(",") if m.strip())
+
+
+def run_with_progress(
+    total: int, run: Callable[[Callable[[Any], None]], R], console: Console, *, quiet: bool
+) -> R:
+    """``run(advance)`` under a progress bar of ``total`` trials (none when ``quiet``);
+    ``advance`` is called once per finished trial."""
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn())
+    with Progress(*columns, TimeElapsedColumn(), console=console, disable=quiet) as progress:
+        task = progress.add_task("trials", total=total)
+        return run(lambda _result: progress.advance(task))
+
+
+def run_folder(out: Path | None, prefix: str) -> Path:
+    """``out``, or ``runs/<prefix>-<local time>``."""
+    return out or Path("runs") / time.strftime(f"{prefix}-%Y%m%d-%H%M%S")
+
+
+def print_footer(console: Console, out: Path, summary: dict[str, Any], note: str = "") -> None:
+    """The run folder, wall time and trial errors of a finished run."""
+    errors = sum(s["errors"] for s in summary["methods"].values())
+    console.print(
+        f"run folder: {out}  (wall {summary['wall_time_s']:.0f} s{note}"
+        + (f", {errors} trial errors — see trials.json)" if errors else ")"),
+        markup=False,
+        highlight=False,
+    )

@@ -1,0 +1,142 @@
+"""The skeleton every benchmark suite shares: its settings checks, trial scenarios at
+the configured camera resolution, failed-trial records, running the work units
+(serially or in spawned workers) and writing a run folder.
+
+A suite supplies its own config (a frozen dataclass with ``trials``, ``methods``,
+``first_seed``, ``workers``, ``library_mode``), its trial result dataclass (``method``,
+``trial``, ``seed``, ``outcome``, ``wall_time_s``, ``error`` and metric fields) and a
+job function ``job(*args, report=callback) -> list[result]`` that flies one work unit.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import math
+import typing
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, TypeVar
+
+from dfm2.eval.common.workers import collect, spawn_pool
+
+R = TypeVar("R")
+LIBRARY_MODES = ("fresh", "carry")
+
+
+def check_suite_config(config: Any) -> None:
+    """Refuse a suite config whose shared settings are unusable, naming the field."""
+    trials = config.trials
+    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
+        raise ValueError(f"trials: must be an integer >= 1, got {trials!r}")
+    if config.first_seed < 1:
+        raise ValueError(
+            f"first_seed: must be >= 1 (PyFlyt treats 0 as none), got {config.first_seed}"
+        )
+    if config.library_mode not in LIBRARY_MODES:
+        raise ValueError(f"library_mode: 'fresh' or 'carry', got {config.library_mode!r}")
+    if not config.methods:
+        raise ValueError("methods: need at least one method")
+
+
+def at_resolution(scenario: R, resolution: tuple[int, int]) -> R:
+    """``scenario`` with its camera at ``resolution`` (width, height) [px]."""
+    w, h = resolution
+    camera = dataclasses.replace(scenario.camera, width_px=w, height_px=h)  # type: ignore[attr-defined]
+    return dataclasses.replace(scenario, camera=camera)  # type: ignore[type-var]
+
+
+def failed_trial(cls: type[R], exc: BaseException, **known: Any) -> R:
+    """A trial record of ``cls`` with outcome "error" and the exception's text; its
+    other required float fields are NaN, optional ones None."""
+    hints = typing.get_type_hints(cls)
+    values: dict[str, Any] = {"outcome": "error", "error": f"{type(exc).__name__}: {exc}"}
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        if f.name in known or f.name in values or not required:
+            continue
+        values[f.name] = math.nan if hints[f.name] is float else None
+    return cls(**values, **known)
+
+
+class JobRunner:
+    """Runs a suite's work units in this process (``workers <= 1``) or in a spawned
+    pool of ``pool_size`` processes (default ``workers``) that exit with this one; use
+    as a context manager. Results do not depend on which: each work unit is
+    deterministic and runs whole in one process."""
+
+    def __init__(self, workers: int, pool_size: int | None = None) -> None:
+        self.workers = int(workers)
+        self.pool_size = max(1, pool_size if pool_size is not None else self.workers)
+        self._stack = contextlib.ExitStack()
+        self._pool: Any = None
+        self._queue: Any = None
+
+    def __enter__(self) -> JobRunner:
+        if self.workers > 1:
+            self._pool, self._queue = self._stack.enter_context(spawn_pool(self.pool_size))
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stack.close()
+
+    def map(self, fn: Callable[..., R], *iterables: Sequence[Any]) -> list[R]:
+        """``[fn(*args) for args in zip(*iterables)]``, in the pool when there is one."""
+        if self._pool is None:
+            return [fn(*args) for args in zip(*iterables, strict=True)]
+        return list(self._pool.map(fn, *iterables))
+
+    def run(
+        self,
+        job: Callable[..., list[R]],
+        jobs: Sequence[tuple[Any, ...]],
+        progress: Callable[[R], None] | None = None,
+    ) -> list[R]:
+        """Every work unit's results, ``job(*args, report=...)`` for each ``args`` in
+        ``jobs``; ``progress`` gets each trial's result as it finishes."""
+        if self._pool is None:
+            results: list[R] = []
+            for args in jobs:
+                results += job(*args, report=progress)
+            return results
+        futures = [self._pool.submit(_queued_job, job, args, self._queue) for args in jobs]
+        return collect(futures, self._queue, progress)
+
+
+def _queued_job(job: Callable[..., list[R]], args: tuple[Any, ...], queue: Any) -> list[R]:
+    def report(result: R) -> None:
+        with contextlib.suppress(OSError, EOFError):  # progress channel gone: keep working
+            queue.put(result)
+
+    return job(*args, report=report)
+
+
+def in_method_order(results: Sequence[R], methods: Sequence[str]) -> list[R]:
+    """``results`` sorted by the methods' order, then by trial."""
+    order = {m: i for i, m in enumerate(methods)}
+    return sorted(results, key=lambda r: (order[r.method], r.trial))  # type: ignore[attr-defined]
+
+
+def outcome_counts(results: Sequence[Any]) -> dict[str, int]:
+    """{outcome: trials} in alphabetical order."""
+    return {o: sum(r.outcome == o for r in results) for o in sorted({r.outcome for r in results})}
+
+
+def write_suite_run(
+    directory: Path,
+    results: Sequence[Any],
+    summary: dict[str, Any],
+    markdown: Callable[[dict[str, Any]], str],
+    figures: Callable[[Path, Sequence[Any], dict[str, Any]], Any] | None = None,
+) -> Path:
+    """Write summary.json, trials.json, table.md (``markdown(summary)``) and the
+    ``figures`` into ``directory``."""
+    directory.mkdir(parents=True, exist_ok=True)
+    (directory / "summary.json").write_text(json.dumps(summary, indent=2))
+    trials = [dataclasses.asdict(r) for r in results]
+    (directory / "trials.json").write_text(json.dumps(trials, indent=1))
+    (directory / "table.md").write_text(markdown(summary))
+    if figures is not None:
+        figures(directory, results, summary)
+    return directory

@@ -1,0 +1,80 @@
+"""Settings and per-trial records of the corridor benchmark (:mod:`dfm2.eval.corridor.bench`)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dfm2.eval.common.suite import at_resolution, check_suite_config
+
+CORRIDOR_METHODS = ("dwa", "dwa+dfm2")
+METRIC_KEYS = ("inlier_ratio", "cov_trace", "degradation_time_s")
+
+
+@dataclass(frozen=True)
+class CorridorBenchConfig:
+    """trials: corridors; methods: ground-agent names; first_seed: seed of trial 0
+    (≥ 1); workers: processes; resolution: camera (width, height) [px];
+    scenario_file: drive this corridor file in every trial; calibration_s: length of
+    the calibration run [s]; library_mode: ``"carry"`` or ``"fresh"`` (module
+    docstring)."""
+
+    trials: int = 40
+    methods: tuple[str, ...] = CORRIDOR_METHODS
+    first_seed: int = 1
+    workers: int = max(1, os.cpu_count() or 1)
+    resolution: tuple[int, int] = (160, 120)
+    scenario_file: str | None = None
+    calibration_s: float = 10.0
+    library_mode: str = "carry"
+
+    def __post_init__(self) -> None:
+        from dfm2.agent.ground.agent import GROUND_METHODS
+
+        check_suite_config(self)
+        unknown = [m for m in self.methods if m not in GROUND_METHODS]
+        if unknown:
+            raise ValueError(f"methods: unknown {unknown}; known: {sorted(GROUND_METHODS)}")
+        if not (np.isfinite(self.calibration_s) and self.calibration_s > 0):
+            raise ValueError(f"calibration_s: must be > 0, got {self.calibration_s!r}")
+
+
+@dataclass(frozen=True)
+class CorridorTrialResult:
+    """One method on one trial (metrics of the mission, see the module docstring)."""
+
+    method: str
+    trial: int
+    seed: int
+    outcome: str
+    duration_s: float
+    path_length_m: float
+    inlier_ratio: float
+    cov_trace: float
+    degradation_time_s: float
+    theta: float
+    max_pose_error_m: float
+    wall_time_s: float
+    events: int = 0
+    library: list[str] = field(default_factory=list)
+    trajectory_xy: list[list[float]] = field(default_factory=list)
+    cov_trace_trace: list[float] = field(default_factory=list)
+    error: str | None = None
+
+    @property
+    def success(self) -> bool:
+        """Reached the goal (and truly there)."""
+        return self.outcome == "goal"
+
+
+def trial_scenario(config: CorridorBenchConfig, trial: int) -> tuple[Any, int]:
+    """(scenario, seed) of one trial, camera at the configured resolution."""
+    from dfm2.sim.ground.corridor_gen import generate_corridor
+    from dfm2.sim.ground.corridor_io import load_corridor
+
+    seed = config.first_seed + trial
+    sc = load_corridor(config.scenario_file) if config.scenario_file else generate_corridor(seed)
+    return at_resolution(sc, config.resolution), seed
