@@ -3,8 +3,9 @@ run's trials, the run folder and the closing line."""
 
 from __future__ import annotations
 
+import argparse
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -30,6 +31,56 @@ def parse_resolution(text: str) -> tuple[int, int]:
 def split_methods(text: str) -> tuple[str, ...]:
     """``--methods "a, b,"`` → ("a", "b")."""
     return tuple(m.strip() for m in text.split(",") if m.strip())
+
+
+def suite_settings(
+    args: argparse.Namespace,
+    *,
+    trials: int,
+    methods: Sequence[str],
+    resolution: str,
+    known: Collection[str],
+) -> dict[str, Any]:
+    """The settings every suite config takes, from ``dfm2 bench`` arguments with this
+    suite's defaults (``--library-mode`` defaults to carry); unknown ``--methods`` are
+    refused with the ``known`` names."""
+    chosen = split_methods(args.methods) if args.methods is not None else tuple(methods)
+    unknown = [m for m in chosen if m not in known]
+    if unknown:
+        raise ValueError(f"--methods: unknown {unknown}; known: {sorted(known)}")
+    return {
+        "trials": trials if args.trials is None else args.trials,
+        "methods": chosen,
+        "first_seed": args.first_seed,
+        "workers": args.workers,
+        "resolution": parse_resolution(args.resolution or resolution),
+        "scenario_file": args.scenario,
+        "library_mode": args.library_mode or "carry",
+    }
+
+
+def run_suite(
+    config: Any,
+    run: Callable[..., Sequence[Any]],
+    summarise: Callable[[Sequence[Any], Any, float], dict[str, Any]],
+    write: Callable[[Path, Sequence[Any], dict[str, Any]], Any],
+    *,
+    out: Path,
+    console: Console,
+    quiet: bool,
+) -> dict[str, Any]:
+    """``run(config, progress=...)`` under a progress bar, then its summary (with the
+    wall time) written by ``write`` into the run folder ``out``; returns the summary."""
+    t0 = time.perf_counter()
+    results = run_with_progress(
+        config.trials * len(config.methods),
+        lambda advance: run(config, progress=advance),
+        console,
+        quiet=quiet,
+    )
+    summary = summarise(results, config, time.perf_counter() - t0)
+    write(out, results, summary)
+    return summary
 
 
 def run_with_progress(

@@ -8,19 +8,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
 import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from dfm2.eval.common.cli import (
-    parse_resolution,
-    print_footer,
-    run_folder,
-    run_with_progress,
-    split_methods,
-)
+from dfm2.eval.common.cli import print_footer, run_folder, run_suite, suite_settings
 from dfm2.eval.corridor.bench import run_corridor_bench, summarise_corridor, write_corridor_run
 from dfm2.eval.corridor.config import CORRIDOR_METHODS, METRIC_KEYS, CorridorBenchConfig
 
@@ -31,33 +24,21 @@ def run_corridor_cli(args: argparse.Namespace) -> int:
 
     if args.cruise_speed is not None:
         raise ValueError("--cruise-speed: only the warehouse suite takes it")
-    text = args.methods if args.methods is not None else ",".join(CORRIDOR_METHODS)
-    methods = split_methods(text)
-    unknown = [m for m in methods if m not in GROUND_METHODS]
-    if unknown:
-        raise ValueError(
-            f"--methods: unknown {unknown}; corridor methods: {sorted(GROUND_METHODS)}"
-        )
-    config = CorridorBenchConfig(
-        trials=40 if args.trials is None else args.trials,
-        methods=methods,
-        first_seed=args.first_seed,
-        workers=args.workers,
-        resolution=parse_resolution(args.resolution or "160x120"),
-        scenario_file=args.scenario,
-        library_mode=args.library_mode or "carry",
+    settings = suite_settings(
+        args, trials=40, methods=CORRIDOR_METHODS, resolution="160x120", known=GROUND_METHODS
     )
+    config = CorridorBenchConfig(**settings)
     console = Console(stderr=True)
-    t0 = time.perf_counter()
-    results = run_with_progress(
-        config.trials * len(methods),
-        lambda advance: run_corridor_bench(config, progress=advance),
-        console,
+    out = run_folder(args.out, "bench-corridor")
+    summary = run_suite(
+        config,
+        run_corridor_bench,
+        summarise_corridor,
+        write_corridor_run,
+        out=out,
+        console=console,
         quiet=args.json,
     )
-    summary = summarise_corridor(results, config, time.perf_counter() - t0)
-    out = run_folder(args.out, "bench-corridor")
-    write_corridor_run(out, results, summary)
     if args.json:
         keep = ("suite", "trials", "wall_time_s", "methods", "paired")
         doc = {k: summary[k] for k in keep}

@@ -7,7 +7,7 @@ import contextlib
 import numbers
 from typing import Any
 
-from dfm2.types import VelocityCommand
+from dfm2.types import Frame, Observation, RobotState, VelocityCommand
 
 
 def check_seed(seed: object) -> int:
@@ -45,6 +45,20 @@ class EpisodeWorld:
         if not isinstance(command, VelocityCommand):
             raise ValueError(f"command: expected VelocityCommand, got {type(command).__name__}")
         return command.validated(self.scenario.robot.max_speed_mps)
+
+    def _observation(
+        self, t_s: float, state: RobotState, frame: Frame | None, **fields: Any
+    ) -> Observation:
+        """This step's observation; done, crashed and outcome follow ``_outcome``."""
+        return Observation(
+            t_s=t_s,
+            state=state,
+            frame=frame,
+            done=self._outcome != "running",
+            crashed=self._outcome == "crash",
+            outcome=self._outcome,
+            **fields,
+        )
 
     def _ready(self) -> bool:
         """A scenario is built (reset was called and the world not closed since)."""

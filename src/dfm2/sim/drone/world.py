@@ -235,15 +235,8 @@ class DroneWorld(EpisodeWorld):
         done = self._outcome != "running"
         if done:
             self.result = EpisodeResult.from_log(self.log, self._outcome, crash_label, scenario)
-        return Observation(
-            t_s=t,
-            state=state,
-            frame=frame,
-            done=done,
-            crashed=self._outcome == "crash",
-            outcome=self._outcome,
-            info={"wind_mps": wind, "clearance_m": clearance, "crash_label": crash_label},
-        )
+        info = {"wind_mps": wind, "clearance_m": clearance, "crash_label": crash_label}
+        return self._observation(t, state, frame, info=info)
 
     def _stalled(self, t: float, goal_distance_m: float) -> bool:
         """No new ``STALL_PROGRESS_M`` toward the goal for the scenario's stall limit."""

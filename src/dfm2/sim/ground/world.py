@@ -262,13 +262,10 @@ class GroundWorld(EpisodeWorld):
                 self.log, self._outcome, self._crash_label, sc.name, goal
             )
         vo = self.last_vo
-        return Observation(
-            t_s=t,
-            state=state,
-            frame=frame,
-            done=done,
-            crashed=self._outcome == "crash",
-            outcome=self._outcome,
+        return self._observation(
+            t,
+            state,
+            frame,
             info={
                 "true_pose": tr.pose,
                 "clearance_m": clearance,
