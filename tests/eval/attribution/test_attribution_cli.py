@@ -48,12 +48,18 @@ def test_json_run_on_a_cached_dataset_writes_results_and_config(
     assert cli(["attribution", "--dataset", str(ds), "--json", "--out", str(out)]) == 0
     printed = json.loads(capsys.readouterr().out)  # only the JSON object on stdout
     assert printed["events"] == 4
-    for block in ("post_hoc", "anticipative"):
-        for key in ("precision_at_1", "output_precision", "mrr", "outputs_per_query"):
-            assert 0.0 <= printed[block][key] <= 100.0
     assert printed["post_hoc"]["precision_at_1"] == 1.0  # pedestal fan is the nearest candidate
     results = json.loads((out / "results.json").read_text())
-    assert len(results["per_event"]) == 4
+    per_event = results["per_event"]
+    assert len(per_event) == 4
+    for block in ("post_hoc", "anticipative"):
+        # the printed metrics are those of the per-event answers saved beside them
+        correct = [e[f"{block}_correct"] for e in per_event]
+        n_out = sum(len(c) for c in correct)
+        assert printed[block]["output_precision"] == pytest.approx(sum(map(sum, correct)) / n_out)
+        top1 = [bool(c and c[0]) for c in correct]
+        assert printed[block]["precision_at_1"] == pytest.approx(sum(top1) / len(top1))
+    assert printed["post_hoc"]["mrr"] == 1.0  # every top answer right: reciprocal rank 1
     config = json.loads((out / "config.json").read_text())
     assert config["lister"] == "offline" and config["eval_config"]["match_similarity"] == 0.8
     assert config["dataset_config"]["n_events_min"] == 4

@@ -11,14 +11,6 @@ import numpy as np
 import pytest
 
 from dfm2.eval.attribution.dataset import load_dataset
-from dfm2.eval.attribution.records import (
-    DATASET_SCHEMA_VERSION,
-    AttributionDatasetConfig,
-    Dataset,
-    FlightInfo,
-    GroundTruth,
-    write_flight,
-)
 from dfm2.eval.attribution.evaluate import (
     AttributionEvalConfig,
     LabelMatcher,
@@ -26,6 +18,14 @@ from dfm2.eval.attribution.evaluate import (
     evaluate_attribution,
     normalise_label,
     ranking_metrics,
+)
+from dfm2.eval.attribution.records import (
+    DATASET_SCHEMA_VERSION,
+    AttributionDatasetConfig,
+    Dataset,
+    FlightInfo,
+    GroundTruth,
+    write_flight,
 )
 from dfm2.monitor.buffer import Frame
 from dfm2.reasoning.base import (
@@ -193,13 +193,11 @@ def test_fuzzy_match_uses_the_similarity_threshold() -> None:
 
 
 def test_fuzzy_match_in_the_minilm_space() -> None:
+    # the packaged MiniLM is a dependency: a missing model fails here, never skips
     matcher = LabelMatcher(0.8)
-    try:
-        sims = matcher.similarity(
-            ["floor fan", "box fan", "switched-off floor fan"], "industrial floor fan"
-        )
-    except Exception as exc:  # the packaged model is missing
-        pytest.skip(f"MiniLM unavailable: {exc}")
+    sims = matcher.similarity(
+        ["floor fan", "box fan", "switched-off floor fan"], "industrial floor fan"
+    )
     assert sims[0] >= 0.8 > max(sims[1], sims[2])  # a decoy is not the fan
 
 

@@ -80,8 +80,10 @@ def test_tiny_corridor_bench_end_to_end(tmp_path: Path, capsys, monkeypatch) -> 
     for s in summary["methods"].values():
         for key in ("inlier_ratio", "cov_trace", "degradation_time_s"):
             assert math.isfinite(s[key]["mean"]) and math.isfinite(s[key]["std"])
-        assert 0.0 <= s["success_pct"] <= 100.0
     trials = json.loads((out / "trials.json").read_text())
+    for m, s in summary["methods"].items():  # success counts the trials that reached the goal
+        goals = sum(t["outcome"] == "goal" for t in trials if t["method"] == m)
+        assert s["success_pct"] == pytest.approx(100.0 * goals / 2)
     assert sorted((t["method"], t["trial"]) for t in trials) == [
         ("dwa", 0), ("dwa", 1), ("dwa+dfm2", 0), ("dwa+dfm2", 1)
     ]  # fmt: skip
