@@ -128,7 +128,7 @@ def test_fit_modes_follow_the_evidence() -> None:
     assert f.length_scale_xy_ == pytest.approx(0.9, rel=0.15)
     _, X1, d1 = _samples(rng, 300, z=1.0)  # one altitude: ℓz not identifiable
     f, info = fit_cause_field(FAN, emb, C, X1, d1, lib, ShapePriorTable(), cfg)
-    assert info["mode"] == "free-xy" and f.length_scale_z_ == cfg.default_length_scales_m[1]
+    assert info["mode"] == "free-xy" and f.length_scale_z_ == cfg.fit.default_length_scales_m[1]
     priors = ShapePriorTable({FAN: ShapePrior(1.1, 0.4)})
     f, info = fit_cause_field(FAN, emb, C, X, d, lib, priors, cfg)
     assert info["mode"] == "class-prior" and f.length_scales_m == (1.1, 0.4)

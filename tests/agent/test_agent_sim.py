@@ -17,7 +17,14 @@ import pytest
 
 from dfm2.agent import ExperienceAgent, MissionSpec, make_agent
 from dfm2.reasoning.base import Attribution, CauseReasoner, Experience
-from dfm2.sim.drone.scenario import ClutterSpec, HazardSpec, RackSpec, RobotSpec, Scenario, WorldSpec
+from dfm2.sim.drone.scenario import (
+    ClutterSpec,
+    HazardSpec,
+    RackSpec,
+    RobotSpec,
+    Scenario,
+    WorldSpec,
+)
 from dfm2.sim.drone.world import DroneWorld
 
 pytestmark = pytest.mark.slow

@@ -10,7 +10,8 @@ from dfm2.planning import ReferencePath
 
 
 def _fast(goal_tolerance_m: float = 0.0, **overrides: float) -> FastLoop:
-    config = AgentConfig(method="droan-gl", hazard_term="none", slow_loop=False, **overrides)
+    config = AgentConfig(method="droan-gl", hazard_term="none", slow_loop=False)
+    config = config.with_overrides(**overrides)
     fast = FastLoop(config, DangerLibrary("test", 4), None)
     path = ReferencePath([[0.0, 0.0, 1.5], [10.0, 0.0, 1.5]])
     fast.reset(path, perceive=False, goal_tolerance_m=goal_tolerance_m)
@@ -66,8 +67,8 @@ def test_weight_fades_to_zero_over_the_goal_horizontally() -> None:
 
 @pytest.mark.parametrize("bad", [-0.1, 1.5, float("nan")])
 def test_bad_relief_is_refused_by_name(bad: float) -> None:
-    with pytest.raises(ValueError, match="stall_relief"):
-        AgentConfig(stall_relief=bad)
+    with pytest.raises(ValueError, match=r"^planner\.stall_relief:"):
+        AgentConfig().with_overrides(stall_relief=bad)
 
 
 def test_relaxed_cost_scales_soft_costs_and_keeps_keep_outs_hard() -> None:

@@ -34,10 +34,9 @@ from dfm2.agent.targets import make_fit_target
 from dfm2.disturbance import ShapePriorTable, VoxelKernelField
 from dfm2.library import DangerLibrary
 from dfm2.monitor import Calibration, CalibrationConfig, calibrate
-from dfm2.perception import DenseLanguageEncoder, make_encoder
+from dfm2.perception import DenseLanguageEncoder
 from dfm2.planning import HazardCost, ReferencePath
 from dfm2.reasoning.base import CauseReasoner, HazardLister
-from dfm2.reasoning.vlm_registry import make_hazard_lister, make_reasoner
 from dfm2.types import Observation, VelocityCommand
 
 
@@ -59,9 +58,9 @@ class ExperienceAgent(Agent):
             raise ValueError(f"config: expected an AgentConfig, got {type(config).__name__}")
         c = self.config
         self.name = c.method
-        self._target = make_fit_target(c.fit_target, c)
+        self._target = make_fit_target(c.fit.fit_target, c)
         if encoder is None and c.needs_perception:
-            encoder = make_encoder(c.encoder, **c.encoder_options)
+            encoder = c.encoder.build()
         self.encoder = encoder
         if library is not None and c.library_mode != "carry":
             raise ValueError(
@@ -71,10 +70,10 @@ class ExperienceAgent(Agent):
         self.library = library if library is not None else self._new_library()
         self.shape_priors = shape_priors if shape_priors is not None else ShapePriorTable()
         if reasoner is None and c.slow_loop:
-            reasoner = make_reasoner(c.reasoner, **c.reasoner_options)
+            reasoner = c.reasoner.build()
         self.reasoner = reasoner
         if lister is None and c.anticipative:
-            lister = make_hazard_lister(c.lister, **c.lister_options)
+            lister = c.lister.build()
         self.fast = FastLoop(c, self.library, encoder, lister)
         self.slow: SlowLoop | None = None
         if c.slow_loop and encoder is not None and reasoner is not None:
@@ -182,7 +181,7 @@ class ExperienceAgent(Agent):
             theta = (
                 self.calibration
                 if self.calibration is not None
-                else self.config.fallback_threshold_m
+                else self.config.monitor.fallback_threshold_m
             )
             self.slow.start(theta, m.label_names, self._mission_t0)
         self._online_stream = self._target.stream()
@@ -210,7 +209,7 @@ class ExperienceAgent(Agent):
         nu, _ = self._signal(obs)
         if self._cal_t0 is None:
             self._cal_t0 = t
-        if nu is not None and t - self._cal_t0 >= self.config.calibration_warmup_s:
+        if nu is not None and t - self._cal_t0 >= self.config.monitor.calibration_warmup_s:
             self._cal_nus.append(nu)
         assert self.mission is not None
         if t - self._cal_t0 >= self.mission.calibration_s or obs.done:
@@ -220,7 +219,7 @@ class ExperienceAgent(Agent):
 
     def _calibrate(self) -> None:
         try:
-            floor = CalibrationConfig(min_threshold=self.config.min_threshold_m)
+            floor = CalibrationConfig(min_threshold=self.config.monitor.min_threshold_m)
             self.calibration = calibrate(np.asarray(self._cal_nus, dtype=float), floor)
         except ValueError as exc:
             self.calibration_error = str(exc)
@@ -247,7 +246,7 @@ class ExperienceAgent(Agent):
             hazard = self._guarded("hazard", t, fast.hazard, t)
         self._note_instances()
         if nu is not None and slow is not None and t >= slow.armed_from_s:
-            x_fit = x_plan if self.config.fit_positions == "plan" else state.position_m
+            x_fit = x_plan if self.config.fit.fit_positions == "plan" else state.position_m
             released = self._online_stream.push(t, x_fit, nu)
             for x_s, d_s in released:
                 fast.fields.observe(x_s, d_s, fast.tracks)
@@ -283,7 +282,7 @@ class ExperienceAgent(Agent):
     def _apply(self, pending: PendingResult, t_s: float) -> None:
         rec = pending.record
         try:
-            stored = self.library.add_or_merge(pending.entry, self.config.merge_similarity)
+            stored = self.library.add_or_merge(pending.entry, self.config.fit.merge_similarity)
             rec["entry_id"] = stored.entry_id
             rec["merged"] = stored.entry_id != pending.entry.entry_id
             rec["applied_at_s"] = float(t_s)

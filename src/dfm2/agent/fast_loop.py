@@ -36,10 +36,8 @@ from dfm2.monitor.buffer import Frame
 from dfm2.perception import DenseFeatures, DenseLanguageEncoder
 from dfm2.planning import (
     HazardCost,
-    PrimitiveLibraryConfig,
     ReferencePath,
     RelaxedCost,
-    TrajectoryLibraryConfig,
     TrajectoryLibraryPlanner,
 )
 from dfm2.reasoning.base import HazardLister
@@ -64,23 +62,25 @@ class FastLoop:
         def new_map() -> HazardVoxelMap:
             return HazardVoxelMap(
                 dim,
-                voxel_size_m=c.voxel_size_m,
-                threshold=c.match_threshold,
-                pixel_stride=c.semantic_pixel_stride,
-                min_voxels=c.min_instance_voxels,
-                track_radius_m=c.track_radius_m,
-                max_range_m=c.max_range_m,
+                voxel_size_m=c.perception.voxel_size_m,
+                threshold=c.perception.match_threshold,
+                pixel_stride=c.perception.semantic_pixel_stride,
+                min_voxels=c.perception.min_instance_voxels,
+                track_radius_m=c.perception.track_radius_m,
+                max_range_m=c.perception.max_range_m,
             )
 
         self.hazard_map = new_map()
         self.fields = InstanceFields(
             library,
-            online=c.online_learning,
-            radius_m=c.online_radius_m,
-            writeback_samples=c.online_writeback_samples,
-            sample_spacing_m=c.online_sample_spacing_m,
-            instance_spread=c.instance_spread,
-            complete_partial_views=c.complete_partial_views,
+            online=c.transfer.online_learning,
+            radius_m=c.transfer.online_radius_m,
+            writeback_samples=c.transfer.online_writeback_samples,
+            sample_spacing_m=c.transfer.online_sample_spacing_m,
+            instance_spread=c.transfer.instance_spread,
+            complete_partial_views=c.transfer.complete_partial_views,
+            complete_min_voxels=c.transfer.complete_min_voxels,
+            max_voxel_weight=c.transfer.max_voxel_weight,
         )
         self.anticipative: AnticipativeHazards | None = None
         if c.anticipative and encoder is not None and lister is not None:
@@ -89,22 +89,18 @@ class FastLoop:
                 encoder,
                 lister,
                 amap,
-                period_s=c.anticipative_period_s,
-                latency_s=c.lister_latency_s,
+                period_s=c.lister.period_s,
+                latency_s=c.lister.latency_s,
                 min_latency_s=c.min_model_latency_s,
                 robot=c.robot,
             )
-        self.planner = self._new_planner(TrajectoryLibraryConfig().robot_radius_m)
+        self.planner = self._new_planner(c.planner.trajectory.robot_radius_m)
         self.reference: ReferencePath | None = None
         self.reset(None, perceive=False)
 
     def _new_planner(self, robot_radius_m: float) -> TrajectoryLibraryPlanner:
         """The planner for a robot of this radius, at the configured cruise speed."""
-        c = self.config
-        base = PrimitiveLibraryConfig()
-        scale = c.cruise_speed_mps / max(base.speeds_mps)
-        primitives = PrimitiveLibraryConfig(speeds_mps=tuple(v * scale for v in base.speeds_mps))
-        cfg = TrajectoryLibraryConfig(robot_radius_m=robot_radius_m, w_hazard=c.w_hazard)
+        primitives, cfg = self.config.planner.library_configs(robot_radius_m)
         return TrajectoryLibraryPlanner(primitives, cfg)
 
     # ------------------------------------------------------------------ lifecycle
@@ -126,7 +122,9 @@ class FastLoop:
         self.planner.reset()
         self.reference = reference
         self.occupancy = OccupancyMap(
-            OccupancyMapConfig(voxel_size_m=c.voxel_size_m, max_range_m=c.max_range_m)
+            OccupancyMapConfig(
+                voxel_size_m=c.perception.voxel_size_m, max_range_m=c.perception.max_range_m
+            )
         )
         self.hazard_map.reset(len(self.library))
         self.fields.reset()
@@ -148,12 +146,15 @@ class FastLoop:
         c = self.config
         t0 = time.perf_counter()
         self.occupancy.integrate_depth(
-            frame.depth_m, frame.K, frame.T_world_cam, pixel_stride=c.occupancy_pixel_stride
+            frame.depth_m,
+            frame.K,
+            frame.T_world_cam,
+            pixel_stride=c.perception.occupancy_pixel_stride,
         )
         t1 = time.perf_counter()
         self.ms["occupancy"].append(1e3 * (t1 - t0))
         self._frames += 1
-        if not self.perceive_on or (self._frames - 1) % c.perception_every:
+        if not self.perceive_on or (self._frames - 1) % c.perception.perception_every:
             return None
         assert self.encoder is not None
         feats = self.encoder.encode_frame(frame)
@@ -163,7 +164,7 @@ class FastLoop:
         if self.anticipative is not None:
             self.anticipative.on_frame(float(frame.t_s), frame, feats)
         self._encoded += 1
-        if self._encoded % c.instances_every == 0:
+        if self._encoded % c.perception.instances_every == 0:
             self._hazard_dirty = True
         t3 = time.perf_counter()
         self.ms["encode"].append(1e3 * (t2 - t1))
@@ -247,22 +248,22 @@ class FastLoop:
             return 1.0
         offset = np.asarray(position_m, float) - self.reference.goal_m
         fade = 1.0
-        if c.goal_fade_radius_m > 0:
+        if c.planner.goal_fade_radius_m > 0:
             # a tolerance as wide as the fade would leave no ramp: cap it at half
-            tol = min(self.goal_tolerance_m, 0.5 * c.goal_fade_radius_m)
+            tol = min(self.goal_tolerance_m, 0.5 * c.planner.goal_fade_radius_m)
             d_h = float(np.hypot(offset[0], offset[1]))
-            fade = float(np.clip((d_h - tol) / (c.goal_fade_radius_m - tol), 0.0, 1.0))
-        if c.stall_window_s <= 0:
+            fade = float(np.clip((d_h - tol) / (c.planner.goal_fade_radius_m - tol), 0.0, 1.0))
+        if c.planner.stall_window_s <= 0:
             return fade
         d = float(np.linalg.norm(offset))
         if self._window_start is None:
             self._window_start = (d, t_s)
         d0, t0 = self._window_start
-        if t_s - t0 >= c.stall_window_s:
-            if d0 - d < c.stall_progress_m:
-                self._relief *= c.stall_relief
-            elif c.stall_relief > 0:
-                self._relief = min(1.0, self._relief / c.stall_relief)
+        if t_s - t0 >= c.planner.stall_window_s:
+            if d0 - d < c.planner.stall_progress_m:
+                self._relief *= c.planner.stall_relief
+            elif c.planner.stall_relief > 0:
+                self._relief = min(1.0, self._relief / c.planner.stall_relief)
             else:
                 self._relief = 1.0
             self._window_start = (d, t_s)

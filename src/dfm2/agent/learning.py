@@ -59,7 +59,11 @@ def fit_cause_field(
     ``refined_entry_id`` for mode "refine")."""
     info: dict[str, Any] = {"n_samples": len(nu)}
     hits = library.match(embedding, k=1, signal_kind=signal_kind)[0]
-    if hits and hits[0].similarity >= config.merge_similarity and hits[0].entry.field is not None:
+    if (
+        hits
+        and hits[0].similarity >= config.fit.merge_similarity
+        and hits[0].entry.field is not None
+    ):
         old = hits[0].entry
         field = VoxelKernelField.from_params(old.field, centers_m).partial_fit(X_m, nu)
         info.update(mode="refine", refined_entry_id=old.entry_id)
@@ -80,14 +84,14 @@ def _fit_new(
 ) -> tuple[VoxelKernelField, str]:
     prior = priors.get(description)
     if prior is not None:
-        f = VoxelKernelField(config.field, fixed_length_scales_m=prior.length_scales_m)
+        f = VoxelKernelField(config.fit.field, fixed_length_scales_m=prior.length_scales_m)
         return f.fit(centers_m, X_m, nu), "class-prior"
-    if len(nu) >= config.min_free_fit_samples and np.ptp(nu) > 0:
-        lo, hi = config.field.length_scale_bounds_m
+    if len(nu) >= config.fit.min_free_fit_samples and np.ptp(nu) > 0:
+        lo, hi = config.fit.field.length_scale_bounds_m
         try:
             f, mode = None, "free-xy"
-            if np.ptp(X_m[:, 2]) >= config.min_z_spread_m:
-                f, mode = VoxelKernelField(config.field).fit(centers_m, X_m, nu), "free"
+            if np.ptp(X_m[:, 2]) >= config.fit.min_z_spread_m:
+                f, mode = VoxelKernelField(config.fit.field).fit(centers_m, X_m, nu), "free"
                 if any(v <= lo * 1.01 or v >= hi * 0.99 for v in f.length_scales_m):
                     f, mode = None, "free-xy"  # a shape at its bounds is not identified
                 elif f.offset_ < 0:
@@ -99,11 +103,13 @@ def _fit_new(
         if (
             f is not None
             and f.length_scale_xy_ < hi * 0.99
-            and f.score(X_m, nu) >= config.min_fit_r2
+            and f.score(X_m, nu) >= config.fit.min_fit_r2
         ):
             priors.observe(description, f)
             return f, mode
-    f = VoxelKernelField(config.field, fixed_length_scales_m=tuple(config.default_length_scales_m))
+    f = VoxelKernelField(
+        config.fit.field, fixed_length_scales_m=tuple(config.fit.default_length_scales_m)
+    )
     return f.fit(centers_m, X_m, nu), "fixed-default"
 
 
@@ -111,14 +117,14 @@ def _fit_xy(
     centers_m: FloatArray, X_m: FloatArray, nu: FloatArray, config: AgentConfig
 ) -> VoxelKernelField:
     """Best ℓxy on a log grid with ℓz fixed to the default (see module docstring)."""
-    lo, hi = config.field.length_scale_bounds_m
-    lz = float(config.default_length_scales_m[1])
+    lo, hi = config.fit.field.length_scale_bounds_m
+    lz = float(config.fit.default_length_scales_m[1])
     strong = X_m[nu >= 0.5 * float(np.max(nu))]  # where the disturbance was strong
     reach = float(np.min(np.linalg.norm(strong[:, None] - centers_m[None], axis=2)))
-    lo = min(max(lo, config.min_reach_ratio * reach), hi)
+    lo = min(max(lo, config.fit.min_reach_ratio * reach), hi)
     best, best_rss, first = None, np.inf, None
     for lxy in np.geomspace(lo, hi, 24):  # 24 exact linear solves, not a loop over data
-        f = VoxelKernelField(config.field, fixed_length_scales_m=(float(lxy), lz))
+        f = VoxelKernelField(config.fit.field, fixed_length_scales_m=(float(lxy), lz))
         f.fit(centers_m, X_m, nu)
         first = first or f
         if f.offset_ < 0:  # a floor below zero: the field has no outside — not localised

@@ -9,7 +9,9 @@
 | ``dfm2`` | experience-driven library | learned fields w·(μ + κσ) | on |
 
 ``make_agent(name, **overrides)`` builds an :class:`ExperienceAgent` from the named
-config with fields replaced (``make_agent("dfm2", kappa=2.0)``); components (an
+config with fields replaced — by unique leaf name as keywords
+(``make_agent("dfm2", kappa=2.0)``) or by dotted path in ``overrides``
+(``make_agent("dfm2", overrides={"planner.cruise_speed_mps": 1.0})``); components (an
 encoder, a library, a reasoner, a lister, shape priors) go in ``components``.
 ``register_method(name, factory)`` adds a method: ``factory()`` returns an
 :class:`AgentConfig` (its ``method`` is set to ``name``).
@@ -30,7 +32,8 @@ ConfigFactory = Callable[[], AgentConfig]
 
 
 def _config(method: str, hazard_term: str, slow_loop: bool, **extra: Any) -> AgentConfig:
-    return AgentConfig(method=method, hazard_term=hazard_term, slow_loop=slow_loop, **extra)
+    base = AgentConfig(method=method, hazard_term=hazard_term, slow_loop=slow_loop)
+    return base.with_overrides(**extra)
 
 
 METHODS: dict[str, ConfigFactory] = {
@@ -54,8 +57,11 @@ def register_method(name: str, config_factory: ConfigFactory, *, overwrite: bool
     METHODS[name] = config_factory
 
 
-def method_config(name: str, **overrides: Any) -> AgentConfig:
-    """The resolved config of a registered method with ``overrides`` applied."""
+def method_config(
+    name: str, overrides: Mapping[str, Any] | None = None, **leaf_overrides: Any
+) -> AgentConfig:
+    """The resolved config of a registered method with ``overrides`` (dotted paths or
+    unique leaf names) and keyword ``leaf_overrides`` applied."""
     if name not in METHODS:
         raise ValueError(f"method: unknown {name!r}; known: {sorted(METHODS)}")
     config = METHODS[name]()
@@ -63,13 +69,18 @@ def method_config(name: str, **overrides: Any) -> AgentConfig:
         raise ValueError(
             f"method: the factory of {name!r} returned {type(config).__name__}, not an AgentConfig"
         )
-    return replace(config, method=name).with_overrides(**overrides)
+    return replace(config, method=name).with_overrides(overrides, **leaf_overrides)
 
 
 def make_agent(
-    name: str, *, components: Mapping[str, Any] | None = None, **overrides: Any
+    name: str,
+    *,
+    components: Mapping[str, Any] | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    **leaf_overrides: Any,
 ) -> Agent:
-    """An :class:`ExperienceAgent` for method ``name`` with config ``overrides``;
-    ``components`` are passed to its constructor (encoder, library, reasoner,
-    lister, shape_priors)."""
-    return ExperienceAgent(method_config(name, **overrides), **dict(components or {}))
+    """An :class:`ExperienceAgent` for method ``name`` with config ``overrides``
+    (dotted paths) and ``leaf_overrides`` (unique leaf names); ``components`` are
+    passed to its constructor (encoder, library, reasoner, lister, shape_priors)."""
+    config = method_config(name, overrides, **leaf_overrides)
+    return ExperienceAgent(config, **dict(components or {}))

@@ -90,7 +90,7 @@ class SlowLoop:
     ) -> None:
         self.config, self.encoder, self.library = config, encoder, library
         self.reasoner, self.priors = reasoner, priors
-        self.target = make_fit_target(config.fit_target, config)
+        self.target = make_fit_target(config.fit.fit_target, config)
         self.records: list[dict[str, Any]] = []
         self.failures: list[dict[str, Any]] = []
         self.start(1.0, None, 0.0)
@@ -103,15 +103,15 @@ class SlowLoop:
         self.detector = BreachDetector(
             DetectorConfig(
                 threshold,
-                min_duration_s=c.detector_min_duration_s,
-                merge_gap_s=c.detector_merge_gap_s,
+                min_duration_s=c.monitor.detector_min_duration_s,
+                merge_gap_s=c.monitor.detector_merge_gap_s,
             )
         )
-        self.buffer = FrameRingBuffer(BufferConfig(max_frames=c.buffer_max_frames))
+        self.buffer = FrameRingBuffer(BufferConfig(max_frames=c.monitor.buffer_max_frames))
         self._features: dict[float, DenseFeatures] = {}
         self._history: deque[tuple[float, NDArray[np.float64], float]] = deque(maxlen=20_000)
         self.label_names = None if label_names is None else dict(label_names)
-        self.armed_from_s = float(t0_s) + c.calibration_warmup_s
+        self.armed_from_s = float(t0_s) + c.monitor.calibration_warmup_s
         self._pending: list[PendingResult] = []
 
     def push_frame(self, frame: Frame, features: DenseFeatures | None) -> None:
@@ -128,7 +128,7 @@ class SlowLoop:
     ) -> int:
         """One ν sample (every control tick); processes events the detector closed.
         Returns the number of events closed."""
-        x_fit = x_plan if self.config.fit_positions == "plan" else x_obs
+        x_fit = x_plan if self.config.fit.fit_positions == "plan" else x_obs
         self._history.append((float(t_s), np.asarray(x_fit, dtype=float).copy(), float(nu)))
         if t_s < self.armed_from_s:
             return 0
@@ -192,14 +192,16 @@ class SlowLoop:
     ) -> DangerEntry:
         c = self.config
         theta = self.detector.config.theta_on
-        if event.peak_nu < c.min_event_peak_ratio * theta:
+        if event.peak_nu < c.slow.min_event_peak_ratio * theta:
             raise StageError(
                 "skip",
-                f"weak event: peak ν {event.peak_nu:.3f} < {c.min_event_peak_ratio}·θ "
+                f"weak event: peak ν {event.peak_nu:.3f} < {c.slow.min_event_peak_ratio}·θ "
                 f"({theta:.3f}); not reasoned about",
             )
         rec["stage"] = "experience"
-        frames = self.buffer.frames_for_event(event, c.event_pre_onset_s, c.event_post_offset_s)
+        frames = self.buffer.frames_for_event(
+            event, c.slow.event_pre_onset_s, c.slow.event_post_offset_s
+        )
         if not frames:
             raise StageError("experience", "no frames in the ring buffer around the event")
         exp = build_experience(
@@ -213,7 +215,7 @@ class SlowLoop:
         if self.label_names and exp.onset_position_m is not None:
             heading = float(exp.facts.get("heading_rad", 0.0))
             cands = candidates_from_frames(
-                frames[:: c.candidate_stride], self.label_names, exp.onset_position_m, heading
+                frames[:: c.slow.candidate_stride], self.label_names, exp.onset_position_m, heading
             )
             exp = replace(exp, candidates=tuple(cands))
         rec["narration"] = exp.narrative
@@ -221,7 +223,7 @@ class SlowLoop:
 
         rec["stage"] = "reason"
         att = self.reasoner.infer(exp)
-        latency = simulated_latency_s(att.latency_s, c.reasoner_latency_s, c.min_model_latency_s)
+        latency = simulated_latency_s(att.latency_s, c.reasoner.latency_s, c.min_model_latency_s)
         rec["attribution"] = attribution_record(att)
         if not att.ok:
             raise StageError("reason", f"reasoner failed: {att.error}")
@@ -235,7 +237,7 @@ class SlowLoop:
         rec["stage"] = "localise"
         window = [f for f in frames if f.t_s <= event.offset_s] or frames
         pick = np.unique(
-            np.linspace(0, len(window) - 1, min(c.localisation_frames, len(window)))
+            np.linspace(0, len(window) - 1, min(c.slow.localisation_frames, len(window)))
             .round()
             .astype(int)
         )
@@ -244,7 +246,7 @@ class SlowLoop:
         loc = localise_event(description, e_t, pairs, event, exp.onset_position_m, c, rec)
 
         rec["stage"] = "fit"
-        t, X, d = self._samples(event.onset_s - c.fit_window_pre_s, closed_at_s)
+        t, X, d = self._samples(event.onset_s - c.fit.fit_window_pre_s, closed_at_s)
         d = self.target.batch(t, d)
         if len(d) < 2:
             raise StageError("fit", f"only {len(d)} (x, ν) samples around the event")

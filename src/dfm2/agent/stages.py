@@ -76,8 +76,10 @@ def localise_event(
     if onset is None:
         raise StageError("localise", "the event has no position to localise around")
     best = max(float(np.max(f.features @ text_embedding)) for f, _ in pairs)
-    thr = min(max(c.localisation_threshold, c.localisation_relative * best), 0.99)
-    loc_cfg = LocalisationConfig(thr, c.voxel_size_m, max_range_m=c.max_range_m)
+    thr = min(max(c.slow.localisation_threshold, c.slow.localisation_relative * best), 0.99)
+    loc_cfg = LocalisationConfig(
+        thr, c.perception.voxel_size_m, max_range_m=c.perception.max_range_m
+    )
     loc = localise_cause(text_embedding, pairs, np.asarray(onset, dtype=float), loc_cfg)
     info: dict[str, Any] = {
         "threshold": round(thr, 4),
@@ -92,20 +94,20 @@ def localise_event(
     V = loc.voxel_centers_m
     extent = float(np.max(np.ptp(V[:, :2], axis=0)))
     info["extent_m"] = round(extent, 3)
-    if extent > c.max_cause_extent_m:
+    if extent > c.slow.max_cause_extent_m:
         raise StageError(
             "localise",
             f"the {description!r} found spans {extent:.1f} m (> max_cause_extent_m="
-            f"{c.max_cause_extent_m}): structure, not a localisable hazard",
+            f"{c.slow.max_cause_extent_m}): structure, not a localisable hazard",
         )
     path = x_obs if x_obs is not None else np.asarray(onset, dtype=float)[None]
     gap = float(np.min(np.linalg.norm(V[:, None] - path[None], axis=2)))
     info["distance_m"] = round(gap, 3)
-    if gap > c.max_cause_distance_m:
+    if gap > c.slow.max_cause_distance_m:
         raise StageError(
             "localise",
             f"the {description!r} found is {gap:.1f} m from the event "
-            f"(> max_cause_distance_m={c.max_cause_distance_m})",
+            f"(> max_cause_distance_m={c.slow.max_cause_distance_m})",
         )
     return loc
 
@@ -124,7 +126,7 @@ def check_field(
     a clearly negative floor means no sample lies outside the field's reach and
     nothing was localised (measured: a wrongly blamed cable reel, b = −0.41 against
     an excess of 0.77, ℓxy = 3.9 m; a real fan, b = −0.14 against 0.70, R² 0.83)."""
-    k = config.min_field_excess
+    k = config.fit.min_field_excess
     excess = float(np.max(field.predict(X_m)) - field.offset_)
     rec.setdefault("fit", {})["peak_excess"] = excess
     if field.offset_ < -max(k * theta, 0.5 * excess):

@@ -110,10 +110,10 @@ class RawTarget:
 
 
 class PeakTarget:
-    """``"peak"``: the largest ν within the next ``config.peak_window_s``."""
+    """``"peak"``: the largest ν within the next ``config.fit.peak_window_s``."""
 
     def __init__(self, config: Any) -> None:
-        self.window_s = float(config.peak_window_s)
+        self.window_s = float(config.fit.peak_window_s)
 
     def batch(self, t_s: FloatArray, nu: FloatArray) -> FloatArray:
         return peak_hold(t_s, nu, self.window_s)

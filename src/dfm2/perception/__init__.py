@@ -1,13 +1,19 @@
 """Dense language-aligned perception (paper §IV-A, §IV-C): encoders and hotspot search."""
 
 from dfm2.perception.base import (
+    ENCODER_OPTIONS,
     ENCODERS,
     DenseFeatures,
     DenseLanguageEncoder,
     make_encoder,
     register_encoder,
 )
-from dfm2.perception.encoders import register_builtin_encoders
+from dfm2.perception.encoders import (
+    EncoderConfig,
+    NaRadioOptions,
+    SiglipOptions,
+    register_builtin_encoders,
+)
 from dfm2.perception.errors import EncoderUnavailableError
 from dfm2.perception.hotspots import HotspotConfig, HotspotResult, hotspot_search
 from dfm2.perception.sim_labels import SimLabelEncoder, SimLabelEncoderConfig
@@ -15,12 +21,16 @@ from dfm2.perception.text import MiniLMTextEmbedder, minilm_text_embedder
 
 __all__ = [
     "ENCODERS",
+    "ENCODER_OPTIONS",
     "DenseFeatures",
     "DenseLanguageEncoder",
+    "EncoderConfig",
     "EncoderUnavailableError",
     "HotspotConfig",
     "HotspotResult",
     "MiniLMTextEmbedder",
+    "NaRadioOptions",
+    "SiglipOptions",
     "SimLabelEncoder",
     "SimLabelEncoderConfig",
     "hotspot_search",

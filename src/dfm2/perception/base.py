@@ -68,13 +68,25 @@ class DenseLanguageEncoder(ABC):
 
 EncoderFactory = Callable[..., DenseLanguageEncoder]
 ENCODERS: dict[str, EncoderFactory] = {}
+ENCODER_OPTIONS: dict[str, type] = {}
 
 
-def register_encoder(name: str, factory: EncoderFactory, *, overwrite: bool = False) -> None:
-    """Make an encoder constructible by name (``make_encoder(name, **options)``)."""
+def register_encoder(
+    name: str, factory: EncoderFactory, *, options: type | None = None, overwrite: bool = False
+) -> None:
+    """Make an encoder constructible by name (``make_encoder(name, **options)``).
+
+    ``options``: the frozen dataclass whose fields are the factory's keyword options
+    (what :class:`~dfm2.perception.encoders.EncoderConfig` stores for this name and
+    writes into a run's config); None: the factory takes none.
+    """
     if name in ENCODERS and not overwrite:
         raise ValueError(f"encoder: {name!r} is already registered")
     ENCODERS[name] = factory
+    if options is not None:
+        ENCODER_OPTIONS[name] = options
+    else:
+        ENCODER_OPTIONS.pop(name, None)
 
 
 def make_encoder(name: str, **options: object) -> DenseLanguageEncoder:

@@ -92,6 +92,27 @@ class OfflineReasonerConfig:
     min_mechanism_prior: float = 0.4
     max_causes: int = 3
 
+    def __post_init__(self) -> None:
+        for name in ("proximity_scale_m", "softmax_temperature"):
+            _check_real(self, name, lo=0.0, strict=True)
+        for name in ("weight_proximity", "weight_drift", "weight_mechanism"):
+            _check_real(self, name, lo=0.0)
+        for name in ("keep_ratio", "min_confidence", "min_mechanism_prior"):
+            _check_real(self, name, lo=0.0, hi=1.0)
+        n = self.max_causes
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f"max_causes: must be an integer >= 1, got {n!r}")
+
+
+def _check_real(
+    cfg: object, name: str, *, lo: float, hi: float = np.inf, strict: bool = False
+) -> None:
+    v = getattr(cfg, name)
+    ok = not isinstance(v, bool) and isinstance(v, int | float) and np.isfinite(v)
+    if not ok or v < lo or v > hi or (strict and v == lo):
+        bound = f"> {lo}" if strict else f"in [{lo}, {hi}]" if np.isfinite(hi) else f">= {lo}"
+        raise ValueError(f"{name}: must be a finite number {bound}, got {v!r}")
+
 
 class OfflineCauseReasoner(CauseReasoner):
     """Ranks an experience's candidates by proximity, drift and mechanism prior."""
@@ -215,13 +236,29 @@ class OfflineCauseReasoner(CauseReasoner):
         )
 
 
+@dataclass(frozen=True)
+class OfflineListerConfig:
+    """threshold: a visible label is listed when its similarity to a hazard category
+    (``HAZARD_CATEGORIES``) is at least this."""
+
+    threshold: float = 0.45
+
+    def __post_init__(self) -> None:
+        t = self.threshold
+        if isinstance(t, bool) or not isinstance(t, int | float) or not -1.0 <= t <= 1.0:
+            raise ValueError(f"threshold: must be a cosine similarity in [-1, 1], got {t!r}")
+
+
 class OfflineHazardLister(HazardLister):
     """Lists visible labels that common sense calls hazardous (offline stand-in)."""
 
     name = "offline"
 
-    def __init__(self, threshold: float = 0.45, embed: TextEmbed | None = None) -> None:
-        self.threshold = float(threshold)
+    def __init__(
+        self, config: OfflineListerConfig | None = None, embed: TextEmbed | None = None
+    ) -> None:
+        self.config = config or OfflineListerConfig()
+        self.threshold = float(self.config.threshold)
         self._embed = embed
         self._categories: NDArray[np.float32] | None = None
 

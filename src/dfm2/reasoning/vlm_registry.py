@@ -3,7 +3,9 @@
 Factories import their SDK only when called, so ``import dfm2.reasoning`` works
 without the ``vlm`` extra; a missing SDK is reported by :func:`make_reasoner`
 with the install hint. Other reasoners (the offline one) register with
-:func:`register_reasoner` / :func:`register_hazard_lister`.
+:func:`register_reasoner` / :func:`register_hazard_lister`, optionally naming the
+config dataclass their factory takes as its first argument (``options=``), which is
+what :class:`~dfm2.reasoning.config.ReasonerConfig` stores for that name.
 
     reasoner = make_reasoner("openai", model="gpt-4o-mini")
     reasoner.check()  # clear error naming OPENAI_API_KEY if it is unset
@@ -58,22 +60,45 @@ def _vlm_factory(name: str) -> Callable[..., VlmBackend]:
 
 REASONERS: dict[str, ReasonerFactory] = {name: _vlm_factory(name) for name in _VLM_CLASSES}
 HAZARD_LISTERS: dict[str, HazardListerFactory] = {name: _vlm_factory(name) for name in _VLM_CLASSES}
+REASONER_OPTIONS: dict[str, type] = {name: VlmConfig for name in _VLM_CLASSES}
+LISTER_OPTIONS: dict[str, type] = {name: VlmConfig for name in _VLM_CLASSES}
 
 
-def register_reasoner(name: str, factory: ReasonerFactory, *, overwrite: bool = False) -> None:
-    """Add a cause reasoner; refuses to replace an existing name unless ``overwrite``."""
+def register_reasoner(
+    name: str,
+    factory: ReasonerFactory,
+    *,
+    options: type | None = None,
+    overwrite: bool = False,
+) -> None:
+    """Add a cause reasoner (``options``: the config dataclass ``factory`` takes first;
+    None: it takes none); refuses to replace an existing name unless ``overwrite``."""
     if name in REASONERS and not overwrite:
         raise ValueError(f"reasoner {name!r} is already registered")
     REASONERS[name] = factory
+    _set_options(REASONER_OPTIONS, name, options)
 
 
 def register_hazard_lister(
-    name: str, factory: HazardListerFactory, *, overwrite: bool = False
+    name: str,
+    factory: HazardListerFactory,
+    *,
+    options: type | None = None,
+    overwrite: bool = False,
 ) -> None:
-    """Add a hazard lister; refuses to replace an existing name unless ``overwrite``."""
+    """Add a hazard lister (``options`` as for :func:`register_reasoner`); refuses to
+    replace an existing name unless ``overwrite``."""
     if name in HAZARD_LISTERS and not overwrite:
         raise ValueError(f"hazard lister {name!r} is already registered")
     HAZARD_LISTERS[name] = factory
+    _set_options(LISTER_OPTIONS, name, options)
+
+
+def _set_options(table: dict[str, type], name: str, options: type | None) -> None:
+    if options is None:
+        table.pop(name, None)
+    else:
+        table[name] = options
 
 
 def make_reasoner(name: str, *args: Any, **kwargs: Any) -> CauseReasoner:
@@ -93,10 +118,15 @@ def make_hazard_lister(name: str, *args: Any, **kwargs: Any) -> HazardLister:
 
 
 def _register_offline() -> None:
-    from dfm2.reasoning.offline import OfflineCauseReasoner, OfflineHazardLister
+    from dfm2.reasoning.offline import (
+        OfflineCauseReasoner,
+        OfflineHazardLister,
+        OfflineListerConfig,
+        OfflineReasonerConfig,
+    )
 
-    REASONERS["offline"] = OfflineCauseReasoner
-    HAZARD_LISTERS["offline"] = OfflineHazardLister
+    register_reasoner("offline", OfflineCauseReasoner, options=OfflineReasonerConfig)
+    register_hazard_lister("offline", OfflineHazardLister, options=OfflineListerConfig)
 
 
 _register_offline()

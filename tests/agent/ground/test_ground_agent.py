@@ -69,6 +69,10 @@ def test_configs_and_bad_observations_name_the_argument() -> None:
         GroundAgentConfig(hazard_cap=0.0)
     with pytest.raises(ValueError, match="^stages:"):
         GroundAgentConfig(stages="dfm2")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"^stages\.planner\.cruise_speed_mps:"):
+        make_ground_agent("dwa", overrides={"stages.planner.cruise_speed_mps": -1.0})
+    with pytest.raises(ValueError, match=r"^dwa\.max_speed_mps:"):
+        GroundAgentConfig().with_overrides({"dwa.max_speed_mps": -1.0})
     agent = make_ground_agent("dwa")
     from dfm2.eval.corridor.mission import corridor_mission
     from dfm2.sim.ground.corridor_gen import generate_corridor
@@ -114,3 +118,30 @@ def test_a_mission_learns_a_cov_trace_field_with_the_shared_voxel_kernel_field(
     assert field.is_fitted and field.intensity_ > 0
     near = np.array([[*entries[0].cause_centers_m.mean(axis=0)[:2], 0.5]])
     assert field.predict(near)[0] > field.offset_  # inflation predicted at the sheet
+
+
+def test_ground_configs_round_trip_and_take_dotted_or_unique_leaf_overrides() -> None:
+    import json
+
+    from dfm2.agent.ground.agent import GROUND_METHODS
+
+    for name, factory in GROUND_METHODS.items():
+        cfg = factory()
+        back = GroundAgentConfig.from_dict(json.loads(json.dumps(cfg.to_dict())))
+        assert back == cfg, name
+        assert cfg.stages.robot == "wheeled robot" and cfg.stages.perception.voxel_size_m == 0.25
+    cfg = GroundAgentConfig().with_overrides({"dwa.max_speed_mps": 0.5}, map_gate=2.0)
+    assert cfg.dwa.max_speed_mps == 0.5 and cfg.map_gate == 2.0
+    assert (
+        GroundAgentConfig().with_overrides(reasoner_latency_s=1.0).stages.reasoner.latency_s == 1.0
+    )
+    with pytest.raises(ValueError, match="'w_hazard' is ambiguous.*dwa.w_hazard"):
+        GroundAgentConfig().with_overrides(w_hazard=1.0)
+    with pytest.raises(ValueError, match=r"^dwa\.max_sped_mps: unknown key"):
+        GroundAgentConfig.from_dict({"dwa": {"max_sped_mps": 1.0}})
+    agent = make_ground_agent("dwa+dfm2", library_mode="carry", overrides={"hazard_cap": 2.0})
+    assert agent.ground.hazard_cap == 2.0 and agent.config.library_mode == "carry"
+    assert agent.summary()["config"]["stages"]["fit"]["field"]["length_scale_bounds_m"] == [
+        0.2,
+        2.5,
+    ]

@@ -29,14 +29,15 @@ Methods (:data:`GROUND_METHODS`): ``dwa`` (geometry only, no slow loop) and
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from dfm2.agent.base import MissionSpec
-from dfm2.agent.config import AgentConfig
+from dfm2.agent.config import FORMER_NAMES, AgentConfig
+from dfm2.agent.config_tree import apply_overrides, config_from_dict, config_to_dict
 from dfm2.agent.dfm2_agent import ExperienceAgent
 from dfm2.agent.ground.path import ApfConfig, densify, repel_corners
 from dfm2.disturbance import KernelFieldConfig
@@ -53,9 +54,6 @@ def ground_stage_config(
 ) -> AgentConfig:
     """The DFM2 stage settings for the wheeled robot (units of ν: Tr(Σ) [m² + rad²])."""
     base: dict[str, Any] = dict(
-        method=method,
-        hazard_term=hazard_term,
-        slow_loop=slow_loop,
         robot="wheeled robot",
         max_range_m=8.0,
         voxel_size_m=0.25,
@@ -82,7 +80,8 @@ def ground_stage_config(
         online_radius_m=3.0,
     )
     base.update(extra)
-    return AgentConfig(**base)
+    stages = AgentConfig(method=method, hazard_term=hazard_term, slow_loop=slow_loop)
+    return stages.with_overrides(**base)
 
 
 @dataclass(frozen=True)
@@ -133,14 +132,22 @@ class GroundAgentConfig:
                 raise ValueError(f"{name}: must be finite and > 0, got {v!r}")
 
     def to_dict(self) -> dict[str, Any]:
-        """The resolved config as plain JSON-able values."""
-        out = {k: v for k, v in asdict(self).items() if k not in ("stages", "dwa", "apf")}
-        return {
-            "stages": self.stages.to_dict(),
-            "dwa": asdict(self.dwa),
-            "apf": asdict(self.apf),
-            **out,
-        }
+        """The resolved config as nested plain JSON-able values."""
+        return config_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> GroundAgentConfig:
+        """The config :meth:`to_dict` wrote (unknown keys refused by dotted name)."""
+        return config_from_dict(cls, data)
+
+    def with_overrides(
+        self, overrides: Mapping[str, Any] | None = None, **leaf_overrides: Any
+    ) -> GroundAgentConfig:
+        """A copy with fields replaced, by dotted path (``"dwa.max_speed_mps"``,
+        ``"stages.planner.cruise_speed_mps"``) or by a leaf name unique in the tree."""
+        merged = {**dict(overrides or {}), **leaf_overrides}
+        aliases = {k: f"stages.{v}" for k, v in FORMER_NAMES.items()}
+        return apply_overrides(self, merged, aliases)
 
 
 class GroundAgent(ExperienceAgent):
@@ -176,7 +183,7 @@ class GroundAgent(ExperienceAgent):
     def start_mission(self, observation: Observation) -> None:
         super().start_mission(observation)
         theta = self.calibration.threshold if self.calibration is not None else None
-        theta = theta or self.config.fallback_threshold_m
+        theta = theta or self.config.monitor.fallback_threshold_m
         self._theta_inv = 1.0 / max(float(theta), 1e-12)
         w = self.ground.hazard_weight * self._theta_inv
         self.dwa = DWAPlanner(replace(self.ground.dwa, w_hazard=w))
@@ -290,13 +297,21 @@ GROUND_METHODS: dict[str, GroundConfigFactory] = {
 
 
 def make_ground_agent(
-    name: str, *, components: Mapping[str, Any] | None = None, **stage_overrides: Any
+    name: str,
+    *,
+    components: Mapping[str, Any] | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    **stage_overrides: Any,
 ) -> GroundAgent:
     """A :class:`GroundAgent` for method ``name`` (``dwa`` or ``dwa+dfm2``) with
-    :class:`AgentConfig` fields replaced by ``stage_overrides``."""
+    ``overrides`` of the :class:`GroundAgentConfig` (dotted paths or unique leaf
+    names) and the stages' :class:`AgentConfig` fields replaced by ``stage_overrides``
+    (``library_mode="carry"``)."""
     if name not in GROUND_METHODS:
         raise ValueError(f"method: unknown {name!r}; known: {sorted(GROUND_METHODS)}")
     cfg = GROUND_METHODS[name]()
+    if overrides:
+        cfg = cfg.with_overrides(overrides)
     if stage_overrides:
         cfg = replace(cfg, stages=cfg.stages.with_overrides(**stage_overrides))
     return GroundAgent(cfg, **dict(components or {}))

@@ -40,7 +40,7 @@ class FieldTerm(HazardTerm):
     uses_fields = True
 
     def build(self, ctx: HazardContext) -> HazardCost | None:
-        return field_cost(ctx.fields(), self.config.kappa)
+        return field_cost(ctx.fields(), self.config.hazard.kappa)
 
 
 class SphereTerm(HazardTerm):
@@ -50,7 +50,7 @@ class SphereTerm(HazardTerm):
 
     def build(self, ctx: HazardContext) -> HazardCost | None:
         c = self.config
-        return sphere_cost(list(ctx.tracks), c.sphere_radius_m, c.sphere_cell_m)
+        return sphere_cost(list(ctx.tracks), c.hazard.sphere_radius_m, c.hazard.sphere_cell_m)
 
 
 class ListedSphereTerm(HazardTerm):
@@ -61,7 +61,7 @@ class ListedSphereTerm(HazardTerm):
     def build(self, ctx: HazardContext) -> HazardCost | None:
         tracks = [tr for tr, _ in ctx.listed]
         clear = [e.clearance_m for _, e in ctx.listed]
-        return sphere_cost(tracks, clear, self.config.sphere_cell_m)
+        return sphere_cost(tracks, clear, self.config.hazard.sphere_cell_m)
 
 
 class ListedGaussianTerm(HazardTerm):
@@ -70,7 +70,7 @@ class ListedGaussianTerm(HazardTerm):
     uses_lister = True
 
     def build(self, ctx: HazardContext) -> HazardCost | None:
-        h = self.config
+        h = self.config.hazard
         tracks = [tr for tr, _ in ctx.listed]
         sig = [h.gaussian_sigma_per_clearance * e.clearance_m for _, e in ctx.listed]
         w = [h.gaussian_weight * e.confidence for _, e in ctx.listed]

@@ -166,13 +166,12 @@ def _agent_with_library(make_agent: Any, method: str, lib_path: Path) -> tuple[A
     """The agent with a SQLite-backed library at ``lib_path`` (created if absent)."""
     from dfm2.agent.methods import method_config
     from dfm2.library import DangerLibrary, SqliteLibraryStore
-    from dfm2.perception import make_encoder
 
     config = method_config(method, library_mode="carry")
     if not config.needs_perception:
         agent = make_agent(method)
         return agent, agent.library
-    encoder = make_encoder(config.encoder, **config.encoder_options)
+    encoder = config.encoder.build()
     store = SqliteLibraryStore(lib_path, encoder.encoder_id, encoder.embedding_dim)
     library = DangerLibrary(encoder.encoder_id, encoder.embedding_dim, store)
     agent = make_agent(

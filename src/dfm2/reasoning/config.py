@@ -1,0 +1,107 @@
+"""Typed choices of a cause reasoner and a hazard lister, with their options.
+
+:class:`ReasonerConfig` and :class:`ListerConfig` name a registered backend
+(:mod:`dfm2.reasoning.vlm_registry`) and hold its typed options — the dataclass it
+was registered with: :class:`~dfm2.reasoning.offline.OfflineReasonerConfig` /
+:class:`~dfm2.reasoning.offline.OfflineListerConfig` for ``"offline"``,
+:class:`~dfm2.reasoning.vlm_config.VlmConfig` for ``"openai"``, ``"anthropic"`` and
+``"gemini"`` (None there: the backend's own defaults, its model and key variable).
+They also carry how an agent uses the backend: the simulated latency of its answers
+(``latency_s``; None: the measured one) and, for the lister, how often it is asked.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from dfm2.reasoning.base import CauseReasoner, HazardLister
+from dfm2.reasoning.vlm_registry import (
+    HAZARD_LISTERS,
+    LISTER_OPTIONS,
+    REASONER_OPTIONS,
+    REASONERS,
+    make_hazard_lister,
+    make_reasoner,
+)
+
+
+def _resolve_options(cfg: Any, table: dict[str, type], known: dict[str, Any]) -> None:
+    section = cfg._section
+    if cfg.name not in known:
+        raise ValueError(f"{section}.name: unknown {cfg.name!r}; known: {sorted(known)}")
+    kind = table.get(cfg.name)
+    if cfg.options is None and kind is not None:
+        with contextlib.suppress(TypeError, ValueError):  # a VLM's has no default model
+            object.__setattr__(cfg, "options", kind())
+    elif cfg.options is not None and (kind is None or not isinstance(cfg.options, kind)):
+        want = "no options" if kind is None else f"a {kind.__name__}"
+        got = type(cfg.options).__name__
+        raise ValueError(f"{section}.options: {cfg.name!r} takes {want}, got {got}")
+    v = cfg.latency_s
+    if v is not None:
+        ok = not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(v)
+        if not ok or v < 0:
+            raise ValueError(
+                f"{section}.latency_s: must be None or a finite number >= 0, got {v!r}"
+            )
+
+
+@dataclass(frozen=True)
+class ReasonerConfig:
+    """name: a registered cause reasoner; options: its typed config (module
+    docstring); latency_s: simulated time [s] between the slow loop receiving an event
+    and its result taking effect (None: the answer's measured latency, floored by
+    the agent's ``min_model_latency_s``)."""
+
+    _section: ClassVar[str] = "reasoner"
+    name: str = "offline"
+    options: Any = None
+    latency_s: float | None = None
+
+    def __post_init__(self) -> None:
+        _resolve_options(self, REASONER_OPTIONS, REASONERS)
+
+    @classmethod
+    def options_type_for(cls, name: str) -> type | None:
+        """The options dataclass registered for reasoner ``name`` (None: none)."""
+        return REASONER_OPTIONS.get(name)
+
+    def build(self) -> CauseReasoner:
+        """The reasoner: ``make_reasoner(name, options)`` (no options: ``(name)``)."""
+        if self.options is None:
+            return make_reasoner(self.name)
+        return make_reasoner(self.name, self.options)
+
+
+@dataclass(frozen=True)
+class ListerConfig:
+    """name: a registered anticipative hazard lister; options: its typed config;
+    latency_s: as :class:`ReasonerConfig`'s; period_s: the pro-active baselines ask it
+    every this many seconds [s] of sim time."""
+
+    _section: ClassVar[str] = "lister"
+    name: str = "offline"
+    options: Any = None
+    latency_s: float | None = None
+    period_s: float = 4.0
+
+    def __post_init__(self) -> None:
+        _resolve_options(self, LISTER_OPTIONS, HAZARD_LISTERS)
+        p = self.period_s
+        ok = not isinstance(p, bool) and isinstance(p, int | float) and math.isfinite(p)
+        if not (ok and p > 0):
+            raise ValueError(f"lister.period_s: must be a finite number > 0, got {p!r}")
+
+    @classmethod
+    def options_type_for(cls, name: str) -> type | None:
+        """The options dataclass registered for lister ``name`` (None: none)."""
+        return LISTER_OPTIONS.get(name)
+
+    def build(self) -> HazardLister:
+        """The lister: ``make_hazard_lister(name, options)``."""
+        if self.options is None:
+            return make_hazard_lister(self.name)
+        return make_hazard_lister(self.name, self.options)
