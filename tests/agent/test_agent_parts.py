@@ -233,8 +233,9 @@ def test_reidentified_partial_instances_are_weighted_up_and_widened() -> None:
         return InstanceTrack(i, 0, cause[:n] + away, 1.0, 0.0, 0.0, seeded=seeded)
 
     fields = InstanceFields(lib, instance_spread=0.5, complete_partial_views=True)
-    sliver, blob, tiny, whole = fields.fields_for([track(1, 10), track(2, 8), track(3, 3),
-                                                   track(4, 40)])  # fmt: skip
+    sliver, blob, tiny, whole = fields.fields_for(
+        [track(1, 10), track(2, 8), track(3, 3), track(4, 40)]
+    )
     assert sliver.voxel_weight == pytest.approx(4.0) and sliver.instance_spread == 0.5
     assert blob.voxel_weight == pytest.approx(5.0)  # 40 / 8, at the cap
     assert tiny.voxel_weight == 1.0  # below complete_min_voxels: not a view of a fan

@@ -49,8 +49,9 @@ def _by_center(vmap: SemanticVoxelMap) -> dict:
 @pytest.mark.parametrize("reduction", ["max", "mean"])
 def test_integrate_equals_naive_per_point_reference(reduction: str) -> None:
     rng = np.random.default_rng(0)
-    cfg = SemanticVoxelMapConfig(voxel_size_m=0.25, feature_dtype="float32",
-                                 score_reduction=reduction)  # fmt: skip
+    cfg = SemanticVoxelMapConfig(
+        voxel_size_m=0.25, feature_dtype="float32", score_reduction=reduction
+    )
     vmap = SemanticVoxelMap(D, cfg)
     ref: dict = {}
     for step in range(3):
@@ -117,8 +118,9 @@ def test_eviction_keeps_the_bound_and_drops_least_recently_updated() -> None:
 
 
 def test_eviction_with_headroom_and_fewest_hits_policy() -> None:
-    cfg = SemanticVoxelMapConfig(voxel_size_m=1.0, max_voxels=100, evict_fraction=0.2,
-                                 eviction="fewest_hits")  # fmt: skip
+    cfg = SemanticVoxelMapConfig(
+        voxel_size_m=1.0, max_voxels=100, evict_fraction=0.2, eviction="fewest_hits"
+    )
     vmap = SemanticVoxelMap(2, cfg)
     xs = np.arange(100) + 0.5
     pts = np.c_[xs, np.full(100, 0.5), np.full(100, 0.5)]

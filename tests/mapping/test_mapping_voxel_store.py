@@ -26,8 +26,9 @@ def test_pack_unpack_round_trip_and_lexicographic_order() -> None:
     np.testing.assert_array_equal(unpack_keys(keys), ijk)
     order = np.argsort(keys)
     np.testing.assert_array_equal(order, np.lexsort((ijk[:, 2], ijk[:, 1], ijk[:, 0])))
-    np.testing.assert_allclose(key_centers(pack_keys(np.array([[0, -1, 2]])), 0.2),
-                               [[0.1, -0.1, 0.5]])  # fmt: skip
+    np.testing.assert_allclose(
+        key_centers(pack_keys(np.array([[0, -1, 2]])), 0.2), [[0.1, -0.1, 0.5]]
+    )
 
 
 def test_voxel_coords_floor_and_range_check() -> None:

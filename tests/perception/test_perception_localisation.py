@@ -11,8 +11,13 @@ from dfm2.perception.localisation import LocalisationConfig, localise_cause
 from dfm2.perception.sim_labels import SimLabelEncoder
 
 H, W = 120, 160
-LABELS = {1: "concrete wall", 2: "industrial floor fan", 3: "cardboard box", 4: "storage rack",
-          5: "wooden crate"}  # fmt: skip
+LABELS = {
+    1: "concrete wall",
+    2: "industrial floor fan",
+    3: "cardboard box",
+    4: "storage rack",
+    5: "wooden crate",
+}
 
 
 def _cluttered_frame() -> Frame:

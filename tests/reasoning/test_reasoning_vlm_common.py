@@ -82,9 +82,13 @@ class Sleeps(list[float]):
 def backend(name: str, srv: FakeVlmServer, sleeps: Sleeps | None = None, **cfg: Any) -> VlmBackend:
     cfg.setdefault("timeout_s", 5.0)
     reasoner = make_reasoner(
-        name, model="fake-model", api_key_env=KEY_ENV, base_url=srv.url + BASE_PATHS[name],
-        sleep=sleeps if sleeps is not None else Sleeps(), **cfg,
-    )  # fmt: skip
+        name,
+        model="fake-model",
+        api_key_env=KEY_ENV,
+        base_url=srv.url + BASE_PATHS[name],
+        sleep=sleeps if sleeps is not None else Sleeps(),
+        **cfg,
+    )
     assert isinstance(reasoner, VlmBackend)
     _OPEN.append(reasoner)
     return reasoner
@@ -193,16 +197,19 @@ def test_parse_causes_rejects_garbage(text: str, match: str) -> None:
 
 def test_parse_hazards() -> None:
     text = json.dumps(
-        {"hazards": [
-            {"description": "fan", "clearance_m": 2.5, "confidence": 0.8},
-            {"description": "ladder", "clearance_m": -1},
-            {"description": "box", "clearance_m": "far"},
-        ]}
-    )  # fmt: skip
+        {
+            "hazards": [
+                {"description": "fan", "clearance_m": 2.5, "confidence": 0.8},
+                {"description": "ladder", "clearance_m": -1},
+                {"description": "box", "clearance_m": "far"},
+            ]
+        }
+    )
     hazards = parse_hazards(text)
     assert [(h.description, h.clearance_m, h.confidence) for h in hazards] == [
-        ("fan", 2.5, 0.8), ("ladder", 0.0, 1.0),
-    ]  # fmt: skip
+        ("fan", 2.5, 0.8),
+        ("ladder", 0.0, 1.0),
+    ]
     with pytest.raises(ParseError):
         extract_json("[1, 2]", "hazards")
 
@@ -210,9 +217,16 @@ def test_parse_hazards() -> None:
 # -- config and registry ---------------------------------------------------------------
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("model", ""), ("timeout_s", 0.0), ("max_retries", -1), ("max_images", 1.5),
-     ("backoff_s", float("nan")), ("temperature", 3.0), ("image_max_side", 4)],
-)  # fmt: skip
+    [
+        ("model", ""),
+        ("timeout_s", 0.0),
+        ("max_retries", -1),
+        ("max_images", 1.5),
+        ("backoff_s", float("nan")),
+        ("temperature", 3.0),
+        ("image_max_side", 4),
+    ],
+)
 def test_config_rejects_bad_values_by_name(field: str, value: Any) -> None:
     kwargs: dict[str, Any] = {"model": "m", "api_key_env": "K", field: value}
     with pytest.raises(ValueError, match=f"^{field}: "):
@@ -342,8 +356,9 @@ def test_sdk_exceptions_never_escape(
 @pytest.mark.parametrize("name", BACKENDS)
 def test_bad_keyframe_is_a_failed_attribution(name: str, server: FakeVlmServer) -> None:
     flat = np.zeros((4, 4), np.uint8)
-    bad = Frame(t_s=0.0, rgb=flat, depth_m=np.ones((4, 4), np.float32), K=np.eye(3),
-                T_world_cam=np.eye(4))  # fmt: skip
+    bad = Frame(
+        t_s=0.0, rgb=flat, depth_m=np.ones((4, 4), np.float32), K=np.eye(3), T_world_cam=np.eye(4)
+    )
     exp = dataclasses.replace(tiny_experience(), keyframes=(Keyframe("onset", bad),))
     att = backend(name, server).infer(exp)
     assert not att.ok and "onset frame rgb" in (att.error or "") and server.requests == []
@@ -351,8 +366,9 @@ def test_bad_keyframe_is_a_failed_attribution(name: str, server: FakeVlmServer) 
 
 @pytest.mark.parametrize("name", BACKENDS)
 def test_hazard_listing(name: str, server: FakeVlmServer) -> None:
-    hazards = {"hazards": [{"description": "industrial floor fan", "clearance_m": 2.0,
-                            "confidence": 0.7}]}  # fmt: skip
+    hazards = {
+        "hazards": [{"description": "industrial floor fan", "clearance_m": 2.0, "confidence": 0.7}]
+    }
     server.push(answer_reply(name, hazards, tool_name=prompts.HAZARD_TOOL_NAME))
     lister = backend(name, server, max_images=1)
     frames = [tiny_frame(0.0, 0), tiny_frame(1.0, 9)]

@@ -69,8 +69,10 @@ def test_request_carries_model_schema_narrative_and_images(server: FakeVlmServer
     images = [p for p in parts if p["type"] == "image_url"]
     labels = [p["text"] for p in parts[1:] if p["type"] == "text"]
     assert len(images) == 3 and [lbl.split(": ")[1].split()[0] for lbl in labels] == [
-        "pre_onset", "onset", "peak",
-    ]  # fmt: skip
+        "pre_onset",
+        "onset",
+        "peak",
+    ]
     url = images[1]["image_url"]["url"]
     assert url.startswith("data:image/png;base64,")
     png = Image.open(io.BytesIO(base64.b64decode(url.split(",", 1)[1])))

@@ -77,8 +77,9 @@ class OccupancyMapConfig:
         if not lo < 0.0 < hi:
             raise ValueError(f"clamp: needs low < 0 < high, got {self.clamp!r}")
         if not 0.0 < self.occupied_threshold <= hi:
-            raise ValueError(f"occupied_threshold: must be in (0, {hi}], got "
-                             f"{self.occupied_threshold!r}")  # fmt: skip
+            raise ValueError(
+                f"occupied_threshold: must be in (0, {hi}], got {self.occupied_threshold!r}"
+            )
         for key in ("max_voxels", "max_samples_per_chunk"):
             v = getattr(self, key)
             if isinstance(v, bool) or int(v) != v or v < 1:

@@ -156,9 +156,17 @@ class SemanticVoxelMap:
         """
         c = self.config
         st = self._calls + 1 if stamp is None else stamp
-        batch = prepare_batch(points_world, features, weights, entry_scores, feature_index, st,
-                              dim=self.embedding_dim, voxel_size_m=c.voxel_size_m,
-                              max_voxels=c.max_voxels)  # fmt: skip
+        batch = prepare_batch(
+            points_world,
+            features,
+            weights,
+            entry_scores,
+            feature_index,
+            st,
+            dim=self.embedding_dim,
+            voxel_size_m=c.voxel_size_m,
+            max_voxels=c.max_voxels,
+        )
         self._calls += 1
         if batch.n_score_columns > self._k:
             self.add_entries(batch.n_score_columns - self._k)
@@ -198,9 +206,12 @@ class SemanticVoxelMap:
         col = self._store.column
         return SemanticVoxels(
             key_centers(col("keys")[rows], self.config.voxel_size_m),
-            col("feature")[rows], col("weight")[rows], col("hits")[rows],
-            col("stamp")[rows], col("scores")[rows],
-        )  # fmt: skip
+            col("feature")[rows],
+            col("weight")[rows],
+            col("hits")[rows],
+            col("stamp")[rows],
+            col("scores")[rows],
+        )
 
     def centers(self) -> NDArray[np.float64]:
         """(n, 3) centres [m] of every voxel, in row order."""
@@ -289,8 +300,14 @@ class SemanticVoxelMap:
         state = self._store.state(("feature", "weight", *self._score_columns()))
         meta = {f"config_{k}": np.asarray(v) for k, v in asdict(self.config).items()}
         with path.open("wb") as fh:
-            np.savez(fh, embedding_dim=self.embedding_dim, num_entries=self._k,
-                     calls=self._calls, **meta, **state)  # fmt: skip
+            np.savez(
+                fh,
+                embedding_dim=self.embedding_dim,
+                num_entries=self._k,
+                calls=self._calls,
+                **meta,
+                **state,
+            )
         return path
 
     @classmethod
@@ -300,8 +317,11 @@ class SemanticVoxelMap:
             with np.load(Path(path), allow_pickle=False) as z:
                 data = {k: z[k] for k in z.files}
             fields = {k[7:]: data.pop(k).item() for k in list(data) if k.startswith("config_")}
-            vmap = cls(int(data.pop("embedding_dim")), SemanticVoxelMapConfig(**fields),
-                       int(data.pop("num_entries")))  # fmt: skip
+            vmap = cls(
+                int(data.pop("embedding_dim")),
+                SemanticVoxelMapConfig(**fields),
+                int(data.pop("num_entries")),
+            )
             vmap._calls = int(data.pop("calls"))
             vmap._store.load_state(data, "path")
         except (OSError, KeyError, TypeError, ValueError) as exc:

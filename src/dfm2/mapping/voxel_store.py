@@ -42,8 +42,12 @@ class VoxelStore:
         self.index = KeyIndex()
         self._specs: dict[str, tuple[tuple[int, ...], np.dtype, float]] = {}
         self._arrays: dict[str, np.ndarray] = {}
-        for name, dtype, fill in (("keys", np.int64, 0), ("stamp", np.float64, -np.inf),
-                                  ("hits", np.int64, 0), ("alive", np.bool_, 0)):  # fmt: skip
+        for name, dtype, fill in (
+            ("keys", np.int64, 0),
+            ("stamp", np.float64, -np.inf),
+            ("hits", np.int64, 0),
+            ("alive", np.bool_, 0),
+        ):
             self.add_column(name, (), dtype, fill, capacity=cap)
         self._free = np.zeros(0, np.int64)
         self._hi = 0  # rows [0, _hi) have been handed out at least once
@@ -72,9 +76,13 @@ class VoxelStore:
         return int(sum(a.itemsize * int(np.prod(a.shape[1:])) for a in self._arrays.values()) + 16)
 
     def add_column(
-        self, name: str, tail: tuple[int, ...], dtype: type | np.dtype, fill: float,
+        self,
+        name: str,
+        tail: tuple[int, ...],
+        dtype: type | np.dtype,
+        fill: float,
         capacity: int | None = None,
-    ) -> None:  # fmt: skip
+    ) -> None:
         """Add (or re-shape, keeping the overlapping part) a per-row column."""
         cap = self.capacity if capacity is None else capacity
         arr = np.full((cap, *tail), fill, dtype=dtype)

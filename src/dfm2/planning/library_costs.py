@@ -245,6 +245,14 @@ def evaluate_rollout(
         + _weighted(weights.w_squeeze, f.squeeze)
     )
     return CostTable(
-        f.collision, f.altitude, f.forbidden, f.min_clearance_m,
-        deviation, progress, smoothness, haz, f.squeeze, total,
-    )  # fmt: skip
+        f.collision,
+        f.altitude,
+        f.forbidden,
+        f.min_clearance_m,
+        deviation,
+        progress,
+        smoothness,
+        haz,
+        f.squeeze,
+        total,
+    )

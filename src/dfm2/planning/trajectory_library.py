@@ -92,10 +92,17 @@ class TrajectoryLibraryConfig:
     def __post_init__(self) -> None:
         check_positive(self.robot_radius_m, "robot_radius_m")
         non_negative = (
-            "safety_margin_m", "w_deviation", "w_progress", "w_smoothness", "w_hazard",
-            "w_squeeze", "hazard_lookahead_m", "commit_s", "position_gain_per_s",
+            "safety_margin_m",
+            "w_deviation",
+            "w_progress",
+            "w_smoothness",
+            "w_hazard",
+            "w_squeeze",
+            "hazard_lookahead_m",
+            "commit_s",
+            "position_gain_per_s",
             "yaw_gain_per_s",
-        )  # fmt: skip
+        )
         for name in non_negative:
             check_positive(getattr(self, name), name, allow_zero=True)
         for name in ("replan_hz", "max_command_speed_mps", "max_tracking_error_m"):
@@ -111,18 +118,25 @@ class TrajectoryLibraryConfig:
     def weights(self) -> CostWeights:
         """The subset the cost evaluation needs."""
         return CostWeights(
-            self.robot_radius_m + self.safety_margin_m, self.min_altitude_m, self.max_altitude_m,
-            self.w_deviation, self.w_progress, self.w_smoothness, self.w_hazard,
-            self.w_squeeze, self.hazard_lookahead_m,
-        )  # fmt: skip
+            self.robot_radius_m + self.safety_margin_m,
+            self.min_altitude_m,
+            self.max_altitude_m,
+            self.w_deviation,
+            self.w_progress,
+            self.w_smoothness,
+            self.w_hazard,
+            self.w_squeeze,
+            self.hazard_lookahead_m,
+        )
 
 
 def _check_inputs(
     state: RobotState, t_s: float, reference: object, obstacles: object, hazard: object
 ) -> tuple[np.ndarray, np.ndarray, float]:
     p = as_float_array(getattr(state, "position_m", None), "state.position_m", ndim=1, last_dim=3)
-    v = as_float_array(getattr(state, "velocity_mps", None), "state.velocity_mps", ndim=1,
-                       last_dim=3)  # fmt: skip
+    v = as_float_array(
+        getattr(state, "velocity_mps", None), "state.velocity_mps", ndim=1, last_dim=3
+    )
     t = float(t_s)
     if not math.isfinite(t):
         raise ValueError(f"t_s: must be finite, got {t_s!r}")
@@ -187,9 +201,14 @@ class TrajectoryLibraryPlanner(Planner):
         prev = self.committed
         u_prev = v if prev is None or prev.status == "hold" else prev.command_at(t)
         costs = evaluate_rollout(
-            rollout, reference, u_prev, self._weights, self.library.config.max_speed_mps,
-            obstacles, hazard,
-        )  # fmt: skip
+            rollout,
+            reference,
+            u_prev,
+            self._weights,
+            self.library.config.max_speed_mps,
+            obstacles,
+            hazard,
+        )
         return rollout, costs
 
     def plan(

@@ -192,7 +192,15 @@ def repair_text(problem: str, schema: dict[str, Any]) -> str:
 def prompt_fingerprint() -> str:
     """SHA-256 (hex, first 16) over every text and schema above."""
     parts = (
-        CAUSE_SYSTEM, CAUSE_USER, HAZARD_SYSTEM, HAZARD_USER, REPAIR_USER, IMAGE_LABEL,
-        dumps(CAUSES_SCHEMA), dumps(HAZARDS_SCHEMA), CAUSE_TOOL_NAME, HAZARD_TOOL_NAME,
-    )  # fmt: skip
+        CAUSE_SYSTEM,
+        CAUSE_USER,
+        HAZARD_SYSTEM,
+        HAZARD_USER,
+        REPAIR_USER,
+        IMAGE_LABEL,
+        dumps(CAUSES_SCHEMA),
+        dumps(HAZARDS_SCHEMA),
+        CAUSE_TOOL_NAME,
+        HAZARD_TOOL_NAME,
+    )
     return hashlib.sha256("\x1e".join(parts).encode()).hexdigest()[:16]

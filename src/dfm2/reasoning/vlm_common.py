@@ -174,14 +174,21 @@ class VlmBackend(CauseReasoner, HazardLister):
             causes = self._ask(request, parse_causes, trace)
         except Exception as exc:
             return Attribution(
-                causes=(), backend=self._backend_id(), raw_response=trace.raw,
-                latency_s=time.perf_counter() - start, ok=False,
-                error=self._failure(exc, trace), extra=self._extra(trace),
-            )  # fmt: skip
+                causes=(),
+                backend=self._backend_id(),
+                raw_response=trace.raw,
+                latency_s=time.perf_counter() - start,
+                ok=False,
+                error=self._failure(exc, trace),
+                extra=self._extra(trace),
+            )
         return Attribution(
-            causes=causes, backend=self._backend_id(), raw_response=trace.raw,
-            latency_s=time.perf_counter() - start, extra=self._extra(trace),
-        )  # fmt: skip
+            causes=causes,
+            backend=self._backend_id(),
+            raw_response=trace.raw,
+            latency_s=time.perf_counter() - start,
+            extra=self._extra(trace),
+        )
 
     def query_hazards(
         self, frames: Sequence[Frame], visible_labels: Sequence[str] = (), robot: str = "quadrotor"
@@ -201,14 +208,21 @@ class VlmBackend(CauseReasoner, HazardLister):
             hazards = self._ask(request, parse_hazards, trace)
         except Exception as exc:
             return HazardListing(
-                hazards=(), backend=self._backend_id(), raw_response=trace.raw,
-                latency_s=time.perf_counter() - start, ok=False,
-                error=self._failure(exc, trace), extra=self._extra(trace),
-            )  # fmt: skip
+                hazards=(),
+                backend=self._backend_id(),
+                raw_response=trace.raw,
+                latency_s=time.perf_counter() - start,
+                ok=False,
+                error=self._failure(exc, trace),
+                extra=self._extra(trace),
+            )
         return HazardListing(
-            hazards=hazards, backend=self._backend_id(), raw_response=trace.raw,
-            latency_s=time.perf_counter() - start, extra=self._extra(trace),
-        )  # fmt: skip
+            hazards=hazards,
+            backend=self._backend_id(),
+            raw_response=trace.raw,
+            latency_s=time.perf_counter() - start,
+            extra=self._extra(trace),
+        )
 
     def list_hazards(
         self, frames: Sequence[Frame], visible_labels: Sequence[str], robot: str = "quadrotor"

@@ -50,8 +50,9 @@ def test_corners_move_down_the_potential_within_limits() -> None:
     wall = out[1][None] + 0.1  # a laser return right where the corner would go
     backed = repel_corners(ref, grid, 0.01, wall, cfg)
     assert np.linalg.norm(backed[1] - ref[1]) < 0.8
-    flat = GridHazardCost(GaussianHazardCost(np.zeros((0, 3)), np.zeros(0), np.zeros(0)),
-                          [2.0, 0.0], 0.5)  # fmt: skip
+    flat = GridHazardCost(
+        GaussianHazardCost(np.zeros((0, 3)), np.zeros(0), np.zeros(0)), [2.0, 0.0], 0.5
+    )
     assert np.array_equal(repel_corners(ref, flat, 0.01, np.zeros((0, 2)), cfg), ref)
     assert len(densify(ref, 0.5)) == 11
 
