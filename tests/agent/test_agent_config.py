@@ -289,5 +289,18 @@ def test_a_measured_model_latency_is_floored_and_a_fixed_one_is_kept() -> None:
     assert simulated_latency_s(0.004, None, 1.0) == 1.0  # offline stand-in: not instant
     assert simulated_latency_s(2.7, None, 1.0) == 2.7  # a slow VLM keeps its own
     assert simulated_latency_s(0.004, 0.25, 1.0) == 0.25  # fixed by the user
+    # a stand-in's wall time (here a slow first call on a loaded machine) is not a
+    # model's latency: the floor, so the run does not depend on the machine's load
+    assert simulated_latency_s(2.7, None, 1.0, measured_is_latency=False) == 1.0
+
+
+def test_the_offline_stand_ins_do_not_report_wall_time_as_latency() -> None:
+    from dfm2.reasoning.offline import OfflineCauseReasoner, OfflineHazardLister
+    from dfm2.reasoning.vlm_registry import vlm_class
+
+    assert not OfflineCauseReasoner.wall_time_is_latency
+    assert not OfflineHazardLister.wall_time_is_latency
+    for name in ("openai", "anthropic", "gemini"):  # a real model's call time is its latency
+        assert vlm_class(name).wall_time_is_latency, name
     with pytest.raises(ValueError, match="min_model_latency_s"):
         AgentConfig(min_model_latency_s=-1.0)

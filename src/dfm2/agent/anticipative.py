@@ -109,7 +109,12 @@ class AnticipativeHazards:
         except Exception as exc:  # the fast loop never stops for a lister failure
             self.failures.append(f"t={t_s:.1f}s {type(exc).__name__}: {exc}")
             return
-        latency = simulated_latency_s(time.perf_counter() - t0, self.latency_s, self.min_latency_s)
+        latency = simulated_latency_s(
+            time.perf_counter() - t0,
+            self.latency_s,
+            self.min_latency_s,
+            measured_is_latency=self.lister.wall_time_is_latency,
+        )
         self.queries += 1
         self._pending.append((float(t_s) + latency, hazards))
 

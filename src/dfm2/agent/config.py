@@ -170,7 +170,13 @@ class AgentConfig:
         return config_from_dict(cls, data)
 
 
-def simulated_latency_s(measured_s: float, fixed_s: float | None, floor_s: float) -> float:
+def simulated_latency_s(
+    measured_s: float, fixed_s: float | None, floor_s: float, *, measured_is_latency: bool = True
+) -> float:
     """Sim time [s] until a reasoner / lister answer takes effect: ``fixed_s`` when
-    set, else the measured wall time but at least ``floor_s``."""
-    return float(fixed_s) if fixed_s is not None else max(float(measured_s), float(floor_s))
+    set, else the measured wall time but at least ``floor_s``; a backend whose wall time
+    is not a model's latency (an offline stand-in: ``measured_is_latency`` False) gets
+    ``floor_s``, so the run does not depend on the machine's load."""
+    if fixed_s is not None:
+        return float(fixed_s)
+    return max(float(measured_s) if measured_is_latency else 0.0, float(floor_s))

@@ -223,7 +223,12 @@ class SlowLoop:
 
         rec["stage"] = "reason"
         att = self.reasoner.infer(exp)
-        latency = simulated_latency_s(att.latency_s, c.reasoner.latency_s, c.min_model_latency_s)
+        latency = simulated_latency_s(
+            att.latency_s,
+            c.reasoner.latency_s,
+            c.min_model_latency_s,
+            measured_is_latency=self.reasoner.wall_time_is_latency,
+        )
         rec["attribution"] = attribution_record(att)
         if not att.ok:
             raise StageError("reason", f"reasoner failed: {att.error}")

@@ -96,6 +96,10 @@ class CauseReasoner(ABC):
     backend failure — it returns ``Attribution(ok=False, error=...)`` instead."""
 
     name: str = "reasoner"
+    wall_time_is_latency: bool = True
+    """Whether this backend's wall time per call is the latency a robot would see (a
+    hosted or local VLM: yes; an offline stand-in for one: no — its milliseconds, or a
+    first call's model load, say nothing about the model it stands for)."""
 
     @abstractmethod
     def infer(self, experience: Experience) -> Attribution:
@@ -116,6 +120,8 @@ class HazardLister(ABC):
     sense calls hazardous to this robot, each with a clearance radius."""
 
     name: str = "lister"
+    wall_time_is_latency: bool = True
+    """As :attr:`CauseReasoner.wall_time_is_latency`."""
 
     @abstractmethod
     def list_hazards(

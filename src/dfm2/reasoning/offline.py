@@ -118,6 +118,7 @@ class OfflineCauseReasoner(CauseReasoner):
     """Ranks an experience's candidates by proximity, drift and mechanism prior."""
 
     name = "offline"
+    wall_time_is_latency = False  # a stand-in: the agent simulates a VLM's latency
 
     def __init__(
         self, config: OfflineReasonerConfig | None = None, embed: TextEmbed | None = None
@@ -253,6 +254,7 @@ class OfflineHazardLister(HazardLister):
     """Lists visible labels that common sense calls hazardous (offline stand-in)."""
 
     name = "offline"
+    wall_time_is_latency = False  # a stand-in: the agent simulates a VLM's latency
 
     def __init__(
         self, config: OfflineListerConfig | None = None, embed: TextEmbed | None = None
