@@ -26,11 +26,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "bench", help="benchmarks: warehouse (six methods of Table I) or corridor (Table IV)"
     )
-    p.add_argument("--suite", choices=tuple(SUITES), default="warehouse")
+    p.add_argument(
+        "--suite", choices=tuple(SUITES), default=None, help="default: warehouse, or --config's"
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="run again with a run folder's config.json (options given here win)",
+    )
     p.add_argument("--trials", type=int, default=None, help="default 25 (warehouse), 40 (corridor)")
     p.add_argument("--methods", default=None, help="comma-separated names (default: the suite's)")
     p.add_argument("--workers", type=int, default=BenchConfig.workers, help="processes")
-    p.add_argument("--first-seed", type=int, default=1, help="seed of trial 0 (>= 1)")
+    p.add_argument("--first-seed", type=int, default=None, help="seed of trial 0 (default 1)")
     p.add_argument("--scenario", default=None, help="fly this scenario file in every trial")
     p.add_argument(
         "--resolution", default=None, help="camera WIDTHxHEIGHT (240x180; corridor 160x120)"
@@ -49,4 +57,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", type=Path, default=None, help="run folder (default runs/bench-<time>)")
     p.add_argument("--json", action="store_true", help="print only the JSON summary")
-    p.set_defaults(func=lambda args: SUITES[args.suite](args))
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.suite is None:
+        args.suite = _saved_suite(args.config) if args.config else "warehouse"
+    return SUITES[args.suite](args)
+
+
+def _saved_suite(path: Path) -> str:
+    """The suite a run config file was written by (``warehouse`` if it does not say)."""
+    import json
+
+    p = path / "config.json" if path.is_dir() else path
+    try:
+        command = str(json.loads(p.read_text(encoding="utf-8")).get("command", ""))
+    except (OSError, ValueError, AttributeError):
+        return "warehouse"  # RunConfig.read reports what is wrong with the file
+    suite = command.removeprefix("bench ")
+    return suite if suite in SUITES else "warehouse"

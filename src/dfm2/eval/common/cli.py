@@ -12,6 +12,8 @@ from typing import Any, TypeVar
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from dfm2.eval.common.run_config import RunConfig
+
 R = TypeVar("R")
 
 
@@ -40,22 +42,32 @@ def suite_settings(
     methods: Sequence[str],
     resolution: str,
     known: Collection[str],
+    saved: RunConfig | None = None,
 ) -> dict[str, Any]:
-    """The settings every suite config takes, from ``dfm2 bench`` arguments with this
-    suite's defaults (``--library-mode`` defaults to carry); unknown ``--methods`` are
-    refused with the ``known`` names."""
-    chosen = split_methods(args.methods) if args.methods is not None else tuple(methods)
+    """The settings every suite config takes, from ``dfm2 bench`` arguments: an option
+    given on the command line, else the ``saved`` run's setting (``--config``), else
+    this suite's default (``--library-mode``: carry). Unknown ``--methods`` are refused
+    with the ``known`` names (a saved run's agents count as known)."""
+    old = saved.settings if saved is not None else {}
+    known = {*known, *(saved.agents if saved is not None else {})}
+
+    def pick(arg: Any, key: str, default: Any) -> Any:
+        return arg if arg is not None else old.get(key, default)
+
+    chosen = split_methods(args.methods) if args.methods is not None else None
+    chosen = tuple(chosen if chosen is not None else old.get("methods", methods))
     unknown = [m for m in chosen if m not in known]
     if unknown:
         raise ValueError(f"--methods: unknown {unknown}; known: {sorted(known)}")
+    res = parse_resolution(args.resolution) if args.resolution else None
     return {
-        "trials": trials if args.trials is None else args.trials,
+        "trials": pick(args.trials, "trials", trials),
         "methods": chosen,
-        "first_seed": args.first_seed,
+        "first_seed": pick(args.first_seed, "first_seed", 1),
         "workers": args.workers,
-        "resolution": parse_resolution(args.resolution or resolution),
-        "scenario_file": args.scenario,
-        "library_mode": args.library_mode or "carry",
+        "resolution": tuple(pick(res, "resolution", parse_resolution(resolution))),
+        "scenario_file": pick(args.scenario, "scenario_file", None),
+        "library_mode": pick(args.library_mode, "library_mode", "carry"),
     }
 
 
@@ -64,13 +76,15 @@ def run_suite(
     run: Callable[..., Sequence[Any]],
     summarise: Callable[[Sequence[Any], Any, float], dict[str, Any]],
     write: Callable[[Path, Sequence[Any], dict[str, Any]], Any],
+    run_config: Callable[[Any], RunConfig],
     *,
     out: Path,
     console: Console,
     quiet: bool,
 ) -> dict[str, Any]:
     """``run(config, progress=...)`` under a progress bar, then its summary (with the
-    wall time) written by ``write`` into the run folder ``out``; returns the summary."""
+    wall time) written by ``write`` into the run folder ``out`` beside the run's
+    config.json (``run_config(config)``); returns the summary."""
     t0 = time.perf_counter()
     results = run_with_progress(
         config.trials * len(config.methods),
@@ -80,6 +94,7 @@ def run_suite(
     )
     summary = summarise(results, config, time.perf_counter() - t0)
     write(out, results, summary)
+    run_config(config).write(out)
     return summary
 
 

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from dfm2.eval.common.run_config import RunConfig
 from dfm2.eval.common.suite import (
     JobRunner,
     failed_trial,
@@ -37,6 +38,7 @@ from dfm2.eval.corridor.config import (
     METRIC_KEYS,
     CorridorBenchConfig,
     CorridorTrialResult,
+    ground_agent_config,
     trial_scenario,
 )
 
@@ -47,7 +49,7 @@ def run_trial(
     """Calibrate, then drive trial ``trial`` with ``method`` (a given agent keeps its
     library from earlier trials; a given world is reused). Never raises: a broken
     trial is reported with outcome "error"."""
-    from dfm2.agent.ground.agent import make_ground_agent
+    from dfm2.agent.ground.agent import GroundAgent
     from dfm2.eval.corridor.mission import drive_corridor
     from dfm2.sim.ground.world import GroundWorld
 
@@ -57,7 +59,7 @@ def run_trial(
     world = GroundWorld() if own else world
     try:
         scenario, seed = trial_scenario(config, trial)
-        agent = agent if agent is not None else make_ground_agent(method)
+        agent = agent if agent is not None else GroundAgent(ground_agent_config(config, method))
         run = drive_corridor(world, agent, scenario, seed, config.calibration_s)
         summary = agent.summary()
         res = run.result
@@ -98,12 +100,12 @@ def run_trials(
 ) -> list[CorridorTrialResult]:
     """``method`` on ``trials`` in order in one world; with ``library_mode="carry"``
     one agent drives them all (its library grows), else a new agent per trial."""
-    from dfm2.agent.ground.agent import make_ground_agent
+    from dfm2.agent.ground.agent import GroundAgent
     from dfm2.sim.ground.world import GroundWorld
 
     world = GroundWorld()
     carry = config.library_mode == "carry"
-    agent = make_ground_agent(method, library_mode="carry") if carry else None
+    agent = GroundAgent(ground_agent_config(config, method)) if carry else None
     out = []
     try:
         for t in trials:
@@ -210,6 +212,24 @@ def markdown_table(summary: dict[str, Any]) -> str:
         cells.append(f"{s['success_pct']:.1f}")
         rows.append(f"| {m} | " + " | ".join(cells) + " |")
     return head + "\n".join(rows) + "\n"
+
+
+def run_config(config: CorridorBenchConfig) -> RunConfig:
+    """The run folder's config.json: the bench settings and every method's resolved
+    agent config (``dfm2 bench --suite corridor --config`` reads it back)."""
+    settings = {k: v for k, v in asdict(config).items() if k != "agents"}
+    agents = {m: ground_agent_config(config, m).to_dict() for m in config.methods}
+    return RunConfig("bench corridor", settings, agents)
+
+
+def config_from_file(saved: RunConfig, **settings: Any) -> CorridorBenchConfig:
+    """The :class:`CorridorBenchConfig` of a saved run, ``settings`` replacing its own."""
+    merged = {**saved.settings, **settings}
+    merged = {k: tuple(v) if isinstance(v, list) else v for k, v in merged.items()}
+    try:
+        return CorridorBenchConfig(**merged, agents=saved.agents)
+    except TypeError as exc:
+        raise ValueError(f"--config: the bench settings do not fit this dfm2 ({exc})") from None
 
 
 def write_corridor_run(

@@ -14,7 +14,14 @@ from rich.console import Console
 from rich.table import Table
 
 from dfm2.eval.common.cli import print_footer, run_folder, run_suite, suite_settings
-from dfm2.eval.corridor.bench import run_corridor_bench, summarise_corridor, write_corridor_run
+from dfm2.eval.common.run_config import RunConfig
+from dfm2.eval.corridor.bench import (
+    config_from_file,
+    run_config,
+    run_corridor_bench,
+    summarise_corridor,
+    write_corridor_run,
+)
 from dfm2.eval.corridor.config import CORRIDOR_METHODS, METRIC_KEYS, CorridorBenchConfig
 
 
@@ -24,10 +31,16 @@ def run_corridor_cli(args: argparse.Namespace) -> int:
 
     if args.cruise_speed is not None:
         raise ValueError("--cruise-speed: only the warehouse suite takes it")
+    saved = RunConfig.read(args.config, "bench corridor") if args.config else None
     settings = suite_settings(
-        args, trials=40, methods=CORRIDOR_METHODS, resolution="160x120", known=GROUND_METHODS
+        args,
+        trials=40,
+        methods=CORRIDOR_METHODS,
+        resolution="160x120",
+        known=GROUND_METHODS,
+        saved=saved,
     )
-    config = CorridorBenchConfig(**settings)
+    config = config_from_file(saved, **settings) if saved else CorridorBenchConfig(**settings)
     console = Console(stderr=True)
     out = run_folder(args.out, "bench-corridor")
     summary = run_suite(
@@ -35,6 +48,7 @@ def run_corridor_cli(args: argparse.Namespace) -> int:
         run_corridor_bench,
         summarise_corridor,
         write_corridor_run,
+        run_config,
         out=out,
         console=console,
         quiet=args.json,

@@ -19,8 +19,10 @@ class CorridorBenchConfig:
     """trials: corridors; methods: ground-agent names; first_seed: seed of trial 0
     (≥ 1); workers: processes; resolution: camera (width, height) [px];
     scenario_file: drive this corridor file in every trial; calibration_s: length of
-    the calibration run [s]; library_mode: ``"carry"`` or ``"fresh"`` (module
-    docstring)."""
+    the calibration run [s]; library_mode: ``"carry"`` or ``"fresh"``
+    (:mod:`dfm2.eval.corridor.bench`); agents: saved agent configs by method
+    (``GroundAgentConfig.to_dict()``, from a run's config.json), used instead of the
+    registry's."""
 
     trials: int = 40
     methods: tuple[str, ...] = CORRIDOR_METHODS
@@ -30,12 +32,13 @@ class CorridorBenchConfig:
     scenario_file: str | None = None
     calibration_s: float = 10.0
     library_mode: str = "carry"
+    agents: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         from dfm2.agent.ground.agent import GROUND_METHODS
 
         check_suite_config(self)
-        unknown = [m for m in self.methods if m not in GROUND_METHODS]
+        unknown = [m for m in self.methods if m not in GROUND_METHODS and m not in self.agents]
         if unknown:
             raise ValueError(f"methods: unknown {unknown}; known: {sorted(GROUND_METHODS)}")
         if not (np.isfinite(self.calibration_s) and self.calibration_s > 0):
@@ -68,6 +71,21 @@ class CorridorTrialResult:
     def success(self) -> bool:
         """Reached the goal (and truly there)."""
         return self.outcome == "goal"
+
+
+def ground_agent_config(config: CorridorBenchConfig, method: str) -> Any:
+    """The resolved :class:`~dfm2.agent.ground.GroundAgentConfig` ``method`` drives in
+    this run: its saved config (``config.agents``) or the registry's, its library
+    carried over trials with ``library_mode="carry"``."""
+    from dataclasses import replace
+
+    from dfm2.agent.ground.agent import GROUND_METHODS, GroundAgentConfig
+
+    saved = config.agents.get(method)
+    cfg = GroundAgentConfig.from_dict(saved) if saved is not None else GROUND_METHODS[method]()
+    if config.library_mode == "carry":
+        cfg = replace(cfg, stages=cfg.stages.with_overrides(library_mode="carry"))
+    return cfg
 
 
 def trial_scenario(config: CorridorBenchConfig, trial: int) -> tuple[Any, int]:

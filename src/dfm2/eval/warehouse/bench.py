@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from dfm2.eval.common.run_config import RunConfig
 from dfm2.eval.common.suite import (
     JobRunner,
     at_resolution,
@@ -57,7 +58,9 @@ class BenchConfig:
     order, within one worker — the experience the danger library is for) or
     "fresh" (every trial starts with an empty library; docs/bench.md);
     cruise_speed_mps: every method's (and the calibration flight's) planner top speed
-    (None: the agents' default 1.5 m/s; docs/bench.md has the paper's ≈ 1 m/s)."""
+    (None: the agents' default 1.5 m/s; docs/bench.md has the paper's ≈ 1 m/s);
+    agents: saved agent configs by method (``AgentConfig.to_dict()``, from a run's
+    config.json): a method listed here is built from it, not from the registry."""
 
     trials: int = 25
     methods: tuple[str, ...] = DEFAULT_METHODS
@@ -68,6 +71,7 @@ class BenchConfig:
     calibration_s: float = 10.0
     library_mode: str = "carry"
     cruise_speed_mps: float | None = None
+    agents: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         check_suite_config(self)
@@ -133,7 +137,6 @@ def run_trial(
     """Calibrate (unless ``calibration`` is given), then fly the mission of ``trial``
     with ``method`` (a given agent keeps its danger library from earlier trials; a
     given world is reused)."""
-    from dfm2.agent.methods import make_agent
     from dfm2.eval.warehouse.mission import fly_mission
     from dfm2.sim.drone.world import DroneWorld
 
@@ -142,7 +145,7 @@ def run_trial(
     own_world = world is None
     world = DroneWorld() if own_world else world
     try:
-        agent = agent if agent is not None else make_agent(method, **config.agent_overrides)
+        agent = agent if agent is not None else make_bench_agent(config, method)
         run = fly_mission(world, agent, scenario, seed, config.calibration_s, calibration)
         res = run.result
         summary = agent.summary()
@@ -209,14 +212,13 @@ def run_job(
     ``"carry"``: one agent per method flies the trials in order, so its danger
     library grows from trial to trial.
     """
-    from dfm2.agent.methods import make_agent
     from dfm2.eval.warehouse.mission import calibrate_nominal
     from dfm2.sim.drone.world import DroneWorld
 
     world = DroneWorld()
     carry = config.library_mode == "carry"
     extra = config.agent_overrides
-    agents = {m: make_agent(m, library_mode="carry", **extra) for m in methods} if carry else {}
+    agents = {m: make_bench_agent(config, m) for m in methods} if carry else {}
     out = []
     try:
         for t in trials:
@@ -237,12 +239,55 @@ def run_job(
     return out
 
 
-def _learns(method: str) -> bool:
+def agent_config(config: BenchConfig, method: str) -> Any:
+    """The resolved :class:`~dfm2.agent.AgentConfig` ``method`` flies in this run: its
+    saved config (``config.agents``) or the registry's, with the run's overrides
+    (cruise speed; a carried library)."""
+    from dfm2.agent import AgentConfig, method_config
+
+    saved = config.agents.get(method)
+    base = AgentConfig.from_dict(saved) if saved is not None else method_config(method)
+    carry = {"library_mode": "carry"} if config.library_mode == "carry" else {}
+    return base.with_overrides(**config.agent_overrides, **carry)
+
+
+def make_bench_agent(config: BenchConfig, method: str) -> Any:
+    """A new agent for ``method`` with :func:`agent_config`."""
+    from dfm2.agent import ExperienceAgent
+
+    return ExperienceAgent(agent_config(config, method))
+
+
+def resolved_agents(config: BenchConfig) -> dict[str, dict[str, Any]]:
+    """{method: resolved agent config as plain data} for the run's config file."""
+    return {m: agent_config(config, m).to_dict() for m in config.methods}
+
+
+def run_config(config: BenchConfig) -> RunConfig:
+    """The run folder's config.json: the bench settings and every method's resolved
+    agent config (``dfm2 bench --config`` reads it back)."""
+    settings = {k: v for k, v in asdict(config).items() if k != "agents"}
+    return RunConfig("bench warehouse", settings, resolved_agents(config))
+
+
+def config_from_file(saved: RunConfig, **settings: Any) -> BenchConfig:
+    """The :class:`BenchConfig` of a saved run, ``settings`` replacing its own."""
+    merged = {**saved.settings, **settings}
+    merged = {k: tuple(v) if isinstance(v, list) else v for k, v in merged.items()}
+    try:
+        return BenchConfig(**merged, agents=saved.agents)
+    except TypeError as exc:
+        raise ValueError(f"--config: the bench settings do not fit this dfm2 ({exc})") from None
+
+
+def _learns(config: BenchConfig, method: str) -> bool:
     """Whether a method's danger library grows (its slow loop runs); a method this
     process does not know is assumed to learn."""
-    from dfm2.agent.methods import METHODS, method_config
+    from dfm2.agent import METHODS
 
-    return method not in METHODS or method_config(method).slow_loop
+    if method not in METHODS and method not in config.agents:
+        return True
+    return agent_config(config, method).slow_loop
 
 
 def bench_jobs(config: BenchConfig) -> list[tuple[tuple[str, ...], tuple[int, ...]]]:
@@ -252,7 +297,7 @@ def bench_jobs(config: BenchConfig) -> list[tuple[tuple[str, ...], tuple[int, ..
     trials = tuple(range(config.trials))
     chained: list[str] = []
     if config.library_mode == "carry":
-        chained = [m for m in config.methods if _learns(m)]
+        chained = [m for m in config.methods if _learns(config, m)]
     rest = tuple(m for m in config.methods if m not in chained)
     return [((m,), trials) for m in chained] + ([(rest, (t,)) for t in trials] if rest else [])
 

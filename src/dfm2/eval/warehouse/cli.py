@@ -10,11 +10,14 @@ from rich.console import Console
 from rich.table import Table
 
 from dfm2.eval.common.cli import print_footer, run_folder, run_suite, suite_settings
+from dfm2.eval.common.run_config import RunConfig
 from dfm2.eval.warehouse.bench import (
     DEFAULT_METHODS,
     BenchConfig,
+    config_from_file,
     mean_std,
     run_bench,
+    run_config,
     summarise,
     write_run,
 )
@@ -24,14 +27,29 @@ def run_warehouse_cli(args: argparse.Namespace) -> int:
     """Run the warehouse suite from parsed ``dfm2 bench`` arguments."""
     from dfm2.agent.methods import METHODS
 
+    saved = RunConfig.read(args.config, "bench warehouse") if args.config else None
     settings = suite_settings(
-        args, trials=25, methods=DEFAULT_METHODS, resolution="240x180", known=METHODS
+        args,
+        trials=25,
+        methods=DEFAULT_METHODS,
+        resolution="240x180",
+        known=METHODS,
+        saved=saved,
     )
-    config = BenchConfig(**settings, cruise_speed_mps=args.cruise_speed)
+    if args.cruise_speed is not None or saved is None:
+        settings["cruise_speed_mps"] = args.cruise_speed
+    config = config_from_file(saved, **settings) if saved else BenchConfig(**settings)
     console = Console(stderr=True)
     out = run_folder(args.out, "bench")
     summary = run_suite(
-        config, run_bench, summarise, write_run, out=out, console=console, quiet=args.json
+        config,
+        run_bench,
+        summarise,
+        write_run,
+        run_config,
+        out=out,
+        console=console,
+        quiet=args.json,
     )
     if args.json:
         print(json.dumps({k: v for k, v in summary.items() if k != "config"}, indent=2))

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
+from dfm2.eval.common.run_config import RunConfig
 from dfm2.eval.warehouse.mission import MissionRecord
 
 DEMO_SCENARIO = "demo_two_fans.toml"
@@ -44,11 +45,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=__doc__.split("\n\n")[0] if __doc__ else None,
     )
     p.add_argument("--scenario", type=Path, default=None, help="scenario TOML (default: demo)")
-    p.add_argument("--seed", type=int, default=1, help="simulation seed (>= 1)")
-    p.add_argument("--method", default="dfm2", help="registered method (default dfm2)")
+    p.add_argument("--seed", type=int, default=None, help="simulation seed (>= 1; default 1)")
+    p.add_argument("--method", default=None, help="registered method (default dfm2)")
     p.add_argument("--library", type=Path, default=None, help="danger library DB to carry")
-    p.add_argument("--resolution", default="240x180", help="camera WIDTHxHEIGHT")
-    p.add_argument("--calibration-s", type=float, default=8.0, help="calibration flight [s]")
+    p.add_argument("--resolution", default=None, help="camera WIDTHxHEIGHT (default 240x180)")
+    p.add_argument(
+        "--calibration-s", type=float, default=None, help="calibration flight [s] (default 8)"
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="fly again with a demo run folder's config.json (options given here win)",
+    )
     p.add_argument("--out", type=Path, default=None, help="run folder (default runs/demo-<time>)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--json", action="store_true", help="print only the JSON summary")
@@ -60,9 +69,20 @@ def demo_scenario_path() -> Path:
     return Path(str(resources.files("dfm2.sim.drone") / "data" / DEMO_SCENARIO))
 
 
+DEFAULTS = {"scenario": None, "seed": 1, "method": "dfm2", "resolution": "240x180"}
+
+
 def _run_cli(args: argparse.Namespace) -> int:
     from dfm2.eval.common.cli import parse_resolution
 
+    saved = RunConfig.read(args.config, "demo") if args.config else None
+    old = saved.settings if saved is not None else {}
+    for key, default in {**DEFAULTS, "calibration_s": 8.0, "library": None}.items():
+        if getattr(args, key) is None:
+            value = old.get(key, default)
+            if key == "resolution" and isinstance(value, list):
+                value = "x".join(str(v) for v in value)
+            setattr(args, key, Path(value) if key in ("scenario", "library") and value else value)
     if args.seed < 1:
         raise ValueError(f"--seed: must be >= 1 (PyFlyt treats 0 as none), got {args.seed}")
     if args.calibration_s <= 0:
@@ -79,6 +99,7 @@ def _run_cli(args: argparse.Namespace) -> int:
         out_dir=out,
         figures=not args.no_figures,
         console=None if args.json else console,
+        agent_config=saved.agents.get(args.method) if saved is not None else None,
     )
     if args.json:
         print(json.dumps(result["report"], indent=2))
@@ -96,15 +117,17 @@ def run_mission_demo(
     out_dir: Path,
     figures: bool = True,
     console: Console | None = None,
+    agent_config: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Fly the demo mission; returns ``{"report", "summary", "record"}`` and writes
-    the run folder (module docstring)."""
-    from dfm2.agent.methods import METHODS, make_agent
+    the run folder (module docstring). ``agent_config``: a saved agent config
+    (``AgentConfig.to_dict()``) to fly instead of the registered ``method``'s."""
+    from dfm2.agent.methods import METHODS
     from dfm2.eval.warehouse.mission import fly_mission
     from dfm2.sim.drone.scenario_io import load_scenario
     from dfm2.sim.drone.world import DroneWorld
 
-    if method not in METHODS:
+    if method not in METHODS and agent_config is None:
         raise ValueError(f"--method: unknown {method!r}; known: {sorted(METHODS)}")
     path = scenario_path or demo_scenario_path()
     scenario = load_scenario(path)
@@ -112,7 +135,8 @@ def run_mission_demo(
     scenario = replace(scenario, camera=replace(scenario.camera, width_px=w, height_px=h))
     out_dir.mkdir(parents=True, exist_ok=True)
     lib_path = library_path or out_dir / "library.db"
-    agent, library = _agent_with_library(make_agent, method, lib_path)
+    config = _demo_agent_config(method, agent_config)
+    agent, library = _agent_with_library(config, lib_path)
     log = console.print if console is not None else (lambda *a, **k: None)
     log(
         f"[bold]dfm2 demo[/bold]: {scenario.name} ({path}), method {method}, seed {seed}, "
@@ -129,20 +153,15 @@ def run_mission_demo(
     wall_s = time.perf_counter() - t0
     report = mission_report(scenario, record, summary, wall_s)
     report.update(scenario=str(path), seed=seed, method=method, library=str(lib_path))
-    (out_dir / "config.json").write_text(
-        json.dumps(
-            {
-                "scenario": str(path),
-                "seed": seed,
-                "method": method,
-                "resolution": list(resolution),
-                "calibration_s": calibration_s,
-                "library": str(lib_path),
-                "agent": summary.get("config"),
-            },
-            indent=2,
-        )
-    )
+    settings = {
+        "scenario": str(path),
+        "seed": seed,
+        "method": method,
+        "resolution": list(resolution),
+        "calibration_s": calibration_s,
+        "library": str(lib_path),
+    }
+    RunConfig("demo", settings, {method: config.to_dict()}).write(out_dir)
     (out_dir / "summary.json").write_text(
         json.dumps({"report": report, "agent": summary}, indent=2)
     )
@@ -162,22 +181,27 @@ def run_mission_demo(
     return {"report": report, "summary": summary, "record": record}
 
 
-def _agent_with_library(make_agent: Any, method: str, lib_path: Path) -> tuple[Any, Any]:
+def _demo_agent_config(method: str, saved: dict[str, Any] | None) -> Any:
+    """The resolved agent config of the demo: the saved one or the registered method's,
+    its library carried (the demo's library is a file)."""
+    from dfm2.agent import AgentConfig, method_config
+
+    base = AgentConfig.from_dict(saved) if saved is not None else method_config(method)
+    return base.with_overrides(library_mode="carry")
+
+
+def _agent_with_library(config: Any, lib_path: Path) -> tuple[Any, Any]:
     """The agent with a SQLite-backed library at ``lib_path`` (created if absent)."""
-    from dfm2.agent.methods import method_config
+    from dfm2.agent import ExperienceAgent
     from dfm2.library import DangerLibrary, SqliteLibraryStore
 
-    config = method_config(method, library_mode="carry")
     if not config.needs_perception:
-        agent = make_agent(method)
+        agent = ExperienceAgent(config)
         return agent, agent.library
     encoder = config.encoder.build()
     store = SqliteLibraryStore(lib_path, encoder.encoder_id, encoder.embedding_dim)
     library = DangerLibrary(encoder.encoder_id, encoder.embedding_dim, store)
-    agent = make_agent(
-        method, library_mode="carry", components={"encoder": encoder, "library": library}
-    )
-    return agent, library
+    return ExperienceAgent(config, encoder=encoder, library=library), library
 
 
 def mission_report(
