@@ -5,11 +5,14 @@ the command line win over the file's settings)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
+
+C = TypeVar("C")
 
 FORMAT = "dfm2-run-config"
 VERSION = 1
@@ -71,3 +74,21 @@ class RunConfig:
         if bad:
             raise ValueError(f"--config: {p}: agents {bad} are not objects")
         return cls(command, dict(settings), {m: dict(a) for m, a in agents.items()})
+
+
+def suite_run_config(command: str, config: Any, agents: dict[str, dict[str, Any]]) -> RunConfig:
+    """A suite's run config: its config dataclass's settings (all but ``agents``) and
+    the resolved ``agents``."""
+    settings = {k: v for k, v in dataclasses.asdict(config).items() if k != "agents"}
+    return RunConfig(command, settings, agents)
+
+
+def suite_config(cls: type[C], saved: RunConfig, **settings: Any) -> C:
+    """The suite config ``cls`` of a saved run, ``settings`` replacing its own and its
+    agents built from the file's."""
+    merged = {**saved.settings, **settings}
+    merged = {k: tuple(v) if isinstance(v, list) else v for k, v in merged.items()}
+    try:
+        return cls(**merged, agents=saved.agents)
+    except TypeError as exc:
+        raise ValueError(f"--config: the bench settings do not fit this dfm2 ({exc})") from None

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from dfm2.eval.common.run_config import RunConfig
+from dfm2.eval.common.run_config import RunConfig, suite_config, suite_run_config
 from dfm2.eval.common.suite import (
     JobRunner,
     failed_trial,
@@ -217,19 +217,16 @@ def markdown_table(summary: dict[str, Any]) -> str:
 def run_config(config: CorridorBenchConfig) -> RunConfig:
     """The run folder's config.json: the bench settings and every method's resolved
     agent config (``dfm2 bench --suite corridor --config`` reads it back)."""
-    settings = {k: v for k, v in asdict(config).items() if k != "agents"}
-    agents = {m: ground_agent_config(config, m).to_dict() for m in config.methods}
-    return RunConfig("bench corridor", settings, agents)
+    return suite_run_config(
+        "bench corridor",
+        config,
+        {m: ground_agent_config(config, m).to_dict() for m in config.methods},
+    )
 
 
 def config_from_file(saved: RunConfig, **settings: Any) -> CorridorBenchConfig:
     """The :class:`CorridorBenchConfig` of a saved run, ``settings`` replacing its own."""
-    merged = {**saved.settings, **settings}
-    merged = {k: tuple(v) if isinstance(v, list) else v for k, v in merged.items()}
-    try:
-        return CorridorBenchConfig(**merged, agents=saved.agents)
-    except TypeError as exc:
-        raise ValueError(f"--config: the bench settings do not fit this dfm2 ({exc})") from None
+    return suite_config(CorridorBenchConfig, saved, **settings)
 
 
 def write_corridor_run(

@@ -70,27 +70,30 @@ def plot_corridor_bench(
                 xy[:, 0], xy[:, 1], color=_STYLE.get(r.method), label=f"{r.method} ({r.outcome})"
             )
     ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title(f"trial {trial}: black = black bedsheet, gold = white bedsheet, red = torch")
-    ax.legend(fontsize=8)
-    out.append(directory / "trajectories.png")
-    fig.savefig(out[-1], dpi=100)
-    plt.close(fig)
+    title = f"trial {trial}: black = black bedsheet, gold = white bedsheet, red = torch"
+    out.append(_finish(fig, ax, directory / "trajectories.png", title, ("x [m]", "y [m]")))
 
     fig, ax = plt.subplots(figsize=(8, 3.4), constrained_layout=True)
     for r in rs:
         tr = np.asarray(r.cov_trace_trace)
         ax.semilogy(0.2 * np.arange(len(tr)), tr, color=_STYLE.get(r.method), label=r.method)
     ax.axhline(rs[0].theta, color="k", ls="--", lw=1, label="θ (calibrated)")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("Tr(Σ)")
-    ax.set_title(f"trial {trial}: pose covariance trace")
-    ax.legend(fontsize=8)
-    out.append(directory / "cov_trace.png")
-    fig.savefig(out[-1], dpi=100)
-    plt.close(fig)
+    title = f"trial {trial}: pose covariance trace"
+    out.append(_finish(fig, ax, directory / "cov_trace.png", title, ("t [s]", "Tr(Σ)")))
     return out
+
+
+def _finish(fig: Any, ax: Any, path: Path, title: str, labels: tuple[str, str]) -> Path:
+    """Label, title and legend on ``ax``, then save ``fig`` to ``path`` and close it."""
+    import matplotlib.pyplot as plt
+
+    ax.set_xlabel(labels[0])
+    ax.set_ylabel(labels[1])
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
 
 
 def _shown_trial(results: Sequence[Any], methods: list[str]) -> int | None:

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from dfm2.eval.common.run_config import RunConfig
+from dfm2.eval.common.run_config import RunConfig, suite_config, suite_run_config
 from dfm2.eval.common.suite import (
     JobRunner,
     at_resolution,
@@ -266,18 +266,12 @@ def resolved_agents(config: BenchConfig) -> dict[str, dict[str, Any]]:
 def run_config(config: BenchConfig) -> RunConfig:
     """The run folder's config.json: the bench settings and every method's resolved
     agent config (``dfm2 bench --config`` reads it back)."""
-    settings = {k: v for k, v in asdict(config).items() if k != "agents"}
-    return RunConfig("bench warehouse", settings, resolved_agents(config))
+    return suite_run_config("bench warehouse", config, resolved_agents(config))
 
 
 def config_from_file(saved: RunConfig, **settings: Any) -> BenchConfig:
     """The :class:`BenchConfig` of a saved run, ``settings`` replacing its own."""
-    merged = {**saved.settings, **settings}
-    merged = {k: tuple(v) if isinstance(v, list) else v for k, v in merged.items()}
-    try:
-        return BenchConfig(**merged, agents=saved.agents)
-    except TypeError as exc:
-        raise ValueError(f"--config: the bench settings do not fit this dfm2 ({exc})") from None
+    return suite_config(BenchConfig, saved, **settings)
 
 
 def _learns(config: BenchConfig, method: str) -> bool:

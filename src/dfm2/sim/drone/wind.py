@@ -155,30 +155,26 @@ class HazardWindField:
             raise ValueError(f"hazards: unknown kind(s) {unknown}")
         blockers = obstacles if obstacles is not None else BoxSet.from_boxes([])
 
-        def blocked(group: list[HazardSpec]) -> tuple[FloatArray, FloatArray, FloatArray]:
+        def outlets(group: list[HazardSpec]) -> tuple[FloatArray, ...]:
+            """Origins (K, 3), axes (K, 3), strengths, sizes and blocked distance (K,)."""
             origins = np.array([h.position_m for h in group], dtype=float)
             axes = np.array([_axis(h) for h in group])
-            return origins, axes, blockers.ray_hit_distance(origins, axes)
+            strength = np.array([h.strength_mps for h in group], dtype=float)
+            size = np.array([h.size_m for h in group], dtype=float)
+            return origins, axes, strength, size, blockers.ray_hit_distance(origins, axes)
 
         self._jets = None
         if jets:
-            origins, axes, hit = blocked(jets)
-            self._jets = _Jets(
-                origins,
-                axes,
-                np.array([h.strength_mps for h in jets], dtype=float),
-                np.array([h.size_m for h in jets], dtype=float),
-                hit,
-                cfg,
-            )
+            origins, axes, strength, size, hit = outlets(jets)
+            self._jets = _Jets(origins, axes, strength, size, hit, cfg)
         self._windows = None
         if windows:
-            origins, axes, hit = blocked(windows)
+            origins, axes, strength, size, hit = outlets(windows)
             self._windows = _Windows(
                 origins,
                 axes,
-                np.array([h.strength_mps for h in windows], dtype=float),
-                np.array([h.size_m for h in windows], dtype=float),
+                strength,
+                size,
                 np.array([h.gust_fraction for h in windows], dtype=float),
                 np.array([h.gust_period_s for h in windows], dtype=float),
                 rng.uniform(0.0, 2.0 * np.pi, size=(len(windows), 2)),
