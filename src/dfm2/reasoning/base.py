@@ -77,18 +77,31 @@ class RankedCause:
     rationale: str = ""
 
 
-@dataclass(frozen=True)
-class Attribution:
-    """A reasoner's answer. ``ok`` is False when the backend failed (timeout, bad
-    output after the repair retry, error); ``error`` says why, ``causes`` is empty."""
+@dataclass(frozen=True, kw_only=True)
+class BackendReply:
+    """What one reasoner or lister call returned besides its items: the keyword-only
+    fields :class:`Attribution` and :class:`~dfm2.reasoning.vlm_config.HazardListing`
+    share (each puts its items and ``backend`` first, positionally).
 
-    causes: tuple[RankedCause, ...]
-    backend: str
+    raw_response: the model's answer text; latency_s: wall time of the call [s]; ok:
+    False when the backend failed (then ``error`` says why and the items are empty);
+    extra: backend details (prompt version, model, requests, repair, token usage).
+    """
+
     raw_response: str = ""
     latency_s: float = 0.0
     ok: bool = True
     error: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Attribution(BackendReply):
+    """A reasoner's answer. ``ok`` is False when the backend failed (timeout, bad
+    output after the repair retry, error); ``error`` says why, ``causes`` is empty."""
+
+    causes: tuple[RankedCause, ...]
+    backend: str
 
 
 class CauseReasoner(ABC):

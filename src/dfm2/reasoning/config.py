@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import contextlib
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Generic, TypeVar
 
 from dfm2.reasoning.base import CauseReasoner, HazardLister
 from dfm2.reasoning.vlm_registry import (
@@ -26,6 +27,8 @@ from dfm2.reasoning.vlm_registry import (
     make_hazard_lister,
     make_reasoner,
 )
+
+B = TypeVar("B", CauseReasoner, HazardLister)
 
 
 def _resolve_options(cfg: Any, table: dict[str, type], known: dict[str, Any]) -> None:
@@ -49,59 +52,66 @@ def _resolve_options(cfg: Any, table: dict[str, type], known: dict[str, Any]) ->
             )
 
 
+class _BackendChoice(Generic[B]):
+    """What :class:`ReasonerConfig` and :class:`ListerConfig` share: ``name`` picks a
+    factory of ``_factories``, ``options`` must be the dataclass ``_option_types``
+    holds for it (filled with its defaults when None and it has them), ``latency_s``
+    is None or a finite number >= 0; errors name ``<_section>.<field>``."""
+
+    _section: ClassVar[str]
+    _factories: ClassVar[dict[str, Any]]
+    _option_types: ClassVar[dict[str, type]]
+    _make: ClassVar[Callable[..., Any]]
+
+    def __post_init__(self) -> None:
+        _resolve_options(self, self._option_types, self._factories)
+
+    @classmethod
+    def options_type_for(cls, name: str) -> type | None:
+        """The options dataclass registered for backend ``name`` (None: none)."""
+        return cls._option_types.get(name)
+
+    def build(self) -> B:
+        """The backend: ``make(name, options)`` (no options: ``make(name)``), ``make``
+        being :func:`make_reasoner` or :func:`make_hazard_lister`."""
+        name, options = self.name, self.options  # type: ignore[attr-defined]
+        return self._make(name) if options is None else self._make(name, options)
+
+
 @dataclass(frozen=True)
-class ReasonerConfig:
+class ReasonerConfig(_BackendChoice[CauseReasoner]):
     """name: a registered cause reasoner; options: its typed config (module
     docstring); latency_s: simulated time [s] between the slow loop receiving an event
     and its result taking effect (None: the answer's measured latency, floored by
     the agent's ``min_model_latency_s``)."""
 
     _section: ClassVar[str] = "reasoner"
+    _factories: ClassVar[dict[str, Any]] = REASONERS
+    _option_types: ClassVar[dict[str, type]] = REASONER_OPTIONS
+    _make: ClassVar[Callable[..., Any]] = staticmethod(make_reasoner)
     name: str = "offline"
     options: Any = None
     latency_s: float | None = None
 
-    def __post_init__(self) -> None:
-        _resolve_options(self, REASONER_OPTIONS, REASONERS)
-
-    @classmethod
-    def options_type_for(cls, name: str) -> type | None:
-        """The options dataclass registered for reasoner ``name`` (None: none)."""
-        return REASONER_OPTIONS.get(name)
-
-    def build(self) -> CauseReasoner:
-        """The reasoner: ``make_reasoner(name, options)`` (no options: ``(name)``)."""
-        if self.options is None:
-            return make_reasoner(self.name)
-        return make_reasoner(self.name, self.options)
-
 
 @dataclass(frozen=True)
-class ListerConfig:
+class ListerConfig(_BackendChoice[HazardLister]):
     """name: a registered anticipative hazard lister; options: its typed config;
     latency_s: as :class:`ReasonerConfig`'s; period_s: the pro-active baselines ask it
     every this many seconds [s] of sim time."""
 
     _section: ClassVar[str] = "lister"
+    _factories: ClassVar[dict[str, Any]] = HAZARD_LISTERS
+    _option_types: ClassVar[dict[str, type]] = LISTER_OPTIONS
+    _make: ClassVar[Callable[..., Any]] = staticmethod(make_hazard_lister)
     name: str = "offline"
     options: Any = None
     latency_s: float | None = None
     period_s: float = 4.0
 
     def __post_init__(self) -> None:
-        _resolve_options(self, LISTER_OPTIONS, HAZARD_LISTERS)
+        super().__post_init__()
         p = self.period_s
         ok = not isinstance(p, bool) and isinstance(p, int | float) and math.isfinite(p)
         if not (ok and p > 0):
             raise ValueError(f"lister.period_s: must be a finite number > 0, got {p!r}")
-
-    @classmethod
-    def options_type_for(cls, name: str) -> type | None:
-        """The options dataclass registered for lister ``name`` (None: none)."""
-        return LISTER_OPTIONS.get(name)
-
-    def build(self) -> HazardLister:
-        """The lister: ``make_hazard_lister(name, options)``."""
-        if self.options is None:
-            return make_hazard_lister(self.name)
-        return make_hazard_lister(self.name, self.options)

@@ -114,23 +114,35 @@ def _check_real(
         raise ValueError(f"{name}: must be a finite number {bound}, got {v!r}")
 
 
-class OfflineCauseReasoner(CauseReasoner):
-    """Ranks an experience's candidates by proximity, drift and mechanism prior."""
+class _OfflineStandIn:
+    """What the offline reasoner and lister share: their name, a wall time that is no
+    model's latency, and the text embedder (``embed``, else the packaged MiniLM,
+    loaded on first use)."""
 
     name = "offline"
     wall_time_is_latency = False  # a stand-in: the agent simulates a VLM's latency
 
+    def __init__(self, embed: TextEmbed | None) -> None:
+        self._embed = embed
+
+    def _embedder(self) -> TextEmbed:
+        if self._embed is None:
+            self._embed = default_text_embed()
+        return self._embed
+
+
+class OfflineCauseReasoner(_OfflineStandIn, CauseReasoner):
+    """Ranks an experience's candidates by proximity, drift and mechanism prior."""
+
     def __init__(
         self, config: OfflineReasonerConfig | None = None, embed: TextEmbed | None = None
     ) -> None:
+        super().__init__(embed)
         self.config = config or OfflineReasonerConfig()
-        self._embed = embed
         self._phrase_cache: dict[str, NDArray[np.float32]] = {}
 
     def _text(self, texts: Sequence[str]) -> NDArray[np.float32]:
-        if self._embed is None:
-            self._embed = default_text_embed()
-        return np.asarray(self._embed(list(texts)), dtype=np.float32)
+        return np.asarray(self._embedder()(list(texts)), dtype=np.float32)
 
     def mechanism_prior(self, labels: Sequence[str], signal_kind: str) -> NDArray[np.float64]:
         """(C,) in [0, 1]: how well each label fits the mechanism of the signal kind."""
@@ -250,18 +262,15 @@ class OfflineListerConfig:
             raise ValueError(f"threshold: must be a cosine similarity in [-1, 1], got {t!r}")
 
 
-class OfflineHazardLister(HazardLister):
+class OfflineHazardLister(_OfflineStandIn, HazardLister):
     """Lists visible labels that common sense calls hazardous (offline stand-in)."""
-
-    name = "offline"
-    wall_time_is_latency = False  # a stand-in: the agent simulates a VLM's latency
 
     def __init__(
         self, config: OfflineListerConfig | None = None, embed: TextEmbed | None = None
     ) -> None:
+        super().__init__(embed)
         self.config = config or OfflineListerConfig()
         self.threshold = float(self.config.threshold)
-        self._embed = embed
         self._categories: NDArray[np.float32] | None = None
 
     def list_hazards(
@@ -271,11 +280,10 @@ class OfflineHazardLister(HazardLister):
         labels = sorted({str(v) for v in visible_labels if str(v).strip()})
         if not labels:
             return ()
-        if self._embed is None:
-            self._embed = default_text_embed()
+        embed = self._embedder()
         if self._categories is None:
-            self._categories = np.asarray(self._embed([c for c, _ in HAZARD_CATEGORIES]))
-        sims = np.asarray(self._embed(labels)) @ self._categories.T  # (L, C)
+            self._categories = np.asarray(embed([c for c, _ in HAZARD_CATEGORIES]))
+        sims = np.asarray(embed(labels)) @ self._categories.T  # (L, C)
         best = sims.argmax(axis=1)
         out = []
         for label, j, s in zip(labels, best, sims.max(axis=1), strict=True):

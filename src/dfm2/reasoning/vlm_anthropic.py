@@ -17,7 +17,7 @@ from typing import Any
 import anthropic
 
 from dfm2.reasoning.images import PNG_MIME, to_base64
-from dfm2.reasoning.vlm_common import VlmAnswer, VlmBackend, VlmRequest
+from dfm2.reasoning.vlm_common import StatusCodeSdkBackend, VlmAnswer, VlmRequest
 
 DEFAULT_MAX_TOKENS = 2048  # the Messages API requires max_tokens
 
@@ -63,24 +63,15 @@ def answer_text(content: Any, tool_name: str) -> str:
     return "\n".join(texts)
 
 
-class AnthropicReasoner(VlmBackend):
+class AnthropicReasoner(StatusCodeSdkBackend):
     """``anthropic`` backend: post-hoc causes (:meth:`infer`) and anticipative hazards."""
 
     name = "anthropic"
     default_model = "claude-sonnet-4-5"
     default_key_env = "ANTHROPIC_API_KEY"
     transport_errors = (anthropic.APIConnectionError,)  # includes APITimeoutError
-
-    def _make_client(self, api_key: str) -> anthropic.Anthropic:
-        return anthropic.Anthropic(
-            api_key=api_key,
-            base_url=self.config.base_url,
-            timeout=self.config.timeout_s,
-            max_retries=0,  # retries are VlmBackend's loop
-        )
-
-    def _status_code(self, exc: BaseException) -> int | None:
-        return exc.status_code if isinstance(exc, anthropic.APIStatusError) else None
+    client_class = anthropic.Anthropic
+    status_error = anthropic.APIStatusError
 
     def _send(self, client: Any, request: VlmRequest) -> VlmAnswer:
         cfg = self.config

@@ -30,6 +30,7 @@ from dfm2.monitor.buffer import Frame
 from dfm2.reasoning import prompts
 from dfm2.reasoning.base import (
     Attribution,
+    BackendReply,
     CauseReasoner,
     Experience,
     HazardLister,
@@ -59,6 +60,7 @@ __all__ = [
 ]
 
 T = TypeVar("T")
+R = TypeVar("R", bound=BackendReply)
 
 #: Keyframe roles in the order they are kept when an event has more than ``max_images``.
 ROLE_PRIORITY = ("onset", "peak", "pre_onset", "offset")
@@ -160,69 +162,37 @@ class VlmBackend(CauseReasoner, HazardLister):
 
     def infer(self, experience: Experience) -> Attribution:
         """Ranked causes of one event; failures come back as ``ok=False``, never raised."""
-        start, trace = time.perf_counter(), _Trace()
-        try:
+
+        def request() -> VlmRequest:
             kept = limit_keyframes(experience.keyframes, self.config.max_images)
             images = tuple(self._image(k.frame, k.role, i, len(kept)) for i, k in enumerate(kept))
-            request = VlmRequest(
+            return VlmRequest(
                 system=prompts.CAUSE_SYSTEM,
                 user=prompts.cause_user_text(experience, [k.role for k in kept]),
                 images=images,
                 schema=prompts.CAUSES_SCHEMA,
                 tool_name=prompts.CAUSE_TOOL_NAME,
             )
-            causes = self._ask(request, parse_causes, trace)
-        except Exception as exc:
-            return Attribution(
-                causes=(),
-                backend=self._backend_id(),
-                raw_response=trace.raw,
-                latency_s=time.perf_counter() - start,
-                ok=False,
-                error=self._failure(exc, trace),
-                extra=self._extra(trace),
-            )
-        return Attribution(
-            causes=causes,
-            backend=self._backend_id(),
-            raw_response=trace.raw,
-            latency_s=time.perf_counter() - start,
-            extra=self._extra(trace),
-        )
+
+        return self._reply(request, parse_causes, Attribution)
 
     def query_hazards(
         self, frames: Sequence[Frame], visible_labels: Sequence[str] = (), robot: str = "quadrotor"
     ) -> HazardListing:
         """Anticipative listing of the latest ``max_images`` frames; never raises."""
-        start, trace = time.perf_counter(), _Trace()
-        try:
+
+        def request() -> VlmRequest:
             kept = list(frames)[-self.config.max_images :] if self.config.max_images else []
             images = tuple(self._image(f, "view", i, len(kept)) for i, f in enumerate(kept))
-            request = VlmRequest(
+            return VlmRequest(
                 system=prompts.HAZARD_SYSTEM,
                 user=prompts.hazard_user_text(robot, visible_labels, len(images)),
                 images=images,
                 schema=prompts.HAZARDS_SCHEMA,
                 tool_name=prompts.HAZARD_TOOL_NAME,
             )
-            hazards = self._ask(request, parse_hazards, trace)
-        except Exception as exc:
-            return HazardListing(
-                hazards=(),
-                backend=self._backend_id(),
-                raw_response=trace.raw,
-                latency_s=time.perf_counter() - start,
-                ok=False,
-                error=self._failure(exc, trace),
-                extra=self._extra(trace),
-            )
-        return HazardListing(
-            hazards=hazards,
-            backend=self._backend_id(),
-            raw_response=trace.raw,
-            latency_s=time.perf_counter() - start,
-            extra=self._extra(trace),
-        )
+
+        return self._reply(request, parse_hazards, HazardListing)
 
     def list_hazards(
         self, frames: Sequence[Frame], visible_labels: Sequence[str], robot: str = "quadrotor"
@@ -268,6 +238,35 @@ class VlmBackend(CauseReasoner, HazardLister):
             text += " (after one repair request)"
         return text
 
+    def _reply(
+        self,
+        request: Callable[[], VlmRequest],
+        parse: Callable[[str], tuple[T, ...]],
+        reply: Callable[..., R],
+    ) -> R:
+        """``reply(items, backend, ...)`` of one request, timed from building it (image
+        encoding included); any exception becomes ``reply((), ..., ok=False, error=...)``."""
+        start, trace = time.perf_counter(), _Trace()
+        try:
+            items = self._ask(request(), parse, trace)
+        except Exception as exc:
+            return reply(
+                (),
+                self._backend_id(),
+                raw_response=trace.raw,
+                latency_s=time.perf_counter() - start,
+                ok=False,
+                error=self._failure(exc, trace),
+                extra=self._extra(trace),
+            )
+        return reply(
+            items,
+            self._backend_id(),
+            raw_response=trace.raw,
+            latency_s=time.perf_counter() - start,
+            extra=self._extra(trace),
+        )
+
     def _get_client(self) -> Any:
         self.check()
         key = self.api_key()
@@ -309,3 +308,26 @@ class VlmBackend(CauseReasoner, HazardLister):
         if status is not None:
             return status in (408, 429) or status >= 500
         return isinstance(exc, (TimeoutError, ConnectionError, *self.transport_errors))
+
+
+class StatusCodeSdkBackend(VlmBackend):
+    """A backend whose SDK client is built as ``client_class(api_key=, base_url=,
+    timeout=, max_retries=)`` and whose HTTP errors are ``status_error`` instances with
+    a ``status_code`` — the ``openai`` and ``anthropic`` SDKs (both Stainless-generated).
+
+    A subclass names the two classes and implements only :meth:`_send`.
+    """
+
+    client_class: ClassVar[Callable[..., Any]]
+    status_error: ClassVar[type[BaseException]]
+
+    def _make_client(self, api_key: str) -> Any:
+        return self.client_class(
+            api_key=api_key,
+            base_url=self.config.base_url,
+            timeout=self.config.timeout_s,
+            max_retries=0,  # retries are VlmBackend's loop
+        )
+
+    def _status_code(self, exc: BaseException) -> int | None:
+        return exc.status_code if isinstance(exc, self.status_error) else None

@@ -6,7 +6,7 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from dfm2.reasoning.base import ListedHazard
+from dfm2.reasoning.base import BackendReply, ListedHazard
 
 
 @dataclass(frozen=True)
@@ -110,13 +110,8 @@ class VlmAnswer:
 
 
 @dataclass(frozen=True)
-class HazardListing:
+class HazardListing(BackendReply):
     """An anticipative query's full answer; ``ok`` False means it failed (``error``)."""
 
     hazards: tuple[ListedHazard, ...]
     backend: str
-    raw_response: str = ""
-    latency_s: float = 0.0
-    ok: bool = True
-    error: str | None = None
-    extra: dict[str, Any] = field(default_factory=dict)

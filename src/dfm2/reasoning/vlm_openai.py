@@ -14,7 +14,7 @@ from typing import Any
 import openai
 
 from dfm2.reasoning.images import to_data_url
-from dfm2.reasoning.vlm_common import VlmAnswer, VlmBackend, VlmRequest
+from dfm2.reasoning.vlm_common import StatusCodeSdkBackend, VlmAnswer, VlmRequest
 
 
 class RefusalError(RuntimeError):
@@ -37,24 +37,15 @@ def build_messages(request: VlmRequest) -> list[dict[str, Any]]:
     return messages
 
 
-class OpenAIReasoner(VlmBackend):
+class OpenAIReasoner(StatusCodeSdkBackend):
     """``openai`` backend: post-hoc causes (:meth:`infer`) and anticipative hazards."""
 
     name = "openai"
     default_model = "gpt-4o-mini"
     default_key_env = "OPENAI_API_KEY"
     transport_errors = (openai.APIConnectionError,)  # includes APITimeoutError
-
-    def _make_client(self, api_key: str) -> openai.OpenAI:
-        return openai.OpenAI(
-            api_key=api_key,
-            base_url=self.config.base_url,
-            timeout=self.config.timeout_s,
-            max_retries=0,  # retries are VlmBackend's loop
-        )
-
-    def _status_code(self, exc: BaseException) -> int | None:
-        return exc.status_code if isinstance(exc, openai.APIStatusError) else None
+    client_class = openai.OpenAI
+    status_error = openai.APIStatusError
 
     def _send(self, client: Any, request: VlmRequest) -> VlmAnswer:
         cfg = self.config

@@ -73,10 +73,7 @@ def register_reasoner(
 ) -> None:
     """Add a cause reasoner (``options``: the config dataclass ``factory`` takes first;
     None: it takes none); refuses to replace an existing name unless ``overwrite``."""
-    if name in REASONERS and not overwrite:
-        raise ValueError(f"reasoner {name!r} is already registered")
-    REASONERS[name] = factory
-    _set_options(REASONER_OPTIONS, name, options)
+    _register("reasoner", REASONERS, REASONER_OPTIONS, name, factory, options, overwrite)
 
 
 def register_hazard_lister(
@@ -88,33 +85,43 @@ def register_hazard_lister(
 ) -> None:
     """Add a hazard lister (``options`` as for :func:`register_reasoner`); refuses to
     replace an existing name unless ``overwrite``."""
-    if name in HAZARD_LISTERS and not overwrite:
-        raise ValueError(f"hazard lister {name!r} is already registered")
-    HAZARD_LISTERS[name] = factory
-    _set_options(LISTER_OPTIONS, name, options)
+    _register("hazard lister", HAZARD_LISTERS, LISTER_OPTIONS, name, factory, options, overwrite)
 
 
-def _set_options(table: dict[str, type], name: str, options: type | None) -> None:
+def _register(
+    kind: str,
+    factories: dict[str, Any],
+    option_types: dict[str, type],
+    name: str,
+    factory: Any,
+    options: type | None,
+    overwrite: bool,
+) -> None:
+    if name in factories and not overwrite:
+        raise ValueError(f"{kind} {name!r} is already registered")
+    factories[name] = factory
     if options is None:
-        table.pop(name, None)
+        option_types.pop(name, None)
     else:
-        table[name] = options
+        option_types[name] = options
 
 
 def make_reasoner(name: str, *args: Any, **kwargs: Any) -> CauseReasoner:
     """Build the reasoner registered as ``name``; unknown names list the known ones."""
-    if name not in REASONERS:
-        raise KeyError(f"unknown reasoner {name!r}; known: {', '.join(sorted(REASONERS))}")
-    return REASONERS[name](*args, **kwargs)
+    return _make("reasoner", REASONERS, name, args, kwargs)
 
 
 def make_hazard_lister(name: str, *args: Any, **kwargs: Any) -> HazardLister:
     """Build the hazard lister registered as ``name``; unknown names list the known ones."""
-    if name not in HAZARD_LISTERS:
-        raise KeyError(
-            f"unknown hazard lister {name!r}; known: {', '.join(sorted(HAZARD_LISTERS))}"
-        )
-    return HAZARD_LISTERS[name](*args, **kwargs)
+    return _make("hazard lister", HAZARD_LISTERS, name, args, kwargs)
+
+
+def _make(
+    kind: str, factories: dict[str, Any], name: str, args: tuple[Any, ...], kwargs: dict[str, Any]
+) -> Any:
+    if name not in factories:
+        raise KeyError(f"unknown {kind} {name!r}; known: {', '.join(sorted(factories))}")
+    return factories[name](*args, **kwargs)
 
 
 def _register_offline() -> None:
