@@ -7,11 +7,12 @@ spaces would make cosine similarities meaningless, so stores refuse it.
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
+from abc import abstractmethod
 from collections.abc import Sequence
 from types import TracebackType
 
 from dfm2.library.entry import DangerEntry
+from dfm2.perception.base import FeatureSpace
 
 
 class LibraryMismatchError(ValueError):
@@ -26,22 +27,13 @@ class LibrarySchemaError(ValueError):
     """A library file was written with a schema version this code does not know."""
 
 
-class LibraryStore(ABC):
-    """Persistent storage of :class:`DangerEntry` objects.
+class LibraryStore(FeatureSpace):
+    """Persistent storage of :class:`DangerEntry` objects, all in the feature space
+    ``encoder_id`` with embeddings of length ``embedding_dim``.
 
     Implementations must make :meth:`upsert` atomic for the whole batch: after a
     crash either every entry of the batch is stored or none is.
     """
-
-    @property
-    @abstractmethod
-    def encoder_id(self) -> str:
-        """The feature space every stored embedding lives in."""
-
-    @property
-    @abstractmethod
-    def embedding_dim(self) -> int:
-        """D, the length of every stored embedding."""
 
     @abstractmethod
     def load_all(self) -> list[DangerEntry]:

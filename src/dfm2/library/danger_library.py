@@ -22,6 +22,7 @@ from dfm2.disturbance.base import FieldParams
 from dfm2.library.base import LibraryMismatchError, LibraryStore, check_feature_space
 from dfm2.library.entry import DangerEntry
 from dfm2.library.matching import cosine_top_k, unit_queries
+from dfm2.perception.base import FixedFeatureSpace
 
 
 @dataclass(frozen=True)
@@ -32,7 +33,7 @@ class Match:
     similarity: float
 
 
-class DangerLibrary:
+class DangerLibrary(FixedFeatureSpace):
     """In-memory danger library Ω_t in one feature space, optionally persisted.
 
     Parameters
@@ -85,16 +86,6 @@ class DangerLibrary:
                 self._append(entry)
 
     # -- properties and container protocol ------------------------------------------------
-
-    @property
-    def encoder_id(self) -> str:
-        """The feature space of every embedding."""
-        return self._encoder_id
-
-    @property
-    def embedding_dim(self) -> int:
-        """D, the embedding length."""
-        return self._dim
 
     @property
     def store(self) -> LibraryStore | None:

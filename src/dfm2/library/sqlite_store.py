@@ -42,9 +42,10 @@ from dfm2.library.sqlite_schema import (
     entry_to_row,
     row_to_entry,
 )
+from dfm2.perception.base import FixedFeatureSpace
 
 
-class SqliteLibraryStore(LibraryStore):
+class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
     """A :class:`LibraryStore` in one SQLite file, bound to one feature space.
 
     Opening a new (or empty) file creates the schema for ``encoder_id`` /
@@ -197,14 +198,6 @@ class SqliteLibraryStore(LibraryStore):
     def path(self) -> Path:
         """The library file."""
         return self._path
-
-    @property
-    def encoder_id(self) -> str:
-        return self._encoder_id
-
-    @property
-    def embedding_dim(self) -> int:
-        return self._dim
 
     def _live_conn(self) -> sqlite3.Connection:
         if self._conn is None:

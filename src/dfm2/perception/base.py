@@ -34,8 +34,10 @@ class DenseFeatures:
     image_shape: tuple[int, int]
 
 
-class DenseLanguageEncoder(ABC):
-    """Image → (h, w, D) and text → (T, D) features in one language-aligned space."""
+class FeatureSpace(ABC):
+    """Anything whose vectors live in one encoder's feature space: an encoder, a danger
+    library, a library store. Vectors of two spaces must never be compared (their
+    cosine similarity means nothing), so whatever holds them names its space."""
 
     @property
     @abstractmethod
@@ -45,7 +47,29 @@ class DenseLanguageEncoder(ABC):
     @property
     @abstractmethod
     def embedding_dim(self) -> int:
-        """D."""
+        """D, the length of every vector in the space."""
+
+
+class FixedFeatureSpace(FeatureSpace):
+    """A :class:`FeatureSpace` fixed when the object is built: the subclass sets
+    ``self._encoder_id`` (str) and ``self._dim`` (int) and gets the two properties."""
+
+    _encoder_id: str
+    _dim: int
+
+    @property
+    def encoder_id(self) -> str:
+        """Stable name of the feature space of every embedding."""
+        return self._encoder_id
+
+    @property
+    def embedding_dim(self) -> int:
+        """D, the embedding length."""
+        return self._dim
+
+
+class DenseLanguageEncoder(FeatureSpace):
+    """Image → (h, w, D) and text → (T, D) features in one language-aligned space."""
 
     @property
     @abstractmethod
