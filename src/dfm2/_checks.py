@@ -70,3 +70,27 @@ def check_positive(value: float, name: str, *, allow_zero: bool = False) -> floa
         bound = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"{name}: must be finite and {bound}, got {value!r}")
     return v
+
+
+def check_rgb(value: ArrayLike, name: str) -> NDArray[np.uint8]:
+    """``value`` as a non-empty (H, W, 3) uint8 array (not copied, not converted)."""
+    arr = np.asarray(value)
+    if arr.dtype != np.uint8 or arr.ndim != 3 or arr.shape[2] != 3 or arr.size == 0:
+        raise ValueError(f"{name}: expected (H, W, 3) uint8, got {arr.shape} {arr.dtype}")
+    return arr
+
+
+def check_rigid_transform(T: NDArray[np.float64], name: str, atol: float) -> None:
+    """Raise unless the (4, 4) float ``T`` (shape and finiteness checked by the caller)
+    is a rigid transform: last row [0, 0, 0, 1], rotation block orthonormal with
+    det +1, each within ``atol``."""
+    R = T[:3, :3]
+    if not (
+        np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=atol)
+        and np.allclose(R.T @ R, np.eye(3), atol=atol)
+        and abs(np.linalg.det(R) - 1.0) <= atol
+    ):
+        raise ValueError(
+            f"{name}: not a rigid transform (rotation block must be orthonormal with "
+            "det +1, last row [0, 0, 0, 1])"
+        )

@@ -11,6 +11,8 @@ from abc import abstractmethod
 from collections.abc import Sequence
 from types import TracebackType
 
+import numpy as np
+
 from dfm2.library.entry import DangerEntry
 from dfm2.perception.base import FeatureSpace
 
@@ -83,3 +85,15 @@ def check_feature_space(
             f"{name}.embedding: entry has dimension {entry.embedding_dim} "
             f"but the library uses embedding_dim={embedding_dim}"
         )
+
+
+def checked_space(encoder_id: object, embedding_dim: object) -> tuple[str, int]:
+    """``(encoder_id, int(embedding_dim))`` after checking that the id is a non-empty
+    string and the dimension an int >= 1 (a library's or a store's constructor)."""
+    if not isinstance(encoder_id, str) or not encoder_id.strip():
+        raise ValueError(f"encoder_id: must be a non-empty string, got {encoder_id!r}")
+    if isinstance(embedding_dim, bool) or not isinstance(embedding_dim, int | np.integer):
+        raise ValueError(f"embedding_dim: must be an int, got {embedding_dim!r}")
+    if embedding_dim < 1:
+        raise ValueError(f"embedding_dim: must be >= 1, got {embedding_dim}")
+    return encoder_id, int(embedding_dim)

@@ -19,7 +19,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dfm2.disturbance.base import FieldParams
-from dfm2.library.base import LibraryMismatchError, LibraryStore, check_feature_space
+from dfm2.library.base import (
+    LibraryMismatchError,
+    LibraryStore,
+    check_feature_space,
+    checked_space,
+)
 from dfm2.library.entry import DangerEntry
 from dfm2.library.matching import cosine_top_k, unit_queries
 from dfm2.perception.base import FixedFeatureSpace
@@ -57,16 +62,11 @@ class DangerLibrary(FixedFeatureSpace):
         *,
         clock: Callable[[], float] = time.time,
     ) -> None:
-        if not isinstance(encoder_id, str) or not encoder_id.strip():
-            raise ValueError(f"encoder_id: must be a non-empty string, got {encoder_id!r}")
-        if isinstance(embedding_dim, bool) or not isinstance(embedding_dim, int | np.integer):
-            raise ValueError(f"embedding_dim: must be an int, got {embedding_dim!r}")
-        if embedding_dim < 1:
-            raise ValueError(f"embedding_dim: must be >= 1, got {embedding_dim}")
+        encoder_id, dim = checked_space(encoder_id, embedding_dim)
         if not callable(clock):
             raise ValueError(f"clock: must be callable, got {clock!r}")
         self._encoder_id = encoder_id
-        self._dim = int(embedding_dim)
+        self._dim = dim
         self._store = store
         self._clock = clock
         self._lock = threading.RLock()

@@ -25,13 +25,12 @@ from contextlib import contextmanager
 from os import PathLike
 from pathlib import Path
 
-import numpy as np
-
 from dfm2.library.base import (
     LibraryCorruptError,
     LibraryMismatchError,
     LibrarySchemaError,
     LibraryStore,
+    checked_space,
 )
 from dfm2.library.entry import DangerEntry
 from dfm2.library.sqlite_schema import (
@@ -69,13 +68,8 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
         *,
         timeout_s: float = 5.0,
     ) -> None:
-        if not isinstance(encoder_id, str) or not encoder_id.strip():
-            raise ValueError(f"encoder_id: must be a non-empty string, got {encoder_id!r}")
-        if isinstance(embedding_dim, bool) or not isinstance(embedding_dim, int | np.integer):
-            raise ValueError(f"embedding_dim: must be an int, got {embedding_dim!r}")
-        if embedding_dim < 1:
-            raise ValueError(f"embedding_dim: must be >= 1, got {embedding_dim}")
-        self._open(Path(path), encoder_id, int(embedding_dim), timeout_s)
+        encoder_id, dim = checked_space(encoder_id, embedding_dim)
+        self._open(Path(path), encoder_id, dim, timeout_s)
 
     @classmethod
     def open_existing(

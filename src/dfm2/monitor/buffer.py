@@ -24,7 +24,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from dfm2._checks import check_positive
+from dfm2._checks import check_positive, check_rgb, check_rigid_transform
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,9 +101,7 @@ def _validated(frame: Frame, atol: float) -> Frame:
         t = np.nan
     if not np.isfinite(t):
         raise ValueError(f"frame.t_s: must be a finite scalar, got {frame.t_s!r}")
-    rgb = np.asarray(frame.rgb)
-    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.size == 0:
-        raise ValueError(f"frame.rgb: expected (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+    rgb = check_rgb(frame.rgb, "frame.rgb")
     hw = rgb.shape[:2]
     depth = np.asarray(frame.depth_m)
     if not np.issubdtype(depth.dtype, np.floating) or depth.shape != hw:
@@ -118,16 +116,7 @@ def _validated(frame: Frame, atol: float) -> Frame:
     T = np.asarray(frame.T_world_cam, dtype=np.float64)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise ValueError(f"frame.T_world_cam: expected finite (4, 4) pose, got shape {T.shape}")
-    R = T[:3, :3]
-    if not (
-        np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=atol)
-        and np.allclose(R.T @ R, np.eye(3), atol=atol)
-        and abs(np.linalg.det(R) - 1.0) <= atol
-    ):
-        raise ValueError(
-            "frame.T_world_cam: not a rigid transform (rotation block must be orthonormal "
-            "with det +1, last row [0, 0, 0, 1])"
-        )
+    check_rigid_transform(T, "frame.T_world_cam", atol)
     labels = None
     if frame.labels is not None:
         lab = np.asarray(frame.labels)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dfm2._checks import check_rigid_transform
 from dfm2.monitor.buffer import Frame
 from dfm2.perception.base import DenseFeatures
 
@@ -46,14 +47,20 @@ class BackProjection:
         return int(self.points_world.shape[0])
 
 
-def check_intrinsics(K: ArrayLike, name: str = "K") -> NDArray[np.float64]:
-    """(3, 3) finite float64 pinhole intrinsics with fx, fy > 0 and last row [0, 0, 1]."""
-    arr = np.asarray(K)
-    if arr.shape != (3, 3) or not np.issubdtype(arr.dtype, np.number):
-        raise ValueError(f"{name}: expected (3, 3) numeric intrinsics, got {arr.shape} {arr.dtype}")
+def _finite_matrix(value: ArrayLike, shape: tuple[int, int], what: str, name: str) -> NDArray:
+    """``value`` as a finite float64 array of ``shape`` (numeric input only)."""
+    arr = np.asarray(value)
+    if arr.shape != shape or not np.issubdtype(arr.dtype, np.number):
+        raise ValueError(f"{name}: expected {shape} numeric {what}, got {arr.shape} {arr.dtype}")
     arr = arr.astype(np.float64)
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name}: contains non-finite values")
+    return arr
+
+
+def check_intrinsics(K: ArrayLike, name: str = "K") -> NDArray[np.float64]:
+    """(3, 3) finite float64 pinhole intrinsics with fx, fy > 0 and last row [0, 0, 1]."""
+    arr = _finite_matrix(K, (3, 3), "intrinsics", name)
     if arr[0, 0] <= 0 or arr[1, 1] <= 0 or not np.array_equal(arr[2], [0.0, 0.0, 1.0]):
         raise ValueError(f"{name}: needs fx, fy > 0 and last row [0, 0, 1], got {arr.tolist()}")
     return arr
@@ -62,22 +69,8 @@ def check_intrinsics(K: ArrayLike, name: str = "K") -> NDArray[np.float64]:
 def check_pose(T: ArrayLike, name: str = "T_world_cam") -> NDArray[np.float64]:
     """(4, 4) finite float64 rigid transform (orthonormal rotation, det +1, last row
     [0, 0, 0, 1], tolerance ``ROTATION_ATOL``)."""
-    arr = np.asarray(T)
-    if arr.shape != (4, 4) or not np.issubdtype(arr.dtype, np.number):
-        raise ValueError(f"{name}: expected (4, 4) numeric pose, got {arr.shape} {arr.dtype}")
-    arr = arr.astype(np.float64)
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: contains non-finite values")
-    R = arr[:3, :3]
-    if not (
-        np.allclose(arr[3], [0.0, 0.0, 0.0, 1.0], atol=ROTATION_ATOL)
-        and np.allclose(R.T @ R, np.eye(3), atol=ROTATION_ATOL)
-        and abs(np.linalg.det(R) - 1.0) <= ROTATION_ATOL
-    ):
-        raise ValueError(
-            f"{name}: not a rigid transform (rotation block must be orthonormal with "
-            "det +1, last row [0, 0, 0, 1])"
-        )
+    arr = _finite_matrix(T, (4, 4), "pose", name)
+    check_rigid_transform(arr, name, ROTATION_ATOL)
     return arr
 
 

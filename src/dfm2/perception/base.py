@@ -90,6 +90,14 @@ class DenseLanguageEncoder(FeatureSpace):
         return self.encode_image(frame.rgb)
 
 
+def text_list(texts: Sequence[str]) -> list[str]:
+    """An encoder's ``texts`` argument as a list of ``str(t)``; a single str is refused
+    (it would be read as a sequence of one-letter phrases)."""
+    if isinstance(texts, str):
+        raise ValueError("texts: expected a sequence of strings, got a single str")
+    return [str(t) for t in texts]
+
+
 EncoderFactory = Callable[..., DenseLanguageEncoder]
 ENCODERS: dict[str, EncoderFactory] = {}
 ENCODER_OPTIONS: dict[str, type] = {}

@@ -26,7 +26,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dfm2.perception.base import DenseFeatures, DenseLanguageEncoder
+from dfm2._checks import check_rgb
+from dfm2.perception.base import DenseFeatures, DenseLanguageEncoder, text_list
 from dfm2.perception.errors import EncoderUnavailableError
 
 RADIO_HUB_REPO = "NVlabs/RADIO"
@@ -181,9 +182,7 @@ class NaRadioEncoder(DenseLanguageEncoder):
         import torch
         from torch.nn import functional as tnf
 
-        img = np.asarray(rgb)
-        if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3 or img.size == 0:
-            raise ValueError(f"rgb: expected (H, W, 3) uint8, got {img.shape} {img.dtype}")
+        img = check_rgb(rgb, "rgb")
         H, W = img.shape[:2]
         size = self.input_resolution or tuple(self.model.get_nearest_supported_resolution(H, W))
         gh, gw = int(size[0]) // self.patch_size, int(size[1]) // self.patch_size
@@ -206,9 +205,7 @@ class NaRadioEncoder(DenseLanguageEncoder):
         import torch
         from torch.nn import functional as tnf
 
-        if isinstance(texts, str):
-            raise ValueError("texts: expected a sequence of strings, got a single str")
-        texts = [str(t) for t in texts]
+        texts = text_list(texts)
         if not texts:
             return np.zeros((0, self.embedding_dim), dtype=np.float32)
         with torch.no_grad():

@@ -28,7 +28,8 @@ import torch
 from numpy.typing import NDArray
 from torch.nn import functional as tnf
 
-from dfm2.perception.base import DenseFeatures, DenseLanguageEncoder
+from dfm2._checks import check_rgb
+from dfm2.perception.base import DenseFeatures, DenseLanguageEncoder, text_list
 from dfm2.perception.errors import EncoderUnavailableError
 
 Tokenizer = Callable[[list[str]], Any]
@@ -159,9 +160,7 @@ class SiglipDenseEncoder(DenseLanguageEncoder):
 
     def encode_image(self, rgb: NDArray[np.uint8]) -> DenseFeatures:
         """(g, g, D) features of an (H, W, 3) uint8 image; g = image_size / patch_size."""
-        img = np.asarray(rgb)
-        if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3 or img.size == 0:
-            raise ValueError(f"rgb: expected (H, W, 3) uint8, got {img.shape} {img.dtype}")
+        img = check_rgb(rgb, "rgb")
         H, W = img.shape[:2]
         x = torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1)[None].float() / 255.0
         S = self.image_size
@@ -178,9 +177,7 @@ class SiglipDenseEncoder(DenseLanguageEncoder):
     @torch.no_grad()
     def encode_text(self, texts: Sequence[str]) -> NDArray[np.float32]:
         """(T, D) float32 unit SigLIP text features."""
-        if isinstance(texts, str):
-            raise ValueError("texts: expected a sequence of strings, got a single str")
-        texts = [str(t) for t in texts]
+        texts = text_list(texts)
         if not texts:
             return np.zeros((0, self._dim), dtype=np.float32)
         ids = _token_ids(self.tokenizer(texts)).to(self.device)
