@@ -6,6 +6,9 @@ so a user sees *which* input is wrong instead of a traceback from inside NumPy.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterable
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -94,3 +97,61 @@ def check_rigid_transform(T: NDArray[np.float64], name: str, atol: float) -> Non
             f"{name}: not a rigid transform (rotation block must be orthonormal with "
             "det +1, last row [0, 0, 0, 1])"
         )
+
+
+def check_number_fields(
+    obj: object,
+    names: Iterable[str],
+    *,
+    low: float = 0,
+    high: float = math.inf,
+    strict: bool = False,
+    optional: bool = False,
+    what: str = "a finite number",
+    prefix: str = "",
+) -> None:
+    """Check that each attribute ``names`` of ``obj`` (a config dataclass, typically in
+    its ``__post_init__``) is a real number in range; raise ``ValueError`` naming the
+    first one that is not.
+
+    A value passes when it is an ``int`` or ``float`` (``bool`` and strings refused,
+    nothing converted), finite, ``low <= v <= high``, and ``v != low`` if ``strict``;
+    with ``optional`` a ``None`` passes too. The message is
+
+        ``f"{prefix}{name}: must be {what} {bound}, got {value!r}"``
+
+    with ``bound`` ``"> low"`` (``strict``), ``"in [low, high]"`` (finite ``high``)
+    or ``">= low"``, the bounds printed as given (``0`` → ``"> 0"``, ``0.0`` →
+    ``"> 0.0"``). So::
+
+        check_number_fields(cfg, ("timeout_s",), strict=True)  # finite and > 0
+        check_number_fields(cfg, ("weight",))                  # finite and >= 0
+        check_number_fields(cfg, ("keep_ratio",), high=1)      # in [0, 1]
+        check_number_fields(cfg, ("threshold",), low=-1, high=1, what="a cosine similarity")
+        check_number_fields(cfg, ("latency_s",), optional=True,
+                            what="None or a finite number", prefix="reasoner.")
+
+    ``prefix`` makes the name a dotted path (``"planner."``) in nested configs.
+    """
+    for name in names:
+        v = getattr(obj, name)
+        if optional and v is None:
+            continue
+        ok = not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(v)
+        if not ok or v < low or v > high or (strict and v == low):
+            bound = (
+                f"> {low}" if strict else f">= {low}" if high == math.inf else f"in [{low}, {high}]"
+            )
+            raise ValueError(f"{prefix}{name}: must be {what} {bound}, got {v!r}")
+
+
+def check_count_fields(
+    obj: object, names: Iterable[str], *, low: int = 1, prefix: str = ""
+) -> None:
+    """Check that each attribute ``names`` of ``obj`` is an ``int`` (``bool`` refused,
+    no float however whole) >= ``low``; else ``ValueError``
+    ``f"{prefix}{name}: must be an integer >= {low}, got {value!r}"``."""
+    for name in names:
+        v = getattr(obj, name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise ValueError(f"{prefix}{name}: must be an integer >= {low}, got {v!r}")

@@ -13,11 +13,11 @@ They also carry how an agent uses the backend: the simulated latency of its answ
 from __future__ import annotations
 
 import contextlib
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar, Generic, TypeVar
 
+from dfm2._checks import check_number_fields
 from dfm2.reasoning.base import CauseReasoner, HazardLister
 from dfm2.reasoning.vlm_registry import (
     HAZARD_LISTERS,
@@ -43,13 +43,8 @@ def _resolve_options(cfg: Any, table: dict[str, type], known: dict[str, Any]) ->
         want = "no options" if kind is None else f"a {kind.__name__}"
         got = type(cfg.options).__name__
         raise ValueError(f"{section}.options: {cfg.name!r} takes {want}, got {got}")
-    v = cfg.latency_s
-    if v is not None:
-        ok = not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(v)
-        if not ok or v < 0:
-            raise ValueError(
-                f"{section}.latency_s: must be None or a finite number >= 0, got {v!r}"
-            )
+    what = "None or a finite number"
+    check_number_fields(cfg, ("latency_s",), optional=True, what=what, prefix=f"{section}.")
 
 
 class _BackendChoice(Generic[B]):
@@ -111,7 +106,4 @@ class ListerConfig(_BackendChoice[HazardLister]):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        p = self.period_s
-        ok = not isinstance(p, bool) and isinstance(p, int | float) and math.isfinite(p)
-        if not (ok and p > 0):
-            raise ValueError(f"lister.period_s: must be a finite number > 0, got {p!r}")
+        check_number_fields(self, ("period_s",), strict=True, prefix="lister.")

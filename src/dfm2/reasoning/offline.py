@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from dfm2._checks import check_count_fields, check_number_fields
 from dfm2.monitor.buffer import Frame
 from dfm2.reasoning.base import (
     Attribution,
@@ -93,25 +94,13 @@ class OfflineReasonerConfig:
     max_causes: int = 3
 
     def __post_init__(self) -> None:
-        for name in ("proximity_scale_m", "softmax_temperature"):
-            _check_real(self, name, lo=0.0, strict=True)
-        for name in ("weight_proximity", "weight_drift", "weight_mechanism"):
-            _check_real(self, name, lo=0.0)
-        for name in ("keep_ratio", "min_confidence", "min_mechanism_prior"):
-            _check_real(self, name, lo=0.0, hi=1.0)
-        n = self.max_causes
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise ValueError(f"max_causes: must be an integer >= 1, got {n!r}")
-
-
-def _check_real(
-    cfg: object, name: str, *, lo: float, hi: float = np.inf, strict: bool = False
-) -> None:
-    v = getattr(cfg, name)
-    ok = not isinstance(v, bool) and isinstance(v, int | float) and np.isfinite(v)
-    if not ok or v < lo or v > hi or (strict and v == lo):
-        bound = f"> {lo}" if strict else f"in [{lo}, {hi}]" if np.isfinite(hi) else f">= {lo}"
-        raise ValueError(f"{name}: must be a finite number {bound}, got {v!r}")
+        check_number_fields(
+            self, ("proximity_scale_m", "softmax_temperature"), low=0.0, strict=True
+        )
+        check_number_fields(self, ("weight_proximity", "weight_drift", "weight_mechanism"), low=0.0)
+        unit = ("keep_ratio", "min_confidence", "min_mechanism_prior")
+        check_number_fields(self, unit, low=0.0, high=1.0)
+        check_count_fields(self, ("max_causes",))
 
 
 class _OfflineStandIn:
@@ -257,9 +246,7 @@ class OfflineListerConfig:
     threshold: float = 0.45
 
     def __post_init__(self) -> None:
-        t = self.threshold
-        if isinstance(t, bool) or not isinstance(t, int | float) or not -1.0 <= t <= 1.0:
-            raise ValueError(f"threshold: must be a cosine similarity in [-1, 1], got {t!r}")
+        check_number_fields(self, ("threshold",), low=-1, high=1, what="a cosine similarity")
 
 
 class OfflineHazardLister(_OfflineStandIn, HazardLister):
