@@ -27,6 +27,7 @@ from typing import Any
 from dfm2.agent.base import Agent
 from dfm2.agent.config import AgentConfig
 from dfm2.agent.dfm2_agent import ExperienceAgent
+from dfm2.agent.registry import Registry
 
 ConfigFactory = Callable[[], AgentConfig]
 
@@ -36,25 +37,23 @@ def _config(method: str, hazard_term: str, slow_loop: bool, **extra: Any) -> Age
     return base.with_overrides(**extra)
 
 
-METHODS: dict[str, ConfigFactory] = {
-    "droan-gl": partial(_config, "droan-gl", "none", False),
-    "pro-active": partial(_config, "pro-active", "anticipative-gaussian", False),
-    "pro-active-avoid": partial(_config, "pro-active-avoid", "anticipative-sphere", False),
-    "dfm2-avoid-1.5": partial(_config, "dfm2-avoid-1.5", "sphere", True, sphere_radius_m=1.5),
-    "dfm2-avoid-2.5": partial(_config, "dfm2-avoid-2.5", "sphere", True, sphere_radius_m=2.5),
-    "dfm2": partial(_config, "dfm2", "field", True),
-}
+METHODS: Registry[ConfigFactory] = Registry(
+    "method",
+    {
+        "droan-gl": partial(_config, "droan-gl", "none", False),
+        "pro-active": partial(_config, "pro-active", "anticipative-gaussian", False),
+        "pro-active-avoid": partial(_config, "pro-active-avoid", "anticipative-sphere", False),
+        "dfm2-avoid-1.5": partial(_config, "dfm2-avoid-1.5", "sphere", True, sphere_radius_m=1.5),
+        "dfm2-avoid-2.5": partial(_config, "dfm2-avoid-2.5", "sphere", True, sphere_radius_m=2.5),
+        "dfm2": partial(_config, "dfm2", "field", True),
+    },
+    arg="config_factory",
+)
 
 
 def register_method(name: str, config_factory: ConfigFactory, *, overwrite: bool = False) -> None:
     """Make a method constructible by name; refuses to replace one unless ``overwrite``."""
-    if not isinstance(name, str) or not name.strip():
-        raise ValueError(f"name: must be a non-empty string, got {name!r}")
-    if not callable(config_factory):
-        raise ValueError(f"config_factory: must be callable, got {config_factory!r}")
-    if name in METHODS and not overwrite:
-        raise ValueError(f"method: {name!r} is already registered (pass overwrite=True)")
-    METHODS[name] = config_factory
+    METHODS.add(name, config_factory, overwrite=overwrite)
 
 
 def method_config(
@@ -62,9 +61,7 @@ def method_config(
 ) -> AgentConfig:
     """The resolved config of a registered method with ``overrides`` (dotted paths or
     unique leaf names) and keyword ``leaf_overrides`` applied."""
-    if name not in METHODS:
-        raise ValueError(f"method: unknown {name!r}; known: {sorted(METHODS)}")
-    config = METHODS[name]()
+    config = METHODS.lookup(name)()
     if not isinstance(config, AgentConfig):
         raise ValueError(
             f"method: the factory of {name!r} returned {type(config).__name__}, not an AgentConfig"

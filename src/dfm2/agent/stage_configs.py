@@ -286,11 +286,7 @@ class FitConfig:
             raise ValueError(
                 f"fit.fit_positions: must be one of {FIT_POSITIONS}, got {self.fit_positions!r}"
             )
-        if self.fit_target not in FIT_TARGETS:
-            raise ValueError(
-                f"fit.fit_target: unknown fit target {self.fit_target!r}; "
-                f"known: {sorted(FIT_TARGETS)}"
-            )
+        FIT_TARGETS.lookup(self.fit_target, "fit.fit_target")
         _numbers(self, ("peak_window_s",), strictly=True)
         names = ("fit_window_pre_s", "min_z_spread_m", "min_reach_ratio", "min_fit_r2")
         _numbers(self, (*names, "min_field_excess"), strictly=False)

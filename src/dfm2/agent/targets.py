@@ -29,6 +29,8 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dfm2.agent.registry import Registry
+
 FloatArray = NDArray[np.float64]
 
 
@@ -123,22 +125,16 @@ class PeakTarget:
 
 
 FitTargetFactory = Callable[[Any], FitTarget]
-FIT_TARGETS: dict[str, FitTargetFactory] = {"peak": PeakTarget, "nu": RawTarget}
+FIT_TARGETS: Registry[FitTargetFactory] = Registry(
+    "fit_target", {"peak": PeakTarget, "nu": RawTarget}, kind="fit target"
+)
 
 
 def register_fit_target(name: str, factory: FitTargetFactory, *, overwrite: bool = False) -> None:
     """Make ``factory(config)`` the fit target called ``name`` (``AgentConfig.fit_target``)."""
-    if not isinstance(name, str) or not name.strip():
-        raise ValueError(f"name: must be a non-empty string, got {name!r}")
-    if not callable(factory):
-        raise ValueError(f"factory: must be callable, got {factory!r}")
-    if name in FIT_TARGETS and not overwrite:
-        raise ValueError(f"fit_target: {name!r} is already registered (pass overwrite=True)")
-    FIT_TARGETS[name] = factory
+    FIT_TARGETS.add(name, factory, overwrite=overwrite)
 
 
 def make_fit_target(name: str, config: Any, where: str = "fit_target") -> FitTarget:
     """The registered target ``name`` built for ``config``; unknown names list the known."""
-    if name not in FIT_TARGETS:
-        raise ValueError(f"{where}: unknown fit target {name!r}; known: {sorted(FIT_TARGETS)}")
-    return FIT_TARGETS[name](config)
+    return FIT_TARGETS.lookup(name, where)(config)

@@ -40,6 +40,7 @@ from dfm2.agent.config import FORMER_NAMES, AgentConfig
 from dfm2.agent.config_tree import apply_overrides, config_from_dict, config_to_dict
 from dfm2.agent.dfm2_agent import ExperienceAgent
 from dfm2.agent.ground.path import ApfConfig, densify, repel_corners
+from dfm2.agent.registry import Registry
 from dfm2.disturbance import KernelFieldConfig
 from dfm2.monitor import make_signal
 from dfm2.planning import DWAConfig, DWAPlanner, HazardCost, scan_to_points
@@ -290,10 +291,16 @@ class GroundAgent(ExperienceAgent):
 
 GroundConfigFactory = Callable[[], GroundAgentConfig]
 
-GROUND_METHODS: dict[str, GroundConfigFactory] = {
-    "dwa": lambda: GroundAgentConfig(stages=ground_stage_config("dwa", "none", False)),
-    "dwa+dfm2": lambda: GroundAgentConfig(stages=ground_stage_config("dwa+dfm2", "field", True)),
-}
+GROUND_METHODS: Registry[GroundConfigFactory] = Registry(
+    "method",
+    {
+        "dwa": lambda: GroundAgentConfig(stages=ground_stage_config("dwa", "none", False)),
+        "dwa+dfm2": lambda: GroundAgentConfig(
+            stages=ground_stage_config("dwa+dfm2", "field", True)
+        ),
+    },
+    arg="config_factory",
+)
 
 
 def make_ground_agent(
@@ -307,9 +314,7 @@ def make_ground_agent(
     ``overrides`` of the :class:`GroundAgentConfig` (dotted paths or unique leaf
     names) and the stages' :class:`AgentConfig` fields replaced by ``stage_overrides``
     (``library_mode="carry"``)."""
-    if name not in GROUND_METHODS:
-        raise ValueError(f"method: unknown {name!r}; known: {sorted(GROUND_METHODS)}")
-    cfg = GROUND_METHODS[name]()
+    cfg = GROUND_METHODS.lookup(name)()
     if overrides:
         cfg = cfg.with_overrides(overrides)
     if stage_overrides:

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from dfm2.agent.hazard_map import InstanceTrack
+from dfm2.agent.registry import Registry
 from dfm2.disturbance import VoxelKernelField
 from dfm2.planning import HazardCost
 
@@ -99,27 +100,26 @@ class HazardTerm(ABC):
         """The planner's hazard cost now (None: nothing to avoid)."""
 
 
-HAZARD_TERMS: dict[str, type[HazardTerm]] = {}
+def _is_term_class(cls: Any) -> bool:
+    return isinstance(cls, type) and issubclass(cls, HazardTerm)
+
+
+HAZARD_TERMS: Registry[type[HazardTerm]] = Registry(
+    "hazard_term",
+    kind="hazard term",
+    arg="cls",
+    expected="a HazardTerm subclass",
+    accepts=_is_term_class,
+    hint=" (add one with dfm2.agent.register_hazard_term)",
+)
 
 
 def register_hazard_term(name: str, cls: type[HazardTerm], *, overwrite: bool = False) -> None:
     """Make ``cls`` the hazard term called ``name`` (``AgentConfig.hazard_term``);
     refuses to replace a registered one unless ``overwrite``."""
-    if not isinstance(name, str) or not name.strip():
-        raise ValueError(f"name: must be a non-empty string, got {name!r}")
-    if not (isinstance(cls, type) and issubclass(cls, HazardTerm)):
-        raise ValueError(f"cls: must be a HazardTerm subclass, got {cls!r}")
-    if name in HAZARD_TERMS and not overwrite:
-        raise ValueError(f"hazard_term: {name!r} is already registered (pass overwrite=True)")
-    HAZARD_TERMS[name] = cls
+    HAZARD_TERMS.add(name, cls, overwrite=overwrite)
 
 
 def hazard_term_class(name: str, where: str = "hazard_term") -> type[HazardTerm]:
     """The class registered as ``name``; an unknown name is refused listing the known."""
-    cls = HAZARD_TERMS.get(name) if isinstance(name, str) else None
-    if cls is None:
-        raise ValueError(
-            f"{where}: unknown hazard term {name!r}; known: {sorted(HAZARD_TERMS)} "
-            "(add one with dfm2.agent.register_hazard_term)"
-        )
-    return cls
+    return HAZARD_TERMS.lookup(name, where)
