@@ -36,6 +36,7 @@ from dfm2.eval.characterise.synthetic import SyntheticFanConfig, sample_passes
 from dfm2.mapping import OccupancyMap
 from dfm2.planning import (
     FieldHazardCost,
+    PlanningScene,
     ReferencePath,
     SphereKeepOutCost,
     TrajectoryLibraryPlanner,
@@ -103,7 +104,7 @@ def measure(repeats: int) -> dict[str, float]:
     occ.distance_to_nearest(state.position_m)  # build the KD tree once (map unchanged)
 
     def cycle(hazard: object) -> Callable[[], object]:
-        return lambda: planner.plan(state, 0.0, reference, occ, hazard)  # type: ignore[arg-type]
+        return lambda: planner.plan(state, 0.0, PlanningScene(reference, occ, hazard))  # type: ignore[arg-type]
 
     rollout = planner.library.rollout(state.position_m, state.velocity_mps, 0.0)
     pts = rollout.positions_m[:, 1:]
@@ -116,7 +117,7 @@ def measure(repeats: int) -> dict[str, float]:
         "dfm2_cycle_ms": median_time_s(cycle(dfm2_cost), repeats) * 1e3,
         "pro_active_avoid_cycle_ms": median_time_s(cycle(spheres), repeats) * 1e3,
         "dfm2_near_shelf_cycle_ms": median_time_s(
-            lambda: planner.plan(near_shelf, 0.0, reference, occ, dfm2_cost), repeats
+            lambda: planner.plan(near_shelf, 0.0, PlanningScene(reference, occ, dfm2_cost)), repeats
         )
         * 1e3,
         "part_rollout_ms": median_time_s(

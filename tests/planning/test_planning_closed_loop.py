@@ -14,6 +14,7 @@ from dfm2.planning import (
     FieldHazardCost,
     HazardCost,
     ObstacleDistance,
+    PlanningScene,
     ReferencePath,
     SphereKeepOutCost,
     TrajectoryLibraryPlanner,
@@ -34,13 +35,14 @@ def fly(
 ) -> tuple[np.ndarray, list[str], float | None]:
     """Positions (N, 3) flown, planner statuses, and the time the goal was reached."""
     planner = TrajectoryLibraryPlanner()
+    scene = PlanningScene(reference, obstacles, hazard)
     x, v = reference.waypoints_m[0].copy(), np.zeros(3)
     yaw, a = 0.0, math.exp(-dt_s / tau_s)
     xs, statuses = [], []
     for k in range(round(duration_s / dt_s)):
         t = k * dt_s
         st = RobotState(x.copy(), v.copy(), np.array([0.0, 0.0, yaw]), np.zeros(3))
-        u = planner.step(st, t, reference, obstacles, hazard)
+        u = planner.step(st, t, scene)
         cmd = u.as_array()[:3]
         x = x + cmd * dt_s + (v - cmd) * tau_s * (1 - a)  # exact first-order response
         v = a * v + (1 - a) * cmd

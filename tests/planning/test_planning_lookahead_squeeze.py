@@ -10,6 +10,7 @@ import pytest
 from dfm2.planning import (
     BoxObstacles,
     GaussianHazardCost,
+    PlanningScene,
     ReferencePath,
     TrajectoryLibraryConfig,
     TrajectoryLibraryPlanner,
@@ -43,7 +44,7 @@ def test_squeeze_is_the_push_that_does_not_fit_into_the_clearance() -> None:
     planner = TrajectoryLibraryPlanner(config=cfg)
     st = state([3.0, 0.5, Z], [1.0, 0.0, 0.0])
     hazard = UniformPush(0.6)
-    rollout, costs = planner.evaluate(st, 0.0, NEAR_WALL, WALL, hazard)
+    rollout, costs = planner.evaluate(st, 0.0, PlanningScene(NEAR_WALL, WALL, hazard))
     limit = cfg.robot_radius_m + cfg.safety_margin_m
     d0 = WALL.distance_to_nearest(st.position_m[None])[0]
     for p in range(0, planner.library.n_primitives, 7):  # the slow reference
@@ -53,7 +54,8 @@ def test_squeeze_is_the_push_that_does_not_fit_into_the_clearance() -> None:
         room = np.minimum(d, limit + push) - min(limit, d0)
         assert costs.squeeze[p] == pytest.approx(np.maximum(push - room, 0).mean(), abs=1e-9)
     assert costs.squeeze.max() > 0.3
-    _, off = planner.evaluate(st, 0.0, NEAR_WALL, WALL, UniformPush(0.6, displaces=False))
+    still = UniformPush(0.6, displaces=False)
+    _, off = planner.evaluate(st, 0.0, PlanningScene(NEAR_WALL, WALL, still))
     assert np.all(off.squeeze == 0)
 
 
@@ -62,7 +64,7 @@ def test_a_predicted_push_toward_a_wall_keeps_the_robot_farther_from_it() -> Non
     y_end = {}
     for displaces in (False, True):
         planner = TrajectoryLibraryPlanner()
-        plan = planner.plan(st, 0.0, NEAR_WALL, WALL, UniformPush(0.6, displaces))
+        plan = planner.plan(st, 0.0, PlanningScene(NEAR_WALL, WALL, UniformPush(0.6, displaces)))
         y_end[displaces] = plan.positions_m[-1, 1]
     assert y_end[True] < y_end[False] - 0.2, y_end  # room for the push
 
@@ -81,7 +83,7 @@ def test_the_exposure_still_to_come_stops_the_robot_waiting_in_front_of_a_hazard
     names = {}
     for lookahead in (0.0, 4.0):
         cfg = TrajectoryLibraryConfig(w_hazard=10.0, hazard_lookahead_m=lookahead)
-        plan = TrajectoryLibraryPlanner(config=cfg).plan(st, 0.0, ref, None, hazard)
+        plan = TrajectoryLibraryPlanner(config=cfg).plan(st, 0.0, PlanningScene(ref, None, hazard))
         names[lookahead] = plan.primitive_name
     assert names[0.0] in ("stop", "rewind"), names  # exposure only along the primitive
     assert names[4.0] not in ("stop", "rewind"), names  # waiting does not avoid it

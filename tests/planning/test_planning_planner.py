@@ -8,6 +8,7 @@ import pytest
 from dfm2.planning import (
     BoxObstacles,
     GaussianHazardCost,
+    PlanningScene,
     PrimitiveLibraryConfig,
     ReferencePath,
     SphereKeepOutCost,
@@ -19,6 +20,7 @@ from dfm2.types import RobotState
 
 Z = 1.5
 REF = ReferencePath([[0.0, 0.0, Z], [20.0, 0.0, Z]])
+OPEN = PlanningScene(REF)  # the reference alone: no obstacles, no hazard
 
 
 def state(x: list[float], v: list[float] | None = None, yaw: float = 0.0) -> RobotState:
@@ -46,7 +48,7 @@ def cell(center: list[float], half: list[float], t: float = 0.2) -> BoxObstacles
 
 def test_empty_world_goes_along_the_reference_at_cruise_speed() -> None:
     planner = TrajectoryLibraryPlanner()
-    plan = planner.plan(state([2.0, 0.0, Z], [1.5, 0, 0]), 3.0, REF)
+    plan = planner.plan(state([2.0, 0.0, Z], [1.5, 0, 0]), 3.0, OPEN)
     assert plan is not None and planner.last_status == "ok" and plan.status == "ok"
     assert plan.primitive_name == "v1.5_w+0.0_c+0.0_h+0.00"
     assert plan.start_time_s == 3.0
@@ -65,7 +67,7 @@ def test_never_picks_a_colliding_primitive_near_a_wall() -> None:
     for _ in range(40):
         x = [rng.uniform(1.0, 3.5), rng.uniform(-1, 1), Z]
         v = [rng.uniform(0, 1.5), rng.uniform(-0.5, 0.5), 0.0]
-        plan = planner.plan(state(x, v), 0.0, REF, wall)
+        plan = planner.plan(state(x, v), 0.0, PlanningScene(REF, wall))
         if plan is None:
             continue
         d = wall.distance_to_nearest(plan.positions_m[1:])
@@ -84,7 +86,7 @@ def test_never_picks_a_colliding_primitive_near_a_wall() -> None:
 def test_boxed_in_at_rest_stops() -> None:
     box = cell([0.0, 0.0, Z], [0.7, 0.7, 0.7])
     planner = TrajectoryLibraryPlanner()
-    plan = planner.plan(state([0.0, 0.0, Z]), 0.0, REF, box)
+    plan = planner.plan(state([0.0, 0.0, Z]), 0.0, PlanningScene(REF, box))
     assert planner.last_status == "stop" and plan is not None and plan.primitive_name == "stop"
     assert not planner.last_costs.feasible[planner.library.is_moving].any()
 
@@ -96,7 +98,7 @@ def test_moving_into_a_dead_end_rewinds_and_blocked_returns_none() -> None:
         [[-5, 0.75, 0], [-5, -3, 0], [0.9, -3, 0]], [[5, 3, 5], [5, -0.75, 5], [3, 3, 5]]
     )
     planner = TrajectoryLibraryPlanner(PrimitiveLibraryConfig(horizontal_step_response=None))
-    plan = planner.plan(state([0.0, 0.0, Z], [1.5, 0, 0]), 0.0, REF, corridor)
+    plan = planner.plan(state([0.0, 0.0, Z], [1.5, 0, 0]), 0.0, PlanningScene(REF, corridor))
     assert planner.last_status == "rewind" and plan is not None
     assert plan.primitive_name == "rewind" and plan.positions_m[-1, 0] < 0.0
     assert corridor.distance_to_nearest(plan.positions_m).min() >= 0.4
@@ -104,17 +106,17 @@ def test_moving_into_a_dead_end_rewinds_and_blocked_returns_none() -> None:
     closed = BoxObstacles(
         np.r_[corridor.lo_m, [[-3.0, -3, 0]]], np.r_[corridor.hi_m, [[-0.3, 3, 5]]]
     )
-    assert planner.plan(state([0.0, 0.0, Z], [1.5, 0, 0]), 0.0, REF, closed) is None
+    assert planner.plan(state([0.0, 0.0, Z], [1.5, 0, 0]), 0.0, PlanningScene(REF, closed)) is None
     assert planner.last_status == "blocked"
 
 
 def test_altitude_band_is_a_hard_constraint_except_getting_back() -> None:
     planner = TrajectoryLibraryPlanner()
     ref_low = ReferencePath([[0, 0, 0.2], [20, 0, 0.2]])  # a reference below the floor band
-    plan = planner.plan(state([0.0, 0.0, 0.6]), 0.0, ref_low)
+    plan = planner.plan(state([0.0, 0.0, 0.6]), 0.0, PlanningScene(ref_low))
     assert plan is not None and plan.positions_m[:, 2].min() >= 0.5
     # already below the band: climbing back is allowed, sinking further is not
-    planner.plan(state([0.0, 0.0, 0.3]), 0.0, REF)
+    planner.plan(state([0.0, 0.0, 0.3]), 0.0, OPEN)
     lib, costs = planner.library, planner.last_costs
     assert costs.altitude[lib.climb_rates_mps < 0].all()
     assert not costs.altitude[lib.climb_rates_mps > 0].any()
@@ -123,7 +125,7 @@ def test_altitude_band_is_a_hard_constraint_except_getting_back() -> None:
 def test_inside_a_hard_keep_out_falls_back_to_stop() -> None:
     sphere = SphereKeepOutCost([[0.0, 0.0, Z]], 3.0, inside_cost=np.inf)
     planner = TrajectoryLibraryPlanner()
-    plan = planner.plan(state([0.0, 0.0, Z]), 0.0, REF, None, sphere)
+    plan = planner.plan(state([0.0, 0.0, Z]), 0.0, PlanningScene(REF, None, sphere))
     assert planner.last_status == "stop" and plan is not None and plan.primitive_name == "stop"
     assert planner.last_costs.forbidden.all()
 
@@ -134,7 +136,7 @@ def test_cost_is_vectorised_same_as_a_per_primitive_loop() -> None:
     cfg = TrajectoryLibraryConfig()
     planner = TrajectoryLibraryPlanner(config=cfg)
     st = state([0.5, 0.2, Z], [1.0, 0.3, 0.1])
-    rollout, costs = planner.evaluate(st, 0.0, REF, wall, hazard)
+    rollout, costs = planner.evaluate(st, 0.0, PlanningScene(REF, wall, hazard))
     lib = planner.library
     limit = cfg.robot_radius_m + cfg.safety_margin_m
     d0 = wall.distance_to_nearest(st.position_m[None])[0]
@@ -169,8 +171,8 @@ def test_zero_weight_switches_a_term_off() -> None:
     cfg = TrajectoryLibraryConfig(w_hazard=0.0)
     planner = TrajectoryLibraryPlanner(config=cfg)
     sphere = SphereKeepOutCost([[3.0, 0.0, Z]], 1.0)
-    with_h = planner.plan(state([0.0, 0.0, Z], [1.5, 0, 0]), 0.0, REF, None, sphere)
-    without = planner.plan(state([0.0, 0.0, Z], [1.5, 0, 0]), 0.0, REF)
+    with_h = planner.plan(state([0.0, 0.0, Z], [1.5, 0, 0]), 0.0, PlanningScene(REF, None, sphere))
+    without = planner.plan(state([0.0, 0.0, Z], [1.5, 0, 0]), 0.0, OPEN)
     assert with_h.primitive_name == without.primitive_name
     assert with_h.costs["hazard"] == 0.0
 
@@ -189,21 +191,23 @@ def test_bad_inputs_raise_naming_the_argument() -> None:
     planner = TrajectoryLibraryPlanner()
     st = state([0.0, 0.0, Z])
     with pytest.raises(ValueError, match="reference"):
-        planner.plan(st, 0.0, [[0, 0, 0], [1, 0, 0]])  # type: ignore[arg-type]
+        PlanningScene([[0, 0, 0], [1, 0, 0]])  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="^scene: expected a PlanningScene, got ReferencePath"):
+        planner.plan(st, 0.0, REF)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="state.position_m"):
-        planner.plan(state([np.nan, 0.0, Z]), 0.0, REF)
+        planner.plan(state([np.nan, 0.0, Z]), 0.0, OPEN)
     with pytest.raises(ValueError, match="state.velocity_mps"):
-        planner.plan(RobotState(np.zeros(3), np.zeros(2), np.zeros(3), np.zeros(3)), 0.0, REF)
+        planner.plan(RobotState(np.zeros(3), np.zeros(2), np.zeros(3), np.zeros(3)), 0.0, OPEN)
     with pytest.raises(ValueError, match="t_s"):
-        planner.plan(st, float("nan"), REF)
+        planner.plan(st, float("nan"), OPEN)
     with pytest.raises(ValueError, match="obstacles"):
-        planner.plan(st, 0.0, REF, object())  # type: ignore[arg-type]
+        PlanningScene(REF, object())  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="obstacles"):
-        planner.plan(st, 0.0, REF, _BadShape())
+        planner.plan(st, 0.0, PlanningScene(REF, _BadShape()))
     with pytest.raises(ValueError, match="hazard"):
-        planner.plan(st, 0.0, REF, None, _Negative())
+        planner.plan(st, 0.0, PlanningScene(REF, None, _Negative()))
     with pytest.raises(ValueError, match="hazard"):
-        planner.plan(st, 0.0, REF, None, object())  # type: ignore[arg-type]
+        PlanningScene(REF, None, object())  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize(

@@ -36,6 +36,7 @@ from dfm2.monitor.buffer import Frame
 from dfm2.perception import DenseFeatures, DenseLanguageEncoder
 from dfm2.planning import (
     HazardCost,
+    PlanningScene,
     ReferencePath,
     RelaxedCost,
     TrajectoryLibraryPlanner,
@@ -278,7 +279,8 @@ class FastLoop:
         relief = self.hazard_relief(state.position_m, t_s)
         if hazard is not None and relief < 1.0:
             hazard = RelaxedCost(hazard, relief)
-        cmd = self.planner.step(state, t_s, self.reference, self.occupancy, hazard)
+        scene = PlanningScene(self.reference, self.occupancy, hazard)
+        cmd = self.planner.step(state, t_s, scene)
         self.ms["planner"].append(1e3 * (time.perf_counter() - t0))
         return cmd
 

@@ -17,7 +17,14 @@ methods differ in.
 See docs/planning.md for the primitives, cost terms, commitment rule and ν.
 """
 
-from dfm2.planning.base import KEEP_OUT_COST, HazardCost, ObstacleDistance, Plan, Planner
+from dfm2.planning.base import (
+    KEEP_OUT_COST,
+    HazardCost,
+    ObstacleDistance,
+    Plan,
+    Planner,
+    PlanningScene,
+)
 from dfm2.planning.dwa import DWAConfig, DWAPlan, DWAPlanner, scan_to_points
 from dfm2.planning.hazard_costs import (
     FieldHazardCost,
@@ -49,6 +56,7 @@ __all__ = [
     "ObstacleDistance",
     "Plan",
     "Planner",
+    "PlanningScene",
     "PointObstacles",
     "PrimitiveLibrary",
     "PrimitiveLibraryConfig",

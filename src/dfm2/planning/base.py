@@ -11,6 +11,8 @@ motions, T time samples each.
   forbidden (a hard keep-out).
 * :class:`Plan` — the trajectory the robot commits to (τ_ref in the paper); the
   disturbance signal ν = ‖x_obs − x_plan(t)‖ is measured against it.
+* :class:`PlanningScene` — what a planner plans in: the reference path, the
+  obstacles and the hazard cost (checked once, passed as one).
 * :class:`Planner` — the planning interface shared by the trajectory library and,
   later, DWA.
 """
@@ -25,14 +27,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dfm2._checks import as_float_array
+from dfm2.planning.reference import ReferencePath
 
 if TYPE_CHECKING:
-    from dfm2.planning.reference import ReferencePath
     from dfm2.types import RobotState
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["KEEP_OUT_COST", "HazardCost", "ObstacleDistance", "Plan", "Planner"]
+__all__ = ["KEEP_OUT_COST", "HazardCost", "ObstacleDistance", "Plan", "Planner", "PlanningScene"]
 
 # Per-sample hazard cost that means "inside a keep-out region": the default cost of
 # a sample inside a SphereKeepOutCost sphere, and the level at which the planner
@@ -147,6 +149,26 @@ class Plan:
         return self.positions_m[min(k, len(self.times_s) - 1) :]
 
 
+@dataclass(frozen=True)
+class PlanningScene:
+    """What a planner plans in: the ``reference`` path to follow, the ``obstacles`` to
+    keep clear of (None: none) and the ``hazard`` cost to weigh (None: geometry only).
+    Checked on construction."""
+
+    reference: ReferencePath
+    obstacles: ObstacleDistance | None = None
+    hazard: HazardCost | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.reference, ReferencePath):
+            got = type(self.reference).__name__
+            raise ValueError(f"reference: expected a ReferencePath, got {got}")
+        if self.obstacles is not None and not isinstance(self.obstacles, ObstacleDistance):
+            raise ValueError("obstacles: needs a distance_to_nearest(points) method (or None)")
+        if self.hazard is not None and not isinstance(self.hazard, HazardCost):
+            raise ValueError("hazard: needs a cost(points) method (or None)")
+
+
 class Planner(ABC):
     """A local planner choosing a trajectory that follows a global reference path.
 
@@ -158,13 +180,7 @@ class Planner(ABC):
     last_status: str = "ok"
 
     @abstractmethod
-    def plan(
-        self,
-        state: RobotState,
-        t_s: float,
-        reference: ReferencePath,
-        obstacles: ObstacleDistance | None = None,
-        hazard: HazardCost | None = None,
-    ) -> Plan | None:
-        """Best plan from ``state`` at absolute time ``t_s`` [s] along ``reference``,
-        avoiding ``obstacles`` and weighing ``hazard``; None when nothing is feasible."""
+    def plan(self, state: RobotState, t_s: float, scene: PlanningScene) -> Plan | None:
+        """Best plan from ``state`` at absolute time ``t_s`` [s] along the scene's
+        reference, avoiding its obstacles and weighing its hazard; None when nothing is
+        feasible."""

@@ -50,10 +50,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from dfm2.planning.base import HazardCost, ObstacleDistance
+from dfm2.planning.base import PlanningScene
 from dfm2.planning.clearance import sample_clearance
 from dfm2.planning.primitives import Rollout
-from dfm2.planning.reference import ReferencePath
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -153,14 +152,12 @@ class Feasibility:
 
 
 def check_feasibility(
-    points_m: FloatArray,
-    start_m: FloatArray,
-    weights: CostWeights,
-    obstacles: ObstacleDistance | None = None,
-    hazard: HazardCost | None = None,
+    points_m: FloatArray, start_m: FloatArray, weights: CostWeights, scene: PlanningScene
 ) -> Feasibility:
     """Hard constraints on future samples (P, K, 3) [m] of trajectories that start
-    at the robot's position ``start_m`` (3,) (see module doc)."""
+    at the robot's position ``start_m`` (3,) among the scene's obstacles and hazard
+    (see module doc)."""
+    obstacles, hazard = scene.obstacles, scene.hazard
     P, K, _ = points_m.shape
     h = None
     if hazard is not None:
@@ -194,23 +191,23 @@ def check_feasibility(
 
 def evaluate_rollout(
     rollout: Rollout,
-    reference: ReferencePath,
+    scene: PlanningScene,
     u_prev_mps: FloatArray,
     weights: CostWeights,
     max_speed_mps: float,
-    obstacles: ObstacleDistance | None = None,
-    hazard: HazardCost | None = None,
 ) -> CostTable:
-    """Score all P primitives of ``rollout`` (started at rollout.positions_m[0, 0]).
+    """Score all P primitives of ``rollout`` (started at rollout.positions_m[0, 0]) in
+    ``scene`` (its reference, obstacles and hazard).
 
     u_prev_mps: (3,) setpoint being flown [m/s]; max_speed_mps: the library's largest
     speed (normalises progress and smoothness).
     """
+    reference, hazard = scene.reference, scene.hazard
     X = rollout.positions_m
     P = X.shape[0]
     start, future = X[0, 0], X[:, 1:]  # future: (P, T-1, 3)
     horizon = float(rollout.times_s[-1])
-    f = check_feasibility(future, start, weights, obstacles, hazard)
+    f = check_feasibility(future, start, weights, scene)
     # Following the reference.
     s0 = float(reference.closest(start)[0])
     reach = float(np.sqrt(np.max(np.sum((future - start) ** 2, axis=2))))

@@ -42,10 +42,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from dfm2._checks import as_float_array, check_positive
-from dfm2.planning.base import KEEP_OUT_COST, HazardCost, ObstacleDistance, Plan, Planner
+from dfm2.planning.base import KEEP_OUT_COST, Plan, Planner, PlanningScene
 from dfm2.planning.library_costs import CostTable, CostWeights, check_feasibility, evaluate_rollout
 from dfm2.planning.primitives import PrimitiveLibrary, PrimitiveLibraryConfig, Rollout
-from dfm2.planning.reference import ReferencePath
 from dfm2.types import RobotState, VelocityCommand
 
 __all__ = ["TrajectoryLibraryConfig", "TrajectoryLibraryPlanner"]
@@ -131,7 +130,7 @@ class TrajectoryLibraryConfig:
 
 
 def _check_inputs(
-    state: RobotState, t_s: float, reference: object, obstacles: object, hazard: object
+    state: RobotState, t_s: float, scene: object
 ) -> tuple[np.ndarray, np.ndarray, float]:
     p = as_float_array(getattr(state, "position_m", None), "state.position_m", ndim=1, last_dim=3)
     v = as_float_array(
@@ -140,12 +139,8 @@ def _check_inputs(
     t = float(t_s)
     if not math.isfinite(t):
         raise ValueError(f"t_s: must be finite, got {t_s!r}")
-    if not isinstance(reference, ReferencePath):
-        raise ValueError(f"reference: expected a ReferencePath, got {type(reference).__name__}")
-    if obstacles is not None and not isinstance(obstacles, ObstacleDistance):
-        raise ValueError("obstacles: needs a distance_to_nearest(points) method (or None)")
-    if hazard is not None and not isinstance(hazard, HazardCost):
-        raise ValueError("hazard: needs a cost(points) method (or None)")
+    if not isinstance(scene, PlanningScene):
+        raise ValueError(f"scene: expected a PlanningScene, got {type(scene).__name__}")
     return p, v, t
 
 
@@ -184,44 +179,25 @@ class TrajectoryLibraryPlanner(Planner):
 
     # ------------------------------------------------------------------ planning
     def evaluate(
-        self,
-        state: RobotState,
-        t_s: float,
-        reference: ReferencePath,
-        obstacles: ObstacleDistance | None = None,
-        hazard: HazardCost | None = None,
+        self, state: RobotState, t_s: float, scene: PlanningScene
     ) -> tuple[Rollout, CostTable]:
-        """Roll out and score every primitive from ``state`` (no choice made); the
-        smoothness term compares with the committed plan's setpoint at ``t_s``."""
-        p, v, t = _check_inputs(state, t_s, reference, obstacles, hazard)
-        s0, _ = reference.closest(p)
-        tangent = reference.tangent_at(s0)
+        """Roll out and score every primitive from ``state`` in ``scene`` (no choice
+        made); the smoothness term compares with the committed plan's setpoint at ``t_s``."""
+        p, v, t = _check_inputs(state, t_s, scene)
+        s0, _ = scene.reference.closest(p)
+        tangent = scene.reference.tangent_at(s0)
         heading = math.atan2(tangent[1], tangent[0])
         rollout = self.library.rollout(p, v, heading, self.history, t)
         prev = self.committed
         u_prev = v if prev is None or prev.status == "hold" else prev.command_at(t)
-        costs = evaluate_rollout(
-            rollout,
-            reference,
-            u_prev,
-            self._weights,
-            self.library.config.max_speed_mps,
-            obstacles,
-            hazard,
-        )
+        max_speed = self.library.config.max_speed_mps
+        costs = evaluate_rollout(rollout, scene, u_prev, self._weights, max_speed)
         return rollout, costs
 
-    def plan(
-        self,
-        state: RobotState,
-        t_s: float,
-        reference: ReferencePath,
-        obstacles: ObstacleDistance | None = None,
-        hazard: HazardCost | None = None,
-    ) -> Plan | None:
-        """The best plan from ``state`` now (see module doc); None when blocked.
-        Does not commit it — :meth:`step` does."""
-        rollout, costs = self.evaluate(state, t_s, reference, obstacles, hazard)
+    def plan(self, state: RobotState, t_s: float, scene: PlanningScene) -> Plan | None:
+        """The best plan from ``state`` in ``scene`` now (see module doc); None when
+        blocked. Does not commit it — :meth:`step` does."""
+        rollout, costs = self.evaluate(state, t_s, scene)
         self.last_rollout, self.last_costs = rollout, costs
         lib = self.library
         feasible = costs.feasible
@@ -258,9 +234,7 @@ class TrajectoryLibraryPlanner(Planner):
             return True
         return self.committed.remaining_s(t_s) < self.config.commit_s
 
-    def _must_switch(
-        self, t: float, p: np.ndarray, obstacles: ObstacleDistance | None, hazard: HazardCost | None
-    ) -> bool:
+    def _must_switch(self, t: float, p: np.ndarray, scene: PlanningScene) -> bool:
         c, cfg = self.committed, self.config
         if c is None or c.status == "hold":
             return True
@@ -268,27 +242,20 @@ class TrajectoryLibraryPlanner(Planner):
             return True
         if np.linalg.norm(p - c.position_at(t)) > cfg.max_tracking_error_m:
             return True
-        f = check_feasibility(c.samples_from(t)[None], p, self._weights, obstacles, hazard)
+        f = check_feasibility(c.samples_from(t)[None], p, self._weights, scene)
         keep_out = f.hazard is not None and bool(np.any(f.hazard >= cfg.keep_out_cost))
         return bool(f.collision[0] or f.altitude[0] or f.forbidden[0] or keep_out)
 
-    def step(
-        self,
-        state: RobotState,
-        t_s: float,
-        reference: ReferencePath,
-        obstacles: ObstacleDistance | None = None,
-        hazard: HazardCost | None = None,
-    ) -> VelocityCommand:
-        """One control tick: re-check / replan per the commitment rule, then the
-        command that flies the committed plan. When blocked the robot holds position."""
-        p, _, t = _check_inputs(state, t_s, reference, obstacles, hazard)
+    def step(self, state: RobotState, t_s: float, scene: PlanningScene) -> VelocityCommand:
+        """One control tick in ``scene``: re-check / replan per the commitment rule, then
+        the command that flies the committed plan. When blocked the robot holds position."""
+        p, _, t = _check_inputs(state, t_s, scene)
         if self._last_check_t is not None and t < self._last_check_t:
             raise ValueError(f"t_s: went backwards ({t} < {self._last_check_t}); call reset()")
         if self.needs_replan(t):
             self._last_check_t = t
-            if self._must_switch(t, p, obstacles, hazard):
-                new = self.plan(state, t, reference, obstacles, hazard)
+            if self._must_switch(t, p, scene):
+                new = self.plan(state, t, scene)
                 c = self.library.config
                 self.committed = new if new is not None else Plan.hold(p, t, c.horizon_s, c.dt_s)
         cmd = self.command(self.committed, t, state)
