@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 from dfm2.reasoning.base import CauseReasoner, HazardLister
@@ -58,10 +58,43 @@ def _vlm_factory(name: str) -> Callable[..., VlmBackend]:
     return make
 
 
+@dataclass(frozen=True, eq=False)
+class BackendRegistry:
+    """One kind of backend (``kind``: "reasoner", "hazard lister") by name: its
+    factories and, for each factory that takes one, its options dataclass. The two
+    tables are the module's public dicts (:data:`REASONERS`, :data:`REASONER_OPTIONS`,
+    …), changed in place."""
+
+    kind: str
+    factories: dict[str, Callable[..., Any]]
+    options: dict[str, type]
+
+    def register(
+        self, name: str, factory: Callable[..., Any], options: type | None, overwrite: bool
+    ) -> None:
+        """Add ``factory`` as ``name``; refuses an existing name unless ``overwrite``."""
+        if name in self.factories and not overwrite:
+            raise ValueError(f"{self.kind} {name!r} is already registered")
+        self.factories[name] = factory
+        if options is None:
+            self.options.pop(name, None)
+        else:
+            self.options[name] = options
+
+    def make(self, name: str, *args: Any, **kwargs: Any) -> Any:
+        """``factories[name](*args, **kwargs)``; an unknown name lists the known ones."""
+        if name not in self.factories:
+            known = ", ".join(sorted(self.factories))
+            raise KeyError(f"unknown {self.kind} {name!r}; known: {known}")
+        return self.factories[name](*args, **kwargs)
+
+
 REASONERS: dict[str, ReasonerFactory] = {name: _vlm_factory(name) for name in _VLM_CLASSES}
 HAZARD_LISTERS: dict[str, HazardListerFactory] = {name: _vlm_factory(name) for name in _VLM_CLASSES}
 REASONER_OPTIONS: dict[str, type] = {name: VlmConfig for name in _VLM_CLASSES}
 LISTER_OPTIONS: dict[str, type] = {name: VlmConfig for name in _VLM_CLASSES}
+REASONER_REGISTRY = BackendRegistry("reasoner", REASONERS, REASONER_OPTIONS)
+LISTER_REGISTRY = BackendRegistry("hazard lister", HAZARD_LISTERS, LISTER_OPTIONS)
 
 
 def register_reasoner(
@@ -73,7 +106,7 @@ def register_reasoner(
 ) -> None:
     """Add a cause reasoner (``options``: the config dataclass ``factory`` takes first;
     None: it takes none); refuses to replace an existing name unless ``overwrite``."""
-    _register("reasoner", REASONERS, REASONER_OPTIONS, name, factory, options, overwrite)
+    REASONER_REGISTRY.register(name, factory, options, overwrite)
 
 
 def register_hazard_lister(
@@ -85,43 +118,17 @@ def register_hazard_lister(
 ) -> None:
     """Add a hazard lister (``options`` as for :func:`register_reasoner`); refuses to
     replace an existing name unless ``overwrite``."""
-    _register("hazard lister", HAZARD_LISTERS, LISTER_OPTIONS, name, factory, options, overwrite)
-
-
-def _register(
-    kind: str,
-    factories: dict[str, Any],
-    option_types: dict[str, type],
-    name: str,
-    factory: Any,
-    options: type | None,
-    overwrite: bool,
-) -> None:
-    if name in factories and not overwrite:
-        raise ValueError(f"{kind} {name!r} is already registered")
-    factories[name] = factory
-    if options is None:
-        option_types.pop(name, None)
-    else:
-        option_types[name] = options
+    LISTER_REGISTRY.register(name, factory, options, overwrite)
 
 
 def make_reasoner(name: str, *args: Any, **kwargs: Any) -> CauseReasoner:
     """Build the reasoner registered as ``name``; unknown names list the known ones."""
-    return _make("reasoner", REASONERS, name, args, kwargs)
+    return REASONER_REGISTRY.make(name, *args, **kwargs)
 
 
 def make_hazard_lister(name: str, *args: Any, **kwargs: Any) -> HazardLister:
     """Build the hazard lister registered as ``name``; unknown names list the known ones."""
-    return _make("hazard lister", HAZARD_LISTERS, name, args, kwargs)
-
-
-def _make(
-    kind: str, factories: dict[str, Any], name: str, args: tuple[Any, ...], kwargs: dict[str, Any]
-) -> Any:
-    if name not in factories:
-        raise KeyError(f"unknown {kind} {name!r}; known: {', '.join(sorted(factories))}")
-    return factories[name](*args, **kwargs)
+    return LISTER_REGISTRY.make(name, *args, **kwargs)
 
 
 def _register_offline() -> None:
