@@ -30,12 +30,12 @@ seconds, the monitored signal's unit (metres of tracking error) for ν.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from dfm2.agent.config_tree import apply_overrides, config_from_dict, config_to_dict
+from dfm2._checks import check_number_fields
+from dfm2.agent.config_tree import apply_overrides, check_types, config_from_dict, config_to_dict
 from dfm2.agent.hazard_terms import HazardTerm, hazard_term_class
 from dfm2.agent.stage_configs import (
     FitConfig,
@@ -125,15 +125,8 @@ class AgentConfig:
             )
         if not isinstance(self.robot, str) or not self.robot.strip():
             raise ValueError(f"robot: must be a non-empty string, got {self.robot!r}")
-        v = self.min_model_latency_s
-        ok = not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(v)
-        if not (ok and v >= 0):
-            raise ValueError(f"min_model_latency_s: must be a finite number >= 0, got {v!r}")
-        for name, kind in _SECTIONS.items():
-            value = getattr(self, name)
-            if not isinstance(value, kind):
-                got = type(value).__name__
-                raise ValueError(f"{name}: expected a {kind.__name__}, got {got}")
+        check_number_fields(self, ("min_model_latency_s",))
+        check_types(self, _SECTIONS)
 
     @property
     def term_class(self) -> type[HazardTerm]:

@@ -9,6 +9,8 @@ on any tree of frozen dataclasses:
 * :func:`config_from_dict` — the same dataclasses back from such a dict, types read from the
   fields' annotations (lists become tuples where the field is a tuple); keys that are
   no field are refused by dotted name, absent keys keep their defaults.
+* :func:`check_types` — each named sub-config is an instance of its type (the
+  ``__post_init__`` check of a config that holds others).
 * :func:`apply_overrides` — a copy with values replaced, each named by a dotted path
   (``"planner.cruise_speed_mps"``) or by its leaf name when only one field of the tree
   has it (``"cruise_speed_mps"``); an ambiguous or unknown name is refused with the
@@ -38,6 +40,17 @@ from typing import Any, TypeVar, Union
 
 T = TypeVar("T")
 _FIELD = re.compile(r"^([A-Za-z_]\w*)[.:]")
+
+
+def check_types(config: Any, kinds: Mapping[str, type], prefix: str = "") -> None:
+    """Refuse the first field ``name`` of ``kinds`` whose value is not a ``kinds[name]``:
+    ``f"{prefix}{name}: expected a(n) {kind}, got {type}"``."""
+    for name, kind in kinds.items():
+        value = getattr(config, name)
+        if not isinstance(value, kind):
+            article = "an" if kind.__name__[:1] in "AEIOU" else "a"
+            got = type(value).__name__
+            raise ValueError(f"{prefix}{name}: expected {article} {kind.__name__}, got {got}")
 
 
 def config_to_dict(config: Any) -> dict[str, Any]:

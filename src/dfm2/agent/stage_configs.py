@@ -16,6 +16,8 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar
 
+from dfm2._checks import check_count_fields, check_number_fields
+from dfm2.agent.config_tree import check_types
 from dfm2.agent.targets import FIT_TARGETS
 from dfm2.disturbance import KernelFieldConfig
 from dfm2.perception import HotspotConfig
@@ -24,42 +26,21 @@ from dfm2.planning import PrimitiveLibraryConfig, TrajectoryLibraryConfig
 FIT_POSITIONS = ("plan", "observed")
 
 
-def _name(cfg: Any, name: str) -> str:
-    return f"{cfg._section}.{name}"
-
-
-def _numbers(cfg: Any, names: tuple[str, ...], *, strictly: bool, optional: bool = False) -> None:
-    for name in names:
-        v = getattr(cfg, name)
-        if optional and v is None:
-            continue
-        ok = not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(v)
-        if not ok or v < 0 or (strictly and v == 0):
-            op = ">" if strictly else ">="
-            raise ValueError(f"{_name(cfg, name)}: must be a finite number {op} 0, got {v!r}")
+# The dfm2._checks field checks with the stage's section in front of each name.
+def _numbers(cfg: Any, names: tuple[str, ...], *, strictly: bool, **bounds: Any) -> None:
+    check_number_fields(cfg, names, strict=strictly, prefix=f"{cfg._section}.", **bounds)
 
 
 def _counts(cfg: Any, names: tuple[str, ...]) -> None:
-    for name in names:
-        v = getattr(cfg, name)
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"{_name(cfg, name)}: must be an integer >= 1, got {v!r}")
+    check_count_fields(cfg, names, prefix=f"{cfg._section}.")
 
 
 def _cosines(cfg: Any, names: tuple[str, ...]) -> None:
-    for name in names:
-        v = getattr(cfg, name)
-        ok = not isinstance(v, bool) and isinstance(v, int | float)
-        if not (ok and math.isfinite(v) and -1.0 <= v <= 1.0):
-            msg = f"must be a cosine similarity in [-1, 1], got {v!r}"
-            raise ValueError(f"{_name(cfg, name)}: {msg}")
+    _numbers(cfg, names, strictly=False, low=-1, high=1, what="a cosine similarity")
 
 
-def _typed(cfg: Any, name: str, kind: type) -> None:
-    v = getattr(cfg, name)
-    if not isinstance(v, kind):
-        got = type(v).__name__
-        raise ValueError(f"{_name(cfg, name)}: expected a {kind.__name__}, got {got}")
+def _typed(cfg: Any, kinds: dict[str, type]) -> None:
+    check_types(cfg, kinds, prefix=f"{cfg._section}.")
 
 
 @dataclass(frozen=True)
@@ -124,11 +105,8 @@ class PlannerConfig:
     def __post_init__(self) -> None:
         _numbers(self, ("cruise_speed_mps", "stall_progress_m"), strictly=True)
         _numbers(self, ("stall_window_s", "goal_fade_radius_m"), strictly=False)
-        r = self.stall_relief
-        if isinstance(r, bool) or not isinstance(r, int | float) or not 0.0 <= r <= 1.0:
-            raise ValueError(f"planner.stall_relief: must be in [0, 1], got {r!r}")
-        _typed(self, "trajectory", TrajectoryLibraryConfig)
-        _typed(self, "primitives", PrimitiveLibraryConfig)
+        _numbers(self, ("stall_relief",), strictly=False, high=1)
+        _typed(self, {"trajectory": TrajectoryLibraryConfig, "primitives": PrimitiveLibraryConfig})
         if not max(self.primitives.speeds_mps) > 0:
             raise ValueError(
                 "planner.primitives.speeds_mps: needs a speed > 0 to scale to cruise_speed_mps"
@@ -281,7 +259,7 @@ class FitConfig:
     merge_similarity: float = 0.9
 
     def __post_init__(self) -> None:
-        _typed(self, "field", KernelFieldConfig)
+        _typed(self, {"field": KernelFieldConfig})
         if self.fit_positions not in FIT_POSITIONS:
             raise ValueError(
                 f"fit.fit_positions: must be one of {FIT_POSITIONS}, got {self.fit_positions!r}"

@@ -35,9 +35,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dfm2._checks import check_positive
 from dfm2.agent.base import MissionSpec
 from dfm2.agent.config import FORMER_NAMES, AgentConfig
-from dfm2.agent.config_tree import apply_overrides, config_from_dict, config_to_dict
+from dfm2.agent.config_tree import apply_overrides, check_types, config_from_dict, config_to_dict
 from dfm2.agent.dfm2_agent import ExperienceAgent
 from dfm2.agent.ground.path import ApfConfig, densify, repel_corners
 from dfm2.agent.registry import Registry
@@ -117,20 +118,12 @@ class GroundAgentConfig:
     apf: ApfConfig = field(default_factory=ApfConfig)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.stages, AgentConfig):
-            raise ValueError(f"stages: expected an AgentConfig, got {type(self.stages).__name__}")
-        if not isinstance(self.dwa, DWAConfig):
-            raise ValueError(f"dwa: expected a DWAConfig, got {type(self.dwa).__name__}")
-        w = float(self.hazard_weight)
-        if not (np.isfinite(w) and w >= 0):
-            raise ValueError(f"hazard_weight: must be finite and >= 0, got {self.hazard_weight!r}")
-        if not isinstance(self.apf, ApfConfig):
-            raise ValueError(f"apf: expected an ApfConfig, got {type(self.apf).__name__}")
+        check_types(self, {"stages": AgentConfig, "dwa": DWAConfig})
+        check_positive(self.hazard_weight, "hazard_weight", allow_zero=True)
+        check_types(self, {"apf": ApfConfig})
         names = ("hazard_grid_half_m", "hazard_grid_cell_m", "hazard_refresh_s", "map_gate")
         for name in (*names, "hazard_cap"):
-            v = float(getattr(self, name))
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: must be finite and > 0, got {v!r}")
+            check_positive(getattr(self, name), name)
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved config as nested plain JSON-able values."""
