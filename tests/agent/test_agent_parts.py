@@ -3,6 +3,8 @@ hazard map tracking, field fitting modes and online write-back."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -11,6 +13,7 @@ from dfm2.agent.hazard_map import HazardVoxelMap, cell_consistent_depth
 from dfm2.agent.hazard_terms import sphere_cost, thin_points
 from dfm2.agent.instance_fields import InstanceFields
 from dfm2.agent.learning import fit_cause_field
+from dfm2.agent.stage_configs import PerceptionConfig, TransferConfig
 from dfm2.agent.stages import StageError, check_field
 from dfm2.agent.targets import PeakHoldStream, peak_hold
 from dfm2.disturbance import ShapePrior, ShapePriorTable, VoxelKernelField
@@ -86,7 +89,8 @@ def test_thin_points_and_spheres_around_voxels() -> None:
 
 
 def test_hazard_map_finds_tracks_and_keeps_their_id_while_they_grow(encoder) -> None:
-    hmap = HazardVoxelMap(encoder.embedding_dim, voxel_size_m=0.2, threshold=0.6)
+    cfg = PerceptionConfig(voxel_size_m=0.2, match_threshold=0.6)
+    hmap = HazardVoxelMap(encoder.embedding_dim, cfg)
     emb = encoder.encode_text([FAN])
     f0 = _frame(0.0, (30, 50))
     hmap.integrate(encoder.encode_frame(f0), f0, emb)
@@ -175,6 +179,14 @@ def _fan_library(field: VoxelKernelField, cause_m: np.ndarray) -> tuple[DangerLi
     return lib, lib.add(entry)
 
 
+def _transfer(**changes: object) -> TransferConfig:
+    """Transfer settings with no spread, no completion and no sample spacing, changed."""
+    plain = TransferConfig(
+        instance_spread=0.0, complete_partial_views=False, online_sample_spacing_m=0.0
+    )
+    return replace(plain, **changes)  # type: ignore[arg-type]
+
+
 def test_online_samples_are_written_back_exactly() -> None:
     rng = np.random.default_rng(3)
     C, X, d = _samples(rng, 60)
@@ -184,7 +196,7 @@ def test_online_samples_are_written_back_exactly() -> None:
 
     inst = C + np.array([10.0, 0.0, 0.0])  # a re-identified instance elsewhere
     track = InstanceTrack(7, 0, inst, 1.0, 0.0, 0.0)
-    fields = InstanceFields(lib, radius_m=3.0, writeback_samples=1000)
+    fields = InstanceFields(lib, _transfer(online_radius_m=3.0, online_writeback_samples=1000))
     (f_inst,) = fields.fields_for([track])
     X2, d2 = X[30:] + np.array([10.0, 0.0, 0.0]), d[30:]
     used = [fields.observe(x, v, [track]) for x, v in zip(X2, d2, strict=True)]
@@ -206,7 +218,10 @@ def test_online_samples_closer_than_the_spacing_are_skipped() -> None:
     from dfm2.agent.hazard_map import InstanceTrack
 
     track = InstanceTrack(7, 0, C, 1.0, 0.0, 0.0)
-    fields = InstanceFields(lib, radius_m=3.0, writeback_samples=1000, sample_spacing_m=0.25)
+    fields = InstanceFields(
+        lib,
+        _transfer(online_radius_m=3.0, online_writeback_samples=1000, online_sample_spacing_m=0.25),
+    )
     fields.fields_for([track])
     x0 = C.mean(axis=0) + np.array([0.0, 1.0, 0.0])
     # hovering: 40 samples at one spot count once; a pass at 7.5 cm per sample
@@ -232,7 +247,7 @@ def test_reidentified_partial_instances_are_weighted_up_and_widened() -> None:
     def track(i: int, n: int, seeded: bool = False) -> InstanceTrack:
         return InstanceTrack(i, 0, cause[:n] + away, 1.0, 0.0, 0.0, seeded=seeded)
 
-    fields = InstanceFields(lib, instance_spread=0.5, complete_partial_views=True)
+    fields = InstanceFields(lib, _transfer(instance_spread=0.5, complete_partial_views=True))
     sliver, blob, tiny, whole = fields.fields_for(
         [track(1, 10), track(2, 8), track(3, 3), track(4, 40)]
     )
@@ -240,9 +255,9 @@ def test_reidentified_partial_instances_are_weighted_up_and_widened() -> None:
     assert blob.voxel_weight == pytest.approx(5.0)  # 40 / 8, at the cap
     assert tiny.voxel_weight == 1.0  # below complete_min_voxels: not a view of a fan
     assert whole.voxel_weight == 1.0  # the whole object mapped: nothing to complete
-    capped = InstanceFields(lib, complete_partial_views=True, max_voxel_weight=2.0)
+    capped = InstanceFields(lib, _transfer(complete_partial_views=True, max_voxel_weight=2.0))
     assert capped.fields_for([track(5, 10)])[0].voxel_weight == pytest.approx(2.0)
     (met,) = fields.fields_for([track(6, 10, seeded=True)])
     assert (met.voxel_weight, met.instance_spread) == (1.0, 0.0)  # the object it met
-    plain = InstanceFields(lib).fields_for([track(7, 10)])[0]
+    plain = InstanceFields(lib, _transfer()).fields_for([track(7, 10)])[0]
     assert (plain.voxel_weight, plain.instance_spread) == (1.0, 0.0)

@@ -1,12 +1,12 @@
 """Anticipative hazard listing for the pro-active baselines (LaC / Ganai et al., §VI-B).
 
-Every ``period_s`` the lister is asked what in the current view common sense calls
-hazardous; each listed description is embedded with the encoder's text encoder and
-grounded the same way the DFM2 methods ground library entries — hotspot search on
-every encoded frame, hot pixels back-projected into a semantic voxel map, connected
-instances. Results take effect ``latency_s`` after the query (None: the measured
-wall time of the call, but at least ``min_latency_s``), so a VLM lister is not
-assumed instant either.
+Every ``lister.period_s`` (the agent's config) the lister is asked what in the current
+view common sense calls hazardous; each listed description is embedded with the
+encoder's text encoder and grounded the same way the DFM2 methods ground library
+entries — hotspot search on every encoded frame, hot pixels back-projected into a
+semantic voxel map, connected instances. Results take effect ``lister.latency_s`` after
+the query (None: the measured wall time of the call, but at least
+``min_model_latency_s``), so a VLM lister is not assumed instant either.
 
 Simulator shortcut: the labels "in view" are the names of the instance ids in the
 frame's label image (``MissionSpec.label_names``), which is what a VLM would read
@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dfm2.agent.config import simulated_latency_s
+from dfm2.agent.config import AgentConfig, simulated_latency_s
 from dfm2.agent.hazard_map import HazardVoxelMap, InstanceTrack
 from dfm2.monitor.buffer import Frame
 from dfm2.perception import DenseFeatures, DenseLanguageEncoder
@@ -58,19 +58,12 @@ class AnticipativeHazards:
         encoder: DenseLanguageEncoder,
         lister: HazardLister,
         hazard_map: HazardVoxelMap,
-        *,
-        period_s: float = 4.0,
-        latency_s: float | None = None,
-        min_latency_s: float = 0.0,
-        robot: str = "quadrotor",
+        config: AgentConfig,
     ) -> None:
         self.encoder = encoder
         self.lister = lister
         self.map = hazard_map
-        self.period_s = float(period_s)
-        self.latency_s = latency_s
-        self.min_latency_s = float(min_latency_s)
-        self.robot = robot
+        self.config = config
         self.reset(None)
 
     def reset(self, label_names: Mapping[int, str] | None) -> None:
@@ -93,7 +86,7 @@ class AnticipativeHazards:
     def on_frame(self, t_s: float, frame: Frame, features: DenseFeatures) -> None:
         """Query when due, apply results that arrived, ground the listed hazards."""
         if self._next_query_s is None or t_s >= self._next_query_s - 1e-9:
-            self._next_query_s = float(t_s) + self.period_s
+            self._next_query_s = float(t_s) + float(self.config.lister.period_s)
             self._query(t_s, frame)
         due = [p for p in self._pending if p[0] <= t_s + 1e-9]
         self._pending = [p for p in self._pending if p[0] > t_s + 1e-9]
@@ -105,14 +98,14 @@ class AnticipativeHazards:
         labels = visible_labels(frame, self.label_names)
         t0 = time.perf_counter()
         try:
-            hazards = tuple(self.lister.list_hazards([frame], labels, robot=self.robot))
+            hazards = tuple(self.lister.list_hazards([frame], labels, robot=self.config.robot))
         except Exception as exc:  # the fast loop never stops for a lister failure
             self.failures.append(f"t={t_s:.1f}s {type(exc).__name__}: {exc}")
             return
         latency = simulated_latency_s(
             time.perf_counter() - t0,
-            self.latency_s,
-            self.min_latency_s,
+            self.config.lister.latency_s,
+            self.config.min_model_latency_s,
             measured_is_latency=self.lister.wall_time_is_latency,
         )
         self.queries += 1

@@ -60,41 +60,12 @@ class FastLoop:
         c = config
         self.term: HazardTerm = hazard_term_class(c.hazard_term)(c)
 
-        def new_map() -> HazardVoxelMap:
-            return HazardVoxelMap(
-                dim,
-                voxel_size_m=c.perception.voxel_size_m,
-                threshold=c.perception.match_threshold,
-                pixel_stride=c.perception.semantic_pixel_stride,
-                min_voxels=c.perception.min_instance_voxels,
-                track_radius_m=c.perception.track_radius_m,
-                max_range_m=c.perception.max_range_m,
-            )
-
-        self.hazard_map = new_map()
-        self.fields = InstanceFields(
-            library,
-            online=c.transfer.online_learning,
-            radius_m=c.transfer.online_radius_m,
-            writeback_samples=c.transfer.online_writeback_samples,
-            sample_spacing_m=c.transfer.online_sample_spacing_m,
-            instance_spread=c.transfer.instance_spread,
-            complete_partial_views=c.transfer.complete_partial_views,
-            complete_min_voxels=c.transfer.complete_min_voxels,
-            max_voxel_weight=c.transfer.max_voxel_weight,
-        )
+        self.hazard_map = HazardVoxelMap(dim, c.perception)
+        self.fields = InstanceFields(library, c.transfer)
         self.anticipative: AnticipativeHazards | None = None
         if c.anticipative and encoder is not None and lister is not None:
-            amap = new_map()
-            self.anticipative = AnticipativeHazards(
-                encoder,
-                lister,
-                amap,
-                period_s=c.lister.period_s,
-                latency_s=c.lister.latency_s,
-                min_latency_s=c.min_model_latency_s,
-                robot=c.robot,
-            )
+            amap = HazardVoxelMap(dim, c.perception)
+            self.anticipative = AnticipativeHazards(encoder, lister, amap, c)
         self.planner = self._new_planner(c.planner.trajectory.robot_radius_m)
         self.reference: ReferencePath | None = None
         self.reset(None, perceive=False)

@@ -4,7 +4,7 @@
 of query embeddings (the danger library's entries for the DFM2 methods, the listed
 hazards' text embeddings for the pro-active baselines; column k = embedding row k).
 Per encoded frame, :meth:`HazardVoxelMap.integrate` runs the hotspot search at patch
-resolution, back-projects the hot pixels (every ``pixel_stride``-th, only those on
+resolution, back-projects the hot pixels (every ``semantic_pixel_stride``-th, only those on
 their cell's nearest substantial surface: :func:`cell_consistent_depth`) and folds them into
 the map with their per-entry similarities. :meth:`HazardVoxelMap.refresh`
 splits the matched voxels into connected instances (each voxel goes to the entry it scores
@@ -13,7 +13,9 @@ stacked fields) and keeps them as
 :class:`InstanceTrack` s: an instance of the same entry within ``track_radius_m`` of a
 track of the last refresh continues that track (same ``track_id``), so caches keyed
 by track (transferred fields, online samples) survive the instance growing as more
-of the object comes into view.
+of the object comes into view. Its settings are the agent's
+:class:`~dfm2.agent.stage_configs.PerceptionConfig` (voxel size, match threshold,
+stride, range, smallest instance, track radius).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dfm2.agent.stage_configs import PerceptionConfig
 from dfm2.mapping import SemanticVoxelMap, SemanticVoxelMapConfig
 from dfm2.monitor.buffer import Frame
 from dfm2.perception import DenseFeatures, hotspot_search
@@ -101,29 +104,14 @@ class InstanceTrack:
 class HazardVoxelMap:
     """Semantic voxels of hot pixels plus instance tracking (see module docstring)."""
 
-    def __init__(
-        self,
-        embedding_dim: int,
-        *,
-        voxel_size_m: float = 0.2,
-        threshold: float = 0.6,
-        pixel_stride: int = 2,
-        min_voxels: int = 3,
-        track_radius_m: float = 1.5,
-        max_range_m: float = 12.0,
-    ) -> None:
+    def __init__(self, embedding_dim: int, config: PerceptionConfig | None = None) -> None:
         self.embedding_dim = int(embedding_dim)
-        self.voxel_size_m = float(voxel_size_m)
-        self.threshold = float(threshold)
-        self.pixel_stride = int(pixel_stride)
-        self.min_voxels = int(min_voxels)
-        self.track_radius_m = float(track_radius_m)
-        self.max_range_m = float(max_range_m)
+        self.config = PerceptionConfig() if config is None else config
         self.reset()
 
     def reset(self, num_entries: int = 0) -> None:
         """Forget every voxel and track (a new mission)."""
-        cfg = SemanticVoxelMapConfig(voxel_size_m=self.voxel_size_m, max_voxels=200_000)
+        cfg = SemanticVoxelMapConfig(voxel_size_m=self.config.voxel_size_m, max_voxels=200_000)
         self.map = SemanticVoxelMap(self.embedding_dim, cfg, num_entries=int(num_entries))
         self.tracks: list[InstanceTrack] = []
         self._next_id = 0
@@ -141,13 +129,14 @@ class HazardVoxelMap:
 
         features: (h, w, D) features of ``frame``; embeddings: (K, D) query rows
         (K = 0 does nothing). Hotspots are searched at patch resolution and each
-        hot cell's pixels are back-projected every ``pixel_stride`` px.
+        hot cell's pixels are back-projected every ``semantic_pixel_stride`` px.
         """
         E = np.asarray(embeddings, dtype=np.float32)
         if E.ndim != 2 or E.shape[0] == 0:
             return 0
         h, w, D = features.features.shape
-        res = hotspot_search(features, E, thresholds=self.threshold, output_shape=(h, w))
+        cfg = self.config
+        res = hotspot_search(features, E, thresholds=cfg.match_threshold, output_shape=(h, w))
         hot_cells = res.best_entry >= 0  # (h, w)
         if not hot_cells.any():
             return 0
@@ -162,8 +151,8 @@ class HazardVoxelMap:
             frame.K,
             frame.T_world_cam,
             mask=mask,
-            max_range_m=self.max_range_m,
-            pixel_stride=self.pixel_stride,
+            max_range_m=cfg.max_range_m,
+            pixel_stride=cfg.semantic_pixel_stride,
         )
         if len(bp) == 0:
             return 0
@@ -198,9 +187,10 @@ class HazardVoxelMap:
         if self.map.version == self._map_version:
             return self.tracks
         self._map_version = self.map.version
+        cfg = self.config
         instances = (
             self.map.hazard_instances(
-                threshold=self.threshold, min_voxels=self.min_voxels, exclusive=True
+                threshold=cfg.match_threshold, min_voxels=cfg.min_instance_voxels, exclusive=True
             )
             if self.map.num_entries
             else []
@@ -209,7 +199,7 @@ class HazardVoxelMap:
         new_tracks: list[InstanceTrack] = []
         for inst in instances:  # a handful of instances, not voxels
             c = inst.centroid_m
-            best, best_d = None, self.track_radius_m
+            best, best_d = None, cfg.track_radius_m
             for tr in old.values():
                 if tr.entry_index == inst.entry_index:
                     d = float(np.linalg.norm(tr.centroid_m - c))
@@ -240,6 +230,6 @@ class HazardVoxelMap:
     def _is_seeded(self, track: InstanceTrack) -> bool:
         c = track.centroid_m
         return any(
-            col == track.entry_index and np.linalg.norm(c - s) <= self.track_radius_m
+            col == track.entry_index and np.linalg.norm(c - s) <= self.config.track_radius_m
             for col, s in self._seeds
         )

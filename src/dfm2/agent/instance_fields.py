@@ -5,6 +5,8 @@ field gets that field transferred to its own voxels (same shape, same intensity
 posterior, §IV-D "transferable behaviours"). The transferred field is cached per
 track and rebuilt only when the track's voxels change or the entry's field does.
 
+The settings are the agent's :class:`~dfm2.agent.stage_configs.TransferConfig`.
+
 A re-identified instance (not the object the entry was learned on in this mission)
 gets the field with ``instance_spread`` (:class:`~dfm2.disturbance.VoxelKernelField`):
 its predictive std allows the object to be that much stronger or weaker than the
@@ -17,16 +19,17 @@ at least ``complete_min_voxels`` are completed, by at most ``max_voxel_weight``:
 3-voxel blob at the foot of a rack (a decoy's corner, floor smear) weighted up to a
 whole fan stopped the robot 0.5 m above its goal for 35 s (measured).
 
-Online learning: while the robot flies within ``radius_m`` of an instance, each
+Online learning (``online_learning``): while the robot flies within ``online_radius_m``
+of an instance, each
 (x_obs, ν) sample is fed to that instance's field with ``partial_fit`` (the planner
 sees the sharper posterior at once) and kept as *pending*. Write-back folds the
 pending samples into the library entry's posterior — the statistics (ΦᵀΦ, Φᵀd, Σd²,
 N) are shared by all instances of an entry because the shape is, so the instance's
 φ values can be added to the entry's sums exactly — and clears them; the tracks of
 that entry are then rebuilt from the updated entry. Write-back happens every
-``writeback_samples`` pending samples of an entry and at the end of a mission.
+``online_writeback_samples`` pending samples of an entry and at the end of a mission.
 
-A sample within ``sample_spacing_m`` of the instance's previous one is skipped: ν
+A sample within ``online_sample_spacing_m`` of the instance's previous one is skipped: ν
 samples 7.5 cm apart (1.5 m/s at 20 Hz), or hundreds taken while hovering in one
 spot, are not independent observations of a field that varies over ℓ ≈ 0.5–1.5 m,
 and counted as such they swamp the event the entry was fitted on (measured: the
@@ -43,6 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dfm2.agent.hazard_map import InstanceTrack
+from dfm2.agent.stage_configs import TransferConfig
 from dfm2.disturbance import FieldParams, IntensityPosterior, VoxelKernelField
 from dfm2.library import DangerLibrary
 
@@ -84,28 +88,9 @@ def add_samples(
 class InstanceFields:
     """Cache of transferred fields per track plus online samples (module docstring)."""
 
-    def __init__(
-        self,
-        library: DangerLibrary,
-        *,
-        online: bool = True,
-        radius_m: float = 3.0,
-        writeback_samples: int = 100,
-        sample_spacing_m: float = 0.0,
-        instance_spread: float = 0.0,
-        complete_partial_views: bool = False,
-        complete_min_voxels: int = 8,
-        max_voxel_weight: float = 5.0,
-    ) -> None:
+    def __init__(self, library: DangerLibrary, config: TransferConfig | None = None) -> None:
         self.library = library
-        self.instance_spread = float(instance_spread)
-        self.complete_partial_views = bool(complete_partial_views)
-        self.complete_min_voxels = int(complete_min_voxels)
-        self.max_voxel_weight = float(max_voxel_weight)
-        self.online = bool(online)
-        self.radius_m = float(radius_m)
-        self.writeback_samples = int(writeback_samples)
-        self.sample_spacing_m = float(sample_spacing_m)
+        self.config = TransferConfig() if config is None else config
         self.reset()
 
     def reset(self) -> None:
@@ -150,23 +135,24 @@ class InstanceFields:
         the object it was learned on (seeded), the cautious one for any other."""
         if track.seeded:
             return 0.0, 1.0
-        weight = 1.0
-        if self.complete_partial_views and track.n_voxels >= self.complete_min_voxels:
-            weight = min(max(1.0, cause_voxels / track.n_voxels), self.max_voxel_weight)
-        return self.instance_spread, weight
+        cfg, weight = self.config, 1.0
+        if cfg.complete_partial_views and track.n_voxels >= cfg.complete_min_voxels:
+            weight = min(max(1.0, cause_voxels / track.n_voxels), cfg.max_voxel_weight)
+        return cfg.instance_spread, weight
 
     def observe(self, x_m: FloatArray, nu: float, tracks: list[InstanceTrack]) -> bool:
-        """Feed one (x, ν) sample to the nearest instance within ``radius_m`` (if
+        """Feed one (x, ν) sample to the nearest instance within ``online_radius_m`` (if
         online learning is on and it has a field); returns whether it was used."""
-        if not self.online or not tracks:
+        cfg = self.config
+        if not cfg.online_learning or not tracks:
             return False
         d = [float(np.linalg.norm(tr.centroid_m - x_m)) for tr in tracks]
         tr = tracks[int(np.argmin(d))]
         c = self._cache.get(tr.track_id)
-        if min(d) > self.radius_m or c is None or c.version != tr.version:
+        if min(d) > cfg.online_radius_m or c is None or c.version != tr.version:
             return False
         x = np.asarray(x_m, dtype=float)
-        if c.last_x is not None and np.linalg.norm(x - c.last_x) < self.sample_spacing_m:
+        if c.last_x is not None and np.linalg.norm(x - c.last_x) < cfg.online_sample_spacing_m:
             return False
         c.last_x = x.copy()
         c.field.partial_fit(x[None], np.array([float(nu)]))
@@ -179,7 +165,7 @@ class InstanceFields:
             for tid, cc in self._cache.items()
             if self._track_entry.get(tid) == entry_id
         )
-        if n >= self.writeback_samples:
+        if n >= cfg.online_writeback_samples:
             self.write_back(entry_id)
         return True
 
