@@ -127,8 +127,8 @@ def add_wheeled_events(
             det = BreachDetector(
                 DetectorConfig(
                     run.theta,
-                    min_duration_s=a.detector_min_duration_s,
-                    merge_gap_s=a.detector_merge_gap_s,
+                    min_duration_s=a.monitor.detector_min_duration_s,
+                    merge_gap_s=a.monitor.detector_merge_gap_s,
                 )
             )
             events = (
@@ -139,7 +139,9 @@ def add_wheeled_events(
                 eid = f"{fid}-e{k + 1}"
                 where = {"scene": "corridor", "seed": int(seed), "flight_id": fid}
                 truths[eid] = _truth_of(ev, log, scenario, world, min_weight=MIN_WEIGHT, **where)
-                frames = buffer.frames_for_event(ev, a.event_pre_onset_s, a.event_post_offset_s)
+                frames = buffer.frames_for_event(
+                    ev, a.slow.event_pre_onset_s, a.slow.event_post_offset_s
+                )
                 exp = build_experience(
                     ev, KIND, frames, world.label_names, event_id=eid, robot=ROBOT
                 )

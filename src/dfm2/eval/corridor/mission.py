@@ -106,5 +106,7 @@ def drive_corridor(
 
 
 def _warmup(agent: Any) -> float:
-    cfg = getattr(agent, "config", None)
-    return float(getattr(cfg, "calibration_warmup_s", 2.0))
+    """The agent's calibration warm-up [s]: its config's ``monitor`` setting, or 2 s for
+    an agent that is not a dfm2 :class:`~dfm2.agent.ExperienceAgent`."""
+    monitor = getattr(getattr(agent, "config", None), "monitor", None)
+    return float(monitor.calibration_warmup_s) if monitor is not None else 2.0
