@@ -54,36 +54,42 @@ SIGNAL_KIND = "cov_trace"
 def ground_stage_config(
     method: str, hazard_term: str, slow_loop: bool, **extra: Any
 ) -> AgentConfig:
-    """The DFM2 stage settings for the wheeled robot (units of ν: Tr(Σ) [m² + rad²])."""
-    base: dict[str, Any] = dict(
-        robot="wheeled robot",
-        max_range_m=8.0,
-        voxel_size_m=0.25,
+    """The DFM2 stage settings for the wheeled robot (units of ν: Tr(Σ) [m² + rad²]),
+    by section; ``extra`` (leaf names or dotted paths) is applied on top."""
+    base: dict[str, Any] = {
+        "robot": "wheeled robot",
         # a cell half sheet, half wall still scores ≈ 0.7 against a sheet entry and its
         # nearest surface is often the wall beside the sheet (grazing views along a
         # corridor): 0.75 keeps cells that are mostly sheet (black ↔ white: 0.84)
-        match_threshold=0.75,
-        calibration_warmup_s=2.0,
-        fallback_threshold_m=0.01,
-        min_threshold_m=0.0,  # ν is a covariance trace here, and the VO model is noisy
-        fit_positions="plan",  # the lifted estimated position (see module docstring)
-        fit_target="peak",
-        peak_window_s=1.5,
-        fit_window_pre_s=3.0,
-        event_pre_onset_s=3.0,
-        max_cause_distance_m=5.0,
-        max_cause_extent_m=5.0,
-        min_event_peak_ratio=2.0,
-        # one pass along a 2.5 m corridor does not identify ℓxy (R² flat for ℓxy ≥ 1.5 m,
+        "perception": {"max_range_m": 8.0, "voxel_size_m": 0.25, "match_threshold": 0.75},
+        # ν is a covariance trace here, and the VO model is noisy: no floor on θ
+        "monitor": {
+            "calibration_warmup_s": 2.0,
+            "fallback_threshold_m": 0.01,
+            "min_threshold_m": 0.0,
+        },
+        "slow": {
+            "event_pre_onset_s": 3.0,
+            "max_cause_distance_m": 5.0,
+            "max_cause_extent_m": 5.0,
+            "min_event_peak_ratio": 2.0,
+        },
+        # fit_positions "plan": the lifted estimated position (see module docstring). One
+        # pass along a 2.5 m corridor does not identify ℓxy (R² flat for ℓxy ≥ 1.5 m,
         # docs/corridor.md): fits are capped at 2.5 m and fall back to (2, 1) m
-        field=KernelFieldConfig(length_scale_bounds_m=(0.2, 2.5)),
-        default_length_scales_m=(2.0, 1.0),
-        min_field_excess=0.5,
-        online_radius_m=3.0,
-    )
-    base.update(extra)
+        "fit": {
+            "fit_positions": "plan",
+            "fit_target": "peak",
+            "peak_window_s": 1.5,
+            "fit_window_pre_s": 3.0,
+            "field": KernelFieldConfig(length_scale_bounds_m=(0.2, 2.5)),
+            "default_length_scales_m": (2.0, 1.0),
+            "min_field_excess": 0.5,
+        },
+        "transfer": {"online_radius_m": 3.0},
+    }
     stages = AgentConfig(method=method, hazard_term=hazard_term, slow_loop=slow_loop)
-    return stages.with_overrides(**base)
+    return stages.with_overrides(base).with_overrides(extra)
 
 
 @dataclass(frozen=True)
