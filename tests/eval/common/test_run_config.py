@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from dfm2.cli import main
-from dfm2.eval.common.cli import suite_settings
+from dfm2.eval.common.cli import SuiteDefaults, suite_settings
 from dfm2.eval.common.run_config import RunConfig
 from dfm2.eval.warehouse.bench import BenchConfig, agent_config, config_from_file, run_config
 
@@ -44,24 +44,19 @@ def test_a_saved_agent_config_replaces_the_registry(tmp_path: Path) -> None:
 
 def test_command_line_options_win_over_the_file() -> None:
     saved = RunConfig("bench warehouse", {"trials": 9, "methods": ["dfm2"], "first_seed": 4})
-    known = {"dfm2", "droan-gl"}
-    settings = suite_settings(
-        _args(trials=2), trials=25, methods=(), resolution="240x180", known=known, saved=saved
-    )
+    defaults = SuiteDefaults(trials=25, methods=(), resolution="240x180")
+    settings = suite_settings(_args(trials=2), defaults, {"dfm2", "droan-gl"}, saved)
     assert settings["trials"] == 2 and settings["first_seed"] == 4
     assert settings["methods"] == ("dfm2",) and settings["resolution"] == (240, 180)
 
 
 def test_a_method_saved_in_the_file_is_known_without_registration() -> None:
     saved = RunConfig("bench warehouse", {"methods": ["my-plugin"]}, {"my-plugin": {}})
-    settings = suite_settings(
-        _args(), trials=25, methods=(), resolution="240x180", known={"dfm2"}, saved=saved
-    )
+    defaults = SuiteDefaults(trials=25, methods=(), resolution="240x180")
+    settings = suite_settings(_args(), defaults, {"dfm2"}, saved)
     assert settings["methods"] == ("my-plugin",)
     with pytest.raises(ValueError, match=r"--methods: unknown \['nope'\]"):
-        suite_settings(
-            _args(methods="nope"), trials=1, methods=(), resolution="8x8", known={"dfm2"}
-        )
+        suite_settings(_args(methods="nope"), defaults, {"dfm2"})
 
 
 @pytest.mark.parametrize(

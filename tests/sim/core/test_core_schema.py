@@ -48,7 +48,7 @@ register_rules(
 
 
 def _validate(h: Harbour) -> None:
-    for path, p in check_table(h):
+    for path, p in check_table(h, Harbour):
         if p[2] > 0.0:
             raise ScenarioError(path, f"a buoy floats at z <= 0, got {p[2]}")
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import time
 from collections.abc import Callable, Collection, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -35,12 +36,18 @@ def split_methods(text: str) -> tuple[str, ...]:
     return tuple(m.strip() for m in text.split(",") if m.strip())
 
 
+@dataclass(frozen=True)
+class SuiteDefaults:
+    """A suite's defaults for ``dfm2 bench``: trials, methods and camera resolution."""
+
+    trials: int
+    methods: tuple[str, ...]
+    resolution: str
+
+
 def suite_settings(
     args: argparse.Namespace,
-    *,
-    trials: int,
-    methods: Sequence[str],
-    resolution: str,
+    defaults: SuiteDefaults,
     known: Collection[str],
     saved: RunConfig | None = None,
 ) -> dict[str, Any]:
@@ -55,17 +62,17 @@ def suite_settings(
         return arg if arg is not None else old.get(key, default)
 
     chosen = split_methods(args.methods) if args.methods is not None else None
-    chosen = tuple(chosen if chosen is not None else old.get("methods", methods))
+    chosen = tuple(chosen if chosen is not None else old.get("methods", defaults.methods))
     unknown = [m for m in chosen if m not in known]
     if unknown:
         raise ValueError(f"--methods: unknown {unknown}; known: {sorted(known)}")
     res = parse_resolution(args.resolution) if args.resolution else None
     return {
-        "trials": pick(args.trials, "trials", trials),
+        "trials": pick(args.trials, "trials", defaults.trials),
         "methods": chosen,
         "first_seed": pick(args.first_seed, "first_seed", 1),
         "workers": args.workers,
-        "resolution": tuple(pick(res, "resolution", parse_resolution(resolution))),
+        "resolution": tuple(pick(res, "resolution", parse_resolution(defaults.resolution))),
         "scenario_file": pick(args.scenario, "scenario_file", None),
         "library_mode": pick(args.library_mode, "library_mode", "carry"),
     }

@@ -118,6 +118,15 @@ def in_method_order(results: Sequence[R], methods: Sequence[str]) -> list[R]:
     return sorted(results, key=lambda r: (order[r.method], r.trial))  # type: ignore[attr-defined]
 
 
+def per_method(results: Sequence[R], methods: Sequence[str]) -> list[tuple[str, list[R], list[R]]]:
+    """(method, its trials, its successful trials) for each of ``methods`` in order."""
+    out = []
+    for m in methods:
+        rs = [r for r in results if r.method == m]  # type: ignore[attr-defined]
+        out.append((m, rs, [r for r in rs if r.success]))  # type: ignore[attr-defined]
+    return out
+
+
 def outcome_counts(results: Sequence[Any]) -> dict[str, int]:
     """{outcome: trials} in alphabetical order."""
     return {o: sum(r.outcome == o for r in results) for o in sorted({r.outcome for r in results})}

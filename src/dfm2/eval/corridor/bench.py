@@ -31,6 +31,7 @@ from dfm2.eval.common.suite import (
     failed_trial,
     in_method_order,
     outcome_counts,
+    per_method,
     write_suite_run,
 )
 from dfm2.eval.common.workers import finite_stat
@@ -142,9 +143,7 @@ def summarise_corridor(
 ) -> dict[str, Any]:
     """The JSON summary: per method the Table IV metrics on successful trials."""
     methods: dict[str, Any] = {}
-    for m in config.methods:
-        rs = [r for r in results if r.method == m]
-        ok = [r for r in rs if r.success]
+    for m, rs, ok in per_method(results, config.methods):
         methods[m] = {k: finite_stat([getattr(r, k) for r in ok]) for k in METRIC_KEYS}
         methods[m].update(
             success_pct=100.0 * len(ok) / max(len(rs), 1),

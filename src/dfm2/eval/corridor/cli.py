@@ -13,7 +13,13 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from dfm2.eval.common.cli import print_footer, run_folder, run_suite, suite_settings
+from dfm2.eval.common.cli import (
+    SuiteDefaults,
+    print_footer,
+    run_folder,
+    run_suite,
+    suite_settings,
+)
 from dfm2.eval.common.run_config import RunConfig
 from dfm2.eval.corridor.bench import (
     config_from_file,
@@ -24,6 +30,8 @@ from dfm2.eval.corridor.bench import (
 )
 from dfm2.eval.corridor.config import CORRIDOR_METHODS, METRIC_KEYS, CorridorBenchConfig
 
+CORRIDOR_DEFAULTS = SuiteDefaults(trials=40, methods=CORRIDOR_METHODS, resolution="160x120")
+
 
 def run_corridor_cli(args: argparse.Namespace) -> int:
     """Run the corridor suite from parsed ``dfm2 bench`` arguments."""
@@ -32,14 +40,7 @@ def run_corridor_cli(args: argparse.Namespace) -> int:
     if args.cruise_speed is not None:
         raise ValueError("--cruise-speed: only the warehouse suite takes it")
     saved = RunConfig.read(args.config, "bench corridor") if args.config else None
-    settings = suite_settings(
-        args,
-        trials=40,
-        methods=CORRIDOR_METHODS,
-        resolution="160x120",
-        known=GROUND_METHODS,
-        saved=saved,
-    )
+    settings = suite_settings(args, CORRIDOR_DEFAULTS, GROUND_METHODS, saved)
     config = config_from_file(saved, **settings) if saved else CorridorBenchConfig(**settings)
     console = Console(stderr=True)
     out = run_folder(args.out, "bench-corridor")

@@ -15,18 +15,20 @@ a slow loop is measured with the same threshold.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from dfm2.agent.base import Agent, MissionSpec
+from dfm2.eval.common.mission import run_calibration
 from dfm2.monitor import calibrate
 from dfm2.sim.ground.corridor import CorridorScenario
 from dfm2.sim.ground.corridor_gen import nominal_corridor
 from dfm2.sim.ground.log import GroundEpisodeResult
 from dfm2.sim.ground.world import GroundWorld, corridor_mission_waypoints
+from dfm2.types import Observation
 
 
 @dataclass(frozen=True)
@@ -83,14 +85,14 @@ def drive_corridor(
 ) -> CorridorRun:
     """Calibrate, then drive the mission (module docstring)."""
     mission = corridor_mission(scenario, calibration_s)
-    obs = world.reset(nominal_corridor(scenario), seed=seed)
-    agent.reset(replace(mission, label_names=dict(world.label_names)))
     warm = warmup_s if warmup_s is not None else _warmup(agent)
     cal: list[float] = []
-    while not agent.calibrated and not obs.done:
-        obs = world.step(agent.act(obs))
+
+    def record(obs: Observation) -> None:
         if obs.t_s >= warm:
             cal.append(float(obs.info["cov_trace"]))
+
+    run_calibration(world, agent, nominal_corridor(scenario), seed, mission, record)
     try:
         theta = calibrate(np.asarray(cal)).threshold
     except ValueError:

@@ -34,6 +34,7 @@ from dfm2.eval.common.suite import (
     check_suite_config,
     failed_trial,
     in_method_order,
+    per_method,
     write_suite_run,
 )
 from dfm2.eval.common.workers import finite_stat
@@ -320,9 +321,7 @@ def summarise(
 ) -> dict[str, Any]:
     """The JSON summary: per method survival and metrics on successful trials."""
     methods: dict[str, Any] = {}
-    for m in config.methods:
-        rs = [r for r in results if r.method == m]
-        ok = [r for r in rs if r.success]
+    for m, rs, ok in per_method(results, config.methods):
         methods[m] = {
             "survival_pct": 100.0 * len(ok) / max(len(rs), 1),
             "arrival_time_s": finite_stat([r.arrival_time_s for r in ok]),

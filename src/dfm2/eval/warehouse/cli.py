@@ -9,7 +9,13 @@ import json
 from rich.console import Console
 from rich.table import Table
 
-from dfm2.eval.common.cli import print_footer, run_folder, run_suite, suite_settings
+from dfm2.eval.common.cli import (
+    SuiteDefaults,
+    print_footer,
+    run_folder,
+    run_suite,
+    suite_settings,
+)
 from dfm2.eval.common.run_config import RunConfig
 from dfm2.eval.warehouse.bench import (
     DEFAULT_METHODS,
@@ -22,20 +28,15 @@ from dfm2.eval.warehouse.bench import (
     write_run,
 )
 
+WAREHOUSE_DEFAULTS = SuiteDefaults(trials=25, methods=DEFAULT_METHODS, resolution="240x180")
+
 
 def run_warehouse_cli(args: argparse.Namespace) -> int:
     """Run the warehouse suite from parsed ``dfm2 bench`` arguments."""
     from dfm2.agent.methods import METHODS
 
     saved = RunConfig.read(args.config, "bench warehouse") if args.config else None
-    settings = suite_settings(
-        args,
-        trials=25,
-        methods=DEFAULT_METHODS,
-        resolution="240x180",
-        known=METHODS,
-        saved=saved,
-    )
+    settings = suite_settings(args, WAREHOUSE_DEFAULTS, METHODS, saved)
     if args.cruise_speed is not None or saved is None:
         settings["cruise_speed_mps"] = args.cruise_speed
     config = config_from_file(saved, **settings) if saved else BenchConfig(**settings)

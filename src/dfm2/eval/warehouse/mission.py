@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dfm2.agent.base import Agent, MissionSpec
+from dfm2.eval.common.mission import run_calibration
 from dfm2.eval.warehouse.flight import mission_waypoints
 from dfm2.monitor import Calibration
 from dfm2.sim.drone.episode import EpisodeResult
@@ -102,10 +103,8 @@ def calibrate_nominal(
     from dfm2.agent.methods import make_agent
 
     agent = make_agent("droan-gl", **dict(agent_overrides or {}))
-    obs = world.reset(nominal_copy(scenario), seed=seed)
-    agent.reset(replace(mission_spec(scenario, calibration_s), label_names=dict(world.label_names)))
-    while not agent.calibrated and not obs.done:
-        obs = world.step(agent.act(obs))
+    spec = mission_spec(scenario, calibration_s)
+    obs = run_calibration(world, agent, nominal_copy(scenario), seed, spec)
     agent.start_mission(obs)  # closes the calibration
     return agent.calibration  # type: ignore[attr-defined]
 
@@ -122,10 +121,7 @@ def fly_mission(
     it starts calibrated), then fly the mission; see module doc."""
     spec = replace(mission_spec(scenario, calibration_s), calibration=calibration)
     if calibration is None:
-        obs = world.reset(nominal_copy(scenario), seed=seed)
-        agent.reset(replace(spec, label_names=dict(world.label_names)))
-        while not agent.calibrated and not obs.done:
-            obs = world.step(agent.act(obs))
+        run_calibration(world, agent, nominal_copy(scenario), seed, spec)
     obs = world.reset(scenario, seed=seed)
     if calibration is not None:
         agent.reset(replace(spec, label_names=dict(world.label_names)))

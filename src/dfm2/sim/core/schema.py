@@ -207,11 +207,11 @@ def table_from_dict(cls: type, data: Any) -> Any:
     return _coerce_table(cls, data, "", None)
 
 
-def check_table(obj: Any) -> list[tuple[str, Any]]:
-    """Check a dataclass instance's types and range rules; returns the (key path,
-    point) pairs its ``"world"`` rules collected, for the caller's bounds check."""
+def check_table(obj: Any, cls: type) -> list[tuple[str, Any]]:
+    """Check that ``obj`` is a ``cls`` and its types and range rules; returns the (key
+    path, point) pairs its WORLD rules collected, for the caller's bounds check."""
     points: _Points = []
-    _coerce_table(type(obj), obj, "", points)
+    _coerce_table(cls, obj, "", points)
     return points
 
 

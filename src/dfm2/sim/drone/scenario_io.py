@@ -144,9 +144,7 @@ def validate_scenario(scenario: Scenario) -> None:
     world, hazards inside racks, and the robot's start and goal spheres against racks,
     clutter, hazard bodies, floor, ceiling and (with ``world.walls``) the walls.
     """
-    if not isinstance(scenario, Scenario):
-        raise ScenarioError("scenario", f"expected Scenario, got {type(scenario).__name__}")
-    points = check_table(scenario)
+    points = check_table(scenario, Scenario)
     _check_world(scenario, points)
     _check_geometry(scenario)
 

@@ -148,9 +148,7 @@ def validate_corridor(scenario: CorridorScenario) -> None:
     ranges, the centre line (≥ 2 waypoints, segments at least as long as the corridor
     is wide, turns ≤ 120°), surfaces / torches / objects in the corridor, the robot's
     start and goal inside it and clear of every box."""
-    if not isinstance(scenario, CorridorScenario):
-        raise ScenarioError("scenario", f"expected CorridorScenario, got {type(scenario).__name__}")
-    points = check_table(scenario)
+    points = check_table(scenario, CorridorScenario)
     _check_corridor(scenario.corridor)
     _check_places(scenario, points)
 
