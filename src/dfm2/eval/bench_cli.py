@@ -11,6 +11,7 @@ import argparse
 from collections.abc import Callable
 from pathlib import Path
 
+from dfm2.eval.common.cli import add_run_options
 from dfm2.eval.corridor.cli import run_corridor_cli
 from dfm2.eval.warehouse.bench import BenchConfig
 from dfm2.eval.warehouse.cli import run_warehouse_cli
@@ -28,12 +29,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--suite", choices=tuple(SUITES), default=None, help="default: warehouse, or --config's"
-    )
-    p.add_argument(
-        "--config",
-        type=Path,
-        default=None,
-        help="run again with a run folder's config.json (options given here win)",
     )
     p.add_argument("--trials", type=int, default=None, help="default 25 (warehouse), 40 (corridor)")
     p.add_argument("--methods", default=None, help="comma-separated names (default: the suite's)")
@@ -55,8 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="planner top speed [m/s] of every method (default 1.5; the paper flies ≈ 1)",
     )
-    p.add_argument("--out", type=Path, default=None, help="run folder (default runs/bench-<time>)")
-    p.add_argument("--json", action="store_true", help="print only the JSON summary")
+    add_run_options(p, "bench")
     p.set_defaults(func=_run)
 
 

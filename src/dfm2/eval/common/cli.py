@@ -31,6 +31,22 @@ def parse_resolution(text: str) -> tuple[int, int]:
     return w, h
 
 
+def add_run_options(parser: argparse.ArgumentParser, folder: str) -> None:
+    """The options every command that writes a run folder takes: ``--config`` (run a
+    saved config.json again), ``--out`` (the folder, default ``runs/<folder>-<time>``)
+    and ``--json`` (print only the JSON summary)."""
+    parser.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="run again with a run folder's config.json (options given here win)",
+    )
+    parser.add_argument(
+        "--out", type=Path, default=None, help=f"run folder (default runs/{folder}-<time>)"
+    )
+    parser.add_argument("--json", action="store_true", help="print only the JSON summary")
+
+
 def split_methods(text: str) -> tuple[str, ...]:
     """``--methods "a, b,"`` → ("a", "b")."""
     return tuple(m.strip() for m in text.split(",") if m.strip())

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
+from dfm2.eval.common.cli import add_run_options, parse_resolution
 from dfm2.eval.common.run_config import RunConfig
 from dfm2.eval.warehouse.mission import MissionRecord
 
@@ -52,15 +53,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--calibration-s", type=float, default=None, help="calibration flight [s] (default 8)"
     )
-    p.add_argument(
-        "--config",
-        type=Path,
-        default=None,
-        help="fly again with a demo run folder's config.json (options given here win)",
-    )
-    p.add_argument("--out", type=Path, default=None, help="run folder (default runs/demo-<time>)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    p.add_argument("--json", action="store_true", help="print only the JSON summary")
+    add_run_options(p, "demo")
     p.set_defaults(func=_run_cli)
 
 
@@ -73,8 +67,6 @@ DEFAULTS = {"scenario": None, "seed": 1, "method": "dfm2", "resolution": "240x18
 
 
 def _run_cli(args: argparse.Namespace) -> int:
-    from dfm2.eval.common.cli import parse_resolution
-
     saved = RunConfig.read(args.config, "demo") if args.config else None
     old = saved.settings if saved is not None else {}
     for key, default in {**DEFAULTS, "calibration_s": 8.0, "library": None}.items():
