@@ -37,7 +37,12 @@ def test_demo_learns_the_first_fan_and_is_not_fooled_by_the_second(first_mission
     for name in ("trajectory.png", "signal.png"):
         assert (out / name).read_bytes()[:8] == PNG, name
     config = json.loads((out / "config.json").read_text())
-    assert config["method"] == "dfm2" and config["agent"]["hazard_term"] == "field"
+    assert config["command"] == "demo" and config["settings"]["method"] == "dfm2"
+    dfm2 = config["agents"]["dfm2"]  # the fully resolved agent config, rebuildable
+    assert dfm2["hazard_term"] == "field" and dfm2["library_mode"] == "carry"
+    from dfm2.agent import AgentConfig, method_config
+
+    assert AgentConfig.from_dict(dfm2) == method_config("dfm2", library_mode="carry")
 
 
 @pytest.mark.slow
@@ -83,3 +88,24 @@ def test_demo_names_a_malformed_scenario_file(tmp_path: Path, capsys) -> None:
     assert main(["demo", "--out", str(tmp_path / "x"), "--scenario", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "bad.toml" in err and "size_m" in err
+
+
+def test_demo_config_file_gives_settings_and_agent_back(tmp_path, monkeypatch) -> None:
+    """``dfm2 demo --config`` reads the settings and the saved agent (options win);
+    the mission itself is replaced here, the slow tests fly it."""
+    import dfm2.eval.warehouse.demo as demo
+    from dfm2.agent import method_config
+    from dfm2.eval.common.run_config import RunConfig
+
+    agent = method_config("dfm2", kappa=4.0).to_dict()
+    settings = {"seed": 3, "method": "dfm2", "resolution": [96, 72], "calibration_s": 5.0}
+    RunConfig("demo", {**settings, "scenario": None, "library": None}, {"dfm2": agent}).write(
+        tmp_path
+    )
+    seen: dict = {}
+    monkeypatch.setattr(demo, "run_mission_demo", lambda **kw: seen.update(kw) or {"report": {}})
+    out = str(tmp_path / "o")
+    assert main(["demo", "--config", str(tmp_path), "--seed", "5", "--out", out]) == 0
+    assert seen["seed"] == 5 and seen["resolution"] == (96, 72) and seen["calibration_s"] == 5.0
+    assert seen["agent_config"]["hazard"]["kappa"] == 4.0 and seen["scenario_path"] is None
+    assert main(["demo", "--config", str(tmp_path / "missing.json")]) == 2
