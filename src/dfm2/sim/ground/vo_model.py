@@ -54,29 +54,76 @@ class VOModelConfig:
     """All parameters of the degradation model and estimator (module docstring)."""
 
     max_features: float = 400.0
+    """features a fully textured view yields (before blur and bloom)."""
+
     floor_texture: float = 0.15
+    """texture level of the floor, in [0, 1]."""
+
     ceiling_texture: float = 0.15
+    """texture level of the ceiling, in [0, 1]."""
+
     vo_range_m: float = 5.0
+    """features count fully up to this depth [m], (range / depth)² beyond."""
+
     min_depth_m: float = 0.25
+    """pixels nearer than this [m] give no features."""
+
     base_outliers: float = 25.0
+    """expected wrong matches of any view."""
+
     aliasing_outliers: float = 400.0
+    """expected wrong matches added by a view full of ambiguous surfaces."""
+
     ir_outliers: float = 250.0
+    """expected wrong matches added by a fully saturating torch."""
+
     inlier_keep: float = 0.92
+    """RANSAC keeps each true match with this probability."""
+
     outlier_pass: float = 0.05
+    """RANSAC lets each wrong match through with this probability."""
+
     blur_rate_radps: float = 2.0
+    """yaw rate [rad/s] at which blur leaves 1/e of the true matches."""
+
     bloom_fraction: float = 0.9
+    """fraction of the image a full torch saturation washes out."""
+
     min_inliers: int = 80
+    """fewest inliers for a VO update (fewer: dead reckoning)."""
+
     ref_inliers: float = 300.0
+    """inlier count at which the VO update has covariance R₀."""
+
     vo_sigma_xy_m: float = 0.03
+    """R₀ position std of a VO update [m]."""
+
     vo_sigma_yaw_rad: float = 0.01
+    """R₀ yaw std of a VO update [rad]."""
+
     odom_speed_noise: float = 0.04
+    """relative std of the wheel-odometry speed."""
+
     odom_yaw_rate_noise_radps: float = 0.02
+    """std of the odometry yaw rate [rad/s]."""
+
     odom_yaw_bias_radps: float = 0.02
+    """std of the per-episode gyro bias [rad/s]."""
+
     q_xy_m2ps: float = 0.02
+    """filter's position process noise [m²/s]."""
+
     q_yaw_rad2ps: float = 0.002
+    """filter's yaw process noise [rad²/s]."""
+
     q_speed_rel: float = 0.1
+    """filter's relative speed process noise."""
+
     initial_sigma_xy_m: float = 0.02
+    """initial position std of the estimate [m]."""
+
     initial_sigma_yaw_rad: float = 0.01
+    """initial yaw std of the estimate [rad]."""
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
