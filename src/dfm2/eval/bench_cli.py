@@ -12,6 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from dfm2.eval.common.cli import add_run_options
+from dfm2.eval.common.run_config import RunConfig
 from dfm2.eval.corridor.cli import run_corridor_cli
 from dfm2.eval.warehouse.bench import BenchConfig
 from dfm2.eval.warehouse.cli import run_warehouse_cli
@@ -61,13 +62,9 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _saved_suite(path: Path) -> str:
-    """The suite a run config file was written by (``warehouse`` if it does not say)."""
-    import json
-
-    p = path / "config.json" if path.is_dir() else path
-    try:
-        command = str(json.loads(p.read_text(encoding="utf-8")).get("command", ""))
-    except (OSError, ValueError, AttributeError):
-        return "warehouse"  # RunConfig.read reports what is wrong with the file
+    """The suite a run config file was written by; refused if not by ``dfm2 bench``."""
+    command = RunConfig.read(path).command
     suite = command.removeprefix("bench ")
-    return suite if suite in SUITES else "warehouse"
+    if suite not in SUITES:
+        raise ValueError(f"--config: {path} was written by {command!r}, not by dfm2 bench")
+    return suite

@@ -110,3 +110,10 @@ def test_bench_config_file_reproduces_the_run_and_carries_edits(tmp_path: Path, 
     saved = json.loads((slow / "config.json").read_text())["agents"]["droan-gl"]
     assert saved["planner"]["cruise_speed_mps"] == 0.75
     assert trials(slow)[0]["arrival_time_s"] > trials(first)[0]["arrival_time_s"] + 5.0
+
+
+def test_bench_takes_the_suite_from_the_file_and_refuses_other_commands(tmp_path, capsys) -> None:
+    RunConfig("demo", {"seed": 1}).write(tmp_path)
+    assert main(["bench", "--config", str(tmp_path)]) == 2
+    assert "was written by 'demo', not by dfm2 bench" in " ".join(capsys.readouterr().err.split())
+    assert RunConfig.read(tmp_path).command == "demo"  # no command asked: any is read

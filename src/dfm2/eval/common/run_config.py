@@ -46,9 +46,9 @@ class RunConfig:
         return path
 
     @classmethod
-    def read(cls, path: str | Path, command: str) -> RunConfig:
+    def read(cls, path: str | Path, command: str | None = None) -> RunConfig:
         """Read a run folder's config file (or the folder itself) written by
-        ``command``; every problem names the file."""
+        ``command`` (None: by any command); every problem names the file."""
         p = Path(path)
         p = p / "config.json" if p.is_dir() else p
         try:
@@ -63,7 +63,7 @@ class RunConfig:
             raise ValueError(
                 f"--config: {p}: version {doc.get('version')!r}, this dfm2 reads {VERSION}"
             )
-        if doc.get("command") != command:
+        if command is not None and doc.get("command") != command:
             raise ValueError(
                 f"--config: {p} was written by {doc.get('command')!r}, not {command!r}"
             )
@@ -73,7 +73,8 @@ class RunConfig:
         bad = [m for m, a in agents.items() if not isinstance(a, Mapping)]
         if bad:
             raise ValueError(f"--config: {p}: agents {bad} are not objects")
-        return cls(command, dict(settings), {m: dict(a) for m, a in agents.items()})
+        agents = {m: dict(a) for m, a in agents.items()}
+        return cls(str(doc.get("command")), dict(settings), agents)
 
 
 def suite_run_config(command: str, config: Any, agents: dict[str, dict[str, Any]]) -> RunConfig:
