@@ -1,3 +1,4 @@
-"""Shared by every study: the spawn worker pool and result collection, summary
-statistics, CLI progress and tables. Imports no study package.
+"""Shared by every study: the suite skeleton and worker pool, the calibration run,
+run folders and their config.json, CLI options and progress, metric figures.
+Imports no study package.
 """

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -77,10 +77,13 @@ class RunConfig:
         return cls(str(doc.get("command")), dict(settings), agents)
 
 
-def suite_run_config(command: str, config: Any, agents: dict[str, dict[str, Any]]) -> RunConfig:
+def suite_run_config(
+    command: str, config: Any, agent_config: Callable[[Any, str], Any]
+) -> RunConfig:
     """A suite's run config: its config dataclass's settings (all but ``agents``) and
-    the resolved ``agents``."""
+    ``agent_config(config, method).to_dict()`` for each of its methods."""
     settings = {k: v for k, v in dataclasses.asdict(config).items() if k != "agents"}
+    agents = {m: agent_config(config, m).to_dict() for m in config.methods}
     return RunConfig(command, settings, agents)
 
 

@@ -216,11 +216,7 @@ def markdown_table(summary: dict[str, Any]) -> str:
 def run_config(config: CorridorBenchConfig) -> RunConfig:
     """The run folder's config.json: the bench settings and every method's resolved
     agent config (``dfm2 bench --suite corridor --config`` reads it back)."""
-    return suite_run_config(
-        "bench corridor",
-        config,
-        {m: ground_agent_config(config, m).to_dict() for m in config.methods},
-    )
+    return suite_run_config("bench corridor", config, ground_agent_config)
 
 
 def config_from_file(saved: RunConfig, **settings: Any) -> CorridorBenchConfig:

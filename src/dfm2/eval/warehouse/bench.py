@@ -259,15 +259,10 @@ def make_bench_agent(config: BenchConfig, method: str) -> Any:
     return ExperienceAgent(agent_config(config, method))
 
 
-def resolved_agents(config: BenchConfig) -> dict[str, dict[str, Any]]:
-    """{method: resolved agent config as plain data} for the run's config file."""
-    return {m: agent_config(config, m).to_dict() for m in config.methods}
-
-
 def run_config(config: BenchConfig) -> RunConfig:
     """The run folder's config.json: the bench settings and every method's resolved
     agent config (``dfm2 bench --config`` reads it back)."""
-    return suite_run_config("bench warehouse", config, resolved_agents(config))
+    return suite_run_config("bench warehouse", config, agent_config)
 
 
 def config_from_file(saved: RunConfig, **settings: Any) -> BenchConfig:

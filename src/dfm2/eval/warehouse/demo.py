@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -32,6 +31,7 @@ from rich.console import Console
 
 from dfm2.eval.common.cli import add_run_options, parse_resolution
 from dfm2.eval.common.run_config import RunConfig
+from dfm2.eval.common.suite import at_resolution
 from dfm2.eval.warehouse.mission import MissionRecord
 
 DEMO_SCENARIO = "demo_two_fans.toml"
@@ -123,8 +123,7 @@ def run_mission_demo(
         raise ValueError(f"--method: unknown {method!r}; known: {sorted(METHODS)}")
     path = scenario_path or demo_scenario_path()
     scenario = load_scenario(path)
-    w, h = resolution
-    scenario = replace(scenario, camera=replace(scenario.camera, width_px=w, height_px=h))
+    scenario = at_resolution(scenario, resolution)
     out_dir.mkdir(parents=True, exist_ok=True)
     lib_path = library_path or out_dir / "library.db"
     config = _demo_agent_config(method, agent_config)
