@@ -331,7 +331,7 @@ def main() -> None:
     ap.add_argument("--feature-dtype", default="float16", choices=("float16", "float32"))
     ap.add_argument("--only", choices=SECTIONS, help="run one section only")
     ap.add_argument("--sim-frames", type=int, default=30, help="frames of the sim-model flight")
-    ap.add_argument("--sim-repeats", type=int, default=5, help="timed passes over them")
+    ap.add_argument("--sim-repeats", type=int, default=10, help="timed passes over them")
     args = ap.parse_args()
     run = set(SECTIONS) if args.only is None else {args.only}
     if args.skip_large:

@@ -220,7 +220,7 @@ class SimulatedPerception(DenseLanguageEncoder, ObjectDetector):
         seen = np.ones(U, dtype=bool)
         shown = list(names)  # what perception calls each id
         conf = np.ones(U)
-        effective = labels
+        effective, inv = labels, index.inv
         if self._oracle[0] is not cfg:
             self._oracle = (cfg, cfg.is_oracle)
         if not self._oracle[1]:
@@ -236,8 +236,7 @@ class SimulatedPerception(DenseLanguageEncoder, ObjectDetector):
                 if alikes:
                     shown[k] = alikes[int(u[k, 2] * len(alikes)) % len(alikes)]
             conf = p_detect
-            effective = jittered(labels, index, seen, cfg.mask_jitter_px, rng)
-        inv = index.inv if effective is labels else index.index_of(effective)
+            effective, inv = jittered(labels, index, seen, stats.extents, cfg.mask_jitter_px, rng)
         features = self._features(inv, index, names, shown, seen, rng, crc, t_bits)
         detections = []
         seen_list, conf_list = seen.tolist(), conf.tolist()
@@ -270,13 +269,18 @@ class SimulatedPerception(DenseLanguageEncoder, ObjectDetector):
         U = len(index.ids)
         cell = _cell_of_pixel(H, W, s)
         counts = np.bincount((cell * U + inv).ravel(), minlength=h * w * U).reshape(h * w, U)
-        weights = (counts / counts.sum(axis=1, keepdims=True)).astype(np.float32)
+        share = counts / counts.sum(axis=1, keepdims=True)
         if cfg.spurious_rate > 0:  # spurious looks: more columns of the weights
-            extra, protos = self._spurious(h * w, rng)
-            weights, table = np.hstack([weights, extra]), np.vstack([table, protos])
+            hit, pick, protos = self._spurious(h * w, rng)
+            weights = np.zeros((h * w, U + len(protos)), np.float32)
+            weights[:, :U] = share
+            weights[hit, U + pick] = cfg.spurious_strength
+            table = np.vstack([table, protos])
+        else:
+            weights = share.astype(np.float32)
         if cfg.feature_blur_cells > 0:  # linear, so blurring the weights blurs the features
             grid = blur_cells(weights.reshape(h, w, -1), cfg.feature_blur_cells)
-            weights = np.ascontiguousarray(grid.reshape(h * w, -1), dtype=np.float32)
+            weights = grid.reshape(h * w, -1)
         feats = weights @ table
         if cfg.noise_std > 0:  # drawn exactly as the former label encoder did
             noise_rng = np.random.default_rng([int(cfg.seed), crc, t_bits])
@@ -302,18 +306,21 @@ class SimulatedPerception(DenseLanguageEncoder, ObjectDetector):
                 for k, (i, n) in enumerate(zip(ids_list, names, strict=True))
             ]
             return self.encode_text(texts)
-        rows = np.empty((len(ids_list), MINILM_DIM), dtype=np.float32)
         empty = self.encode_text([nothing])[0]
+        known = self._current_episode().appearance
+        rows = []
         for k, i in enumerate(ids_list):
             if i == 0 or not names[k] or not seen_list[k]:
-                rows[k] = empty
+                rows.append(empty)
                 continue
-            v = self._appearance(i, names[k])
+            v = known.get(i)
+            if v is None:
+                v = self._appearance(i, names[k])
             if shown[k] != names[k] and cfg.confusion_pull > 0:
                 v = v + cfg.confusion_pull * self.encode_text([shown[k]])[0]
                 v = v / max(float(np.linalg.norm(v)), 1e-12)
-            rows[k] = v
-        return rows
+            rows.append(v)
+        return np.stack(rows) if rows else np.zeros((0, MINILM_DIM), np.float32)
 
     def _prototype(self, c: AppearanceClass) -> NDArray[np.float32]:
         """Unit prototype (D,) of an appearance class (kept per class name)."""
@@ -341,15 +348,14 @@ class SimulatedPerception(DenseLanguageEncoder, ObjectDetector):
 
     def _spurious(
         self, n_cells: int, rng: np.random.Generator
-    ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-        """Weights (n_cells, P) and prototypes (P, D) of the scene's P classes that give
-        a ``spurious_rate`` share of the cells the look of one of them (strength
-        ``spurious_strength``, added to the cell's own look)."""
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float32]]:
+        """The ``spurious_rate`` share of the cells that get the look of one of the
+        scene's P classes (strength ``spurious_strength``, added to the cell's own
+        look): the cells (N,), the class of each (N,) and the (P, D) prototypes."""
         cfg = self.config
         hit = np.flatnonzero(rng.random(n_cells) < cfg.spurious_rate)
-        none = np.zeros((n_cells, 0), np.float32), np.zeros((0, MINILM_DIM), np.float32)
         if not hit.size:
-            return none
+            return hit, hit, np.zeros((0, MINILM_DIM), np.float32)
         ep = self._current_episode()
         if ep.spurious is None:
             names = (n for n in ep.truth.label_names.values() if n not in ("floor",))
@@ -362,8 +368,5 @@ class SimulatedPerception(DenseLanguageEncoder, ObjectDetector):
             ep.spurious = (classes, protos)
         classes, protos = ep.spurious
         if not classes:
-            return none
-        pick = rng.integers(len(classes), size=hit.size)
-        extra = np.zeros((n_cells, len(classes)), np.float32)
-        extra[hit, pick] = cfg.spurious_strength
-        return extra, protos
+            return hit[:0], hit[:0], protos
+        return hit, rng.integers(len(classes), size=hit.size), protos
