@@ -84,3 +84,10 @@ class Agent(ABC):
         (None before a plan exists). Benchmarks integrate it into the cumulative
         disturbance; agents set ``self._tracking_error_m`` in ``act``."""
         return getattr(self, "_tracking_error_m", None)
+
+    @property
+    def planned_position_m(self) -> NDArray[np.float64] | None:
+        """(3,) world position [m] the committed plan prescribed at the last step — the
+        setpoint ν is measured against (None before a plan exists, or for an agent
+        without one). Recorders write it as the setpoint of that step."""
+        return getattr(self, "_planned_position_m", None)

@@ -261,7 +261,9 @@ class ExperienceAgent(Agent):
     def _signal(self, obs: Observation) -> tuple[float | None, NDArray[np.float64]]:
         """(ν, x_plan) of this tick: the quadrotor's tracking error against its committed
         plan. Another embodiment overrides this (the ground robot: ν = Tr(Σ_pose))."""
-        return self.fast.tracking_error(obs.state, float(obs.t_s))
+        nu, x_plan = self.fast.tracking_error(obs.state, float(obs.t_s))
+        self._planned_position_m = None if nu is None else np.array(x_plan, dtype=float)
+        return nu, x_plan
 
     def _control(self, obs: Observation, hazard: HazardCost | None) -> VelocityCommand:
         """The command of this tick: the shared trajectory-library planner's step."""

@@ -59,6 +59,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--calibration-s", type=float, default=None, help="calibration flight [s] (default 8)"
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="BAG",
+        help="also write the mission as a ROS 2 bag (rosbag2 folder, MCAP; docs/rosbag.md)",
+    )
     add_perception_option(p, "the method's own, realistic")
     add_run_options(p, "demo")
     p.set_defaults(func=_run_cli)
@@ -97,6 +104,7 @@ def _run_cli(args: argparse.Namespace) -> int:
         calibration_s=args.calibration_s,
         out_dir=out,
         figures=not args.no_figures,
+        record_path=args.record,
         console=None if args.json else console,
         agent_config=saved.agents.get(args.method) if saved is not None else None,
         perception=args.perception,
@@ -119,11 +127,13 @@ def run_mission_demo(
     console: Console | None = None,
     agent_config: dict[str, Any] | None = None,
     perception: str | None = None,
+    record_path: Path | None = None,
 ) -> dict[str, Any]:
     """Fly the demo mission; returns ``{"report", "summary", "record"}`` and writes
     the run folder (module docstring). ``agent_config``: a saved agent config
     (``AgentConfig.to_dict()``) to fly instead of the registered ``method``'s;
-    ``perception``: the simulated perception preset (None: the config's own)."""
+    ``perception``: the simulated perception preset (None: the config's own);
+    ``record_path``: a ROS 2 bag to write the mission to (must not exist)."""
     from dfm2.agent.methods import METHODS
     from dfm2.eval.warehouse.mission import fly_mission
     from dfm2.sim.drone.scenario_io import load_scenario
@@ -144,17 +154,27 @@ def run_mission_demo(
         f"perception {perception_label(config)}, "
         f"library {lib_path} ({len(library)} entries before the mission)"
     )
+    recorder = None
+    if record_path is not None:
+        from dfm2.eval.rosbag import MissionRecorder
+
+        recorder = MissionRecorder(record_path)  # refuses an existing path before flying
     world = DroneWorld()
     t0 = time.perf_counter()
     try:
-        record = fly_mission(world, agent, scenario, seed, calibration_s)
+        on_step = None if recorder is None else recorder.step_hook(world.scene_truth)
+        record = fly_mission(world, agent, scenario, seed, calibration_s, on_step=on_step)
         summary = agent.summary()
         fields = agent.hazard_fields() if hasattr(agent, "hazard_fields") else []
     finally:
         world.close()
+        if recorder is not None:
+            recorder.close()
     wall_s = time.perf_counter() - t0
     report = mission_report(scenario, record, summary, wall_s)
     report.update(scenario=str(path), seed=seed, method=method, library=str(lib_path))
+    if recorder is not None:
+        report["recording"] = {"path": str(record_path), "messages": dict(recorder.counts)}
     settings = {
         "scenario": str(path),
         "seed": seed,
@@ -163,6 +183,7 @@ def run_mission_demo(
         "calibration_s": calibration_s,
         "library": str(lib_path),
         "perception": perception,
+        "record": None if record_path is None else str(record_path),
     }
     RunConfig("demo", settings, {method: config.to_dict()}).write(out_dir)
     (out_dir / "summary.json").write_text(

@@ -15,7 +15,7 @@ hands θ to every method.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -30,6 +30,7 @@ from dfm2.sim.drone.episode import EpisodeResult
 from dfm2.sim.drone.scenario import Scenario
 from dfm2.sim.drone.world import DroneWorld
 from dfm2.sim.perception import bind_simulated_perception
+from dfm2.types import Observation
 
 
 def nominal_copy(scenario: Scenario) -> Scenario:
@@ -117,9 +118,12 @@ def fly_mission(
     seed: int,
     calibration_s: float = 10.0,
     calibration: Calibration | None = None,
+    on_step: Callable[[Observation, Agent], None] | None = None,
 ) -> MissionRecord:
     """Calibrate the agent in the nominal copy (unless ``calibration`` is given: then
-    it starts calibrated), then fly the mission; see module doc."""
+    it starts calibrated), then fly the mission; see module doc. ``on_step(obs,
+    agent)`` sees every mission observation, right after the agent acted on it (so
+    ``agent.planned_position_m`` is that step's setpoint), and the final one."""
     spec = replace(mission_spec(scenario, calibration_s), calibration=calibration)
     if calibration is None:
         run_calibration(world, agent, nominal_copy(scenario), seed, spec)
@@ -130,11 +134,16 @@ def fly_mission(
     agent.start_mission(obs)
     ts, xs, nus = [obs.t_s], [obs.state.position_m], [0.0]
     while not obs.done:
-        obs = world.step(agent.act(obs))
+        command = agent.act(obs)
+        if on_step is not None:
+            on_step(obs, agent)
+        obs = world.step(command)
         nu = agent.tracking_error_m
         ts.append(obs.t_s)
         xs.append(obs.state.position_m)
         nus.append(0.0 if nu is None else float(nu))
+    if on_step is not None:
+        on_step(obs, agent)
     result = world.result
     if result is None:  # pragma: no cover - the loop only ends on done
         raise RuntimeError("fly_mission: the episode ended without a result")
