@@ -95,7 +95,7 @@ def test_images_and_camera_info_decode_as_the_camera_saw(recorded) -> None:
     assert labels.encoding == "32SC1"
     d = depth.data.view(np.float32).reshape(60, 80)
     hit = np.isfinite(d)
-    assert hit.mean() > 0.5 and 0 < d[hit].min() and d[hit].max() < 200  # metres
+    assert hit.mean() > 0.5 and d[hit].min() > 0 and d[hit].max() < 200  # metres
     assert np.all(np.isnan(d[~hit]) | (d[~hit] == np.inf))  # REP-117: +inf = no return
     ids = labels.data.view(np.int32).reshape(60, 80)
     assert ids.min() >= 0 and len(np.unique(ids)) > 2
@@ -191,3 +191,21 @@ def test_a_written_bag_reads_back_and_an_unclosed_one_is_finished_on_exit(tmp_pa
     assert summary.topics[C.truth_names][1] == 1 and summary.storage == "mcap"
     with pytest.raises(FileNotFoundError, match="does not exist"):
         read_bag_summary(tmp_path / "nope")
+
+
+@pytest.mark.slow
+def test_the_demo_bag_reads_back_into_a_mission_log(recorded) -> None:
+    from dfm2.eval.rosbag import read_mission_log
+
+    bag, report, msgs = recorded
+    log = read_mission_log(bag)
+    assert len(log.frames) == len(msgs[C.image]) and len(log.t_s) == len(msgs[C.odometry])
+    assert log.theta_m == pytest.approx(report["theta_m"]) and not log.notes
+    assert len(log.truth_labels) == len(log.frames)
+    assert "industrial floor fan" in log.truth_names.values()
+    cam = np.stack([f.T_world_cam for f in log.frames])
+    np.testing.assert_allclose(cam[:, :3, 1], np.tile([0.0, 0.0, -1.0], (len(cam), 1)), atol=1e-6)
+    nu = np.linalg.norm(
+        log.position_m[np.searchsorted(log.t_s, log.setpoint_t_s)] - log.setpoint_m, axis=1
+    )
+    assert nu.max() >= report["first_encounter_peak_nu"] * 0.98
