@@ -30,6 +30,21 @@ K = np.array([[20.0, 0.0, 7.5], [0.0, 20.0, 5.5], [0.0, 0.0, 1.0]])
 R_BASE_CAM = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # RDF in FLU
 
 
+def _calibration(theta: float):
+    from dfm2.monitor import Calibration
+
+    return Calibration(theta, 0.01, 0.005, 0.04, 0.012, 0.006, 0.05, 100)
+
+
+def _truth():
+    from dfm2.sim.core.geometry import BoxSet
+    from dfm2.sim.core.truth import SceneTruth
+
+    truth = SceneTruth()
+    truth.reset({2: "floor fan"}, BoxSet.from_boxes([((1.0, 2.0, 0.5), (1.0, 1.0, 1.0), 0.0)]))
+    return truth
+
+
 def _observations(n: int = 12, every: int = 2, seed: int = 1) -> list[Observation]:
     """A short synthetic flight: a frame every ``every`` control steps (20 Hz)."""
     rng = np.random.default_rng(seed)
@@ -56,7 +71,7 @@ def _observations(n: int = 12, every: int = 2, seed: int = 1) -> list[Observatio
 
 def _record(path: Path, obs: list[Observation], conventions: RosConventions | None = None):
     with MissionRecorder(path, conventions) as rec:
-        rec.mission_start(0.0, 0.07, {2: "floor fan"})
+        rec.mission_start(0.0, _calibration(0.07), _truth())
         for k, o in enumerate(obs):
             rec.observation(o, None if k == 0 else o.state.position_m + [0.0, 0.05, 0.0])
     return path
@@ -72,6 +87,9 @@ def test_a_recorded_log_reads_back_what_was_recorded(tmp_path) -> None:
         log.attitude_rpy_rad, [o.state.attitude_rpy_rad for o in obs], atol=1e-9
     )
     assert log.pose_covariance is None and log.theta_m == pytest.approx(0.07)
+    assert log.calibration["threshold"] == pytest.approx(0.07)
+    assert log.calibration["n_samples"] == 100 and log.truth_names == {2: "floor fan"}
+    assert log.truth_boxes["centers_m"] == [[1.0, 2.0, 0.5]]
     assert len(log.setpoint_t_s) == len(obs) - 1
     np.testing.assert_allclose(log.setpoint_m[0], obs[1].state.position_m + [0, 0.05, 0])
     frames = [o.frame for o in obs if o.frame is not None]
@@ -221,3 +239,23 @@ def test_a_truncated_or_missing_bag_names_the_file(tmp_path) -> None:
         read_mission_log(cut)
     with pytest.raises(BagError, match="does not exist"):
         read_mission_log(tmp_path / "nope")
+
+
+def test_replay_needs_a_calibration_and_the_simulators_truth_for_its_model(tmp_path) -> None:
+    from dfm2.agent import method_config
+    from dfm2.eval.rosbag import read_mission_log
+    from dfm2.eval.rosbag.replay import log_calibration, replay_log
+
+    log = read_mission_log(_record(tmp_path / "bag", _observations()))
+    log.calibration = None
+    with pytest.raises(BagError, match="records no calibration: give a threshold"):
+        log_calibration(log)
+    assert log_calibration(log, theta_m=0.1).threshold == 0.1
+    with pytest.raises(ValueError, match="--theta: a threshold > 0"):
+        log_calibration(log, theta_m=-1.0)
+    log.truth_labels = {}
+    with pytest.raises(BagError, match="replays a simulator log only"):
+        replay_log(log, method_config("dfm2"), log_calibration(log, theta_m=0.1))
+    geometry = replay_log(log, method_config("droan-gl"), log_calibration(log, theta_m=0.01))
+    assert geometry.theta_m == 0.01 and len(geometry.nu_m) == len(log.t_s)
+    np.testing.assert_allclose(geometry.nu_m[1:], 0.05, atol=1e-9)  # the 5 cm setpoint offset

@@ -19,6 +19,21 @@ from dfm2.eval.rosbag.messages import RosMessages, pose_covariance_6x6, stamp_ns
 C = RosConventions()
 
 
+def _calibration(theta: float):
+    from dfm2.monitor import Calibration
+
+    return Calibration(theta, 0.01, 0.005, 0.04, 0.012, 0.006, 0.05, 100)
+
+
+def _truth():
+    from dfm2.sim.core.geometry import BoxSet
+    from dfm2.sim.core.truth import SceneTruth
+
+    truth = SceneTruth()
+    truth.reset({2: "floor fan"}, BoxSet.from_boxes([((1.0, 2.0, 0.5), (1.0, 1.0, 1.0), 0.0)]))
+    return truth
+
+
 def _matrix(pose) -> np.ndarray:
     """(4, 4) of a geometry_msgs Pose or Transform."""
     p = getattr(pose, "position", None) or pose.translation
@@ -67,11 +82,15 @@ def test_the_bag_holds_every_stream_in_standard_messages(recorded) -> None:
         C.theta: "std_msgs/msg/Float64",
         C.truth_labels: "sensor_msgs/msg/Image",
         C.truth_names: "std_msgs/msg/String",
+        C.calibration: "std_msgs/msg/String",
+        C.truth_boxes: "std_msgs/msg/String",
+        C.truth_times: "std_msgs/msg/Float64",
     }
     assert report["recording"]["messages"] == {t: n for t, (_, n) in summary.topics.items()}
     n_odom, n_img = len(msgs[C.odometry]), len(msgs[C.image])
     assert abs(summary.duration_s - report["duration_s"]) < 0.1
     assert n_img == len(msgs[C.depth]) == len(msgs[C.camera_info]) == len(msgs[C.truth_labels])
+    assert len(msgs[C.truth_times]) == n_img
     assert 9 * report["duration_s"] <= n_img <= 11 * report["duration_s"] + 2  # 10 Hz camera
     assert n_odom >= 2 * n_img and len(msgs[C.tf]) == n_odom + n_img
     assert n_odom - 5 < len(msgs[C.setpoint]) <= n_odom  # a setpoint once a plan exists
@@ -184,7 +203,7 @@ def test_messages_refuse_what_they_cannot_encode() -> None:
 def test_a_written_bag_reads_back_and_an_unclosed_one_is_finished_on_exit(tmp_path) -> None:
     m = RosMessages()
     with MissionRecorder(tmp_path / "b") as rec:
-        rec.mission_start(0.0, 0.05, {2: "floor fan"})
+        rec.mission_start(0.0, _calibration(0.05), _truth())
         rec.write(C.setpoint, m.pose_stamped(0.1, np.zeros(3), "odom"), 0.1)
     summary = read_bag_summary(tmp_path / "b")
     assert summary.topics[C.theta] == ("std_msgs/msg/Float64", 1)
@@ -209,3 +228,27 @@ def test_the_demo_bag_reads_back_into_a_mission_log(recorded) -> None:
         log.position_m[np.searchsorted(log.t_s, log.setpoint_t_s)] - log.setpoint_m, axis=1
     )
     assert nu.max() >= report["first_encounter_peak_nu"] * 0.98
+
+
+@pytest.mark.slow
+def test_replaying_the_bag_gives_the_online_runs_events_causes_and_fits(recorded, capsys):
+    bag, report, _ = recorded
+    capsys.readouterr()
+    out = bag.parent / "replay"
+    assert main(["replay", str(bag), "--out", str(out), "--json", "--no-figures"]) == 0
+    replayed = json.loads(capsys.readouterr().out)
+    online, again = report["event_list"], replayed["event_list"]
+    assert online and len(again) == len(online)
+    assert any(ev["cause"] == "industrial floor fan" for ev in online)
+    for a, b in zip(online, again, strict=True):
+        assert abs(a["onset_s"] - b["onset_s"]) <= 0.05 + 1e-9  # one control step
+        assert abs(a["offset_s"] - b["offset_s"]) <= 0.05 + 1e-9
+        assert a["cause"] == b["cause"]
+        for key in ("length_scale_xy_m", "length_scale_z_m", "A"):
+            if a[key] is None:
+                assert b[key] is None
+            else:
+                assert b[key] == pytest.approx(a[key], rel=0.05), key
+    assert replayed["theta_m"] == pytest.approx(report["theta_m"])
+    assert replayed["library_entries"] == report["library_entries"]
+    assert (out / "library.db").stat().st_size > 0 and (out / "config.json").exists()

@@ -1,10 +1,21 @@
-"""Figures every benchmark run draws: one bar chart per metric over the methods."""
+"""Figures every run draws: one bar chart per metric over the methods (benchmarks), ν(t)
+with θ and the events (a mission, online or replayed)."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+class SignalTrace(Protocol):
+    """A run's ν(t): t_s (N,) [s], nu_m (N,) [m]."""
+
+    t_s: NDArray[np.float64]
+    nu_m: NDArray[np.float64]
 
 
 def plot_metric_bars(
@@ -86,5 +97,37 @@ def plot_sweep(
         fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def plot_signal(path: Path, record: SignalTrace, summary: dict[str, Any]) -> Path:
+    """ν(t) of a run (``record.t_s``, ``record.nu_m``) with the calibrated θ and the
+    events' onset–offset spans of an agent ``summary``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 3.2), constrained_layout=True)
+    ax.plot(record.t_s, record.nu_m, lw=1.0, label="ν(t)")
+    theta = summary.get("theta_m")
+    if theta is not None:
+        ax.axhline(theta, color="tab:red", ls="--", lw=1.0, label=f"θ = {theta:.3f} m")
+    for i, ev in enumerate(summary.get("events", [])):
+        ax.axvspan(
+            ev["onset_s"],
+            ev["offset_s"],
+            color="tab:orange",
+            alpha=0.3,
+            label="events" if i == 0 else None,
+        )
+        cause = ev.get("cause")
+        if cause:
+            ax.annotate(cause, (ev["onset_s"], ev["peak_nu"]), fontsize=7)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("ν [m]")
+    ax.legend(fontsize=8, loc="upper right")
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -1,8 +1,10 @@
-"""The calibration run every mission starts with, in any world (drone or ground)."""
+"""What every mission needs, in any world (drone or ground): the calibration run, and
+the danger library in a file."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from dfm2.agent.base import Agent, MissionSpec
@@ -30,3 +32,15 @@ def run_calibration(
         if observe is not None:
             observe(obs)
     return obs
+
+
+def sqlite_library(config: Any, path: Path) -> tuple[Any, Any]:
+    """(encoder, danger library) of an agent config with the library in a SQLite file
+    at ``path`` (created if absent); (None, None) for a config without perception."""
+    from dfm2.library import DangerLibrary, SqliteLibraryStore
+
+    if not config.needs_perception:
+        return None, None
+    encoder = config.encoder.build()
+    store = SqliteLibraryStore(path, encoder.encoder_id, encoder.embedding_dim)
+    return encoder, DangerLibrary(encoder.encoder_id, encoder.embedding_dim, store)

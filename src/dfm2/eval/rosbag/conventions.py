@@ -32,10 +32,15 @@ class RosConventions:
     ``depth`` (Image, 32FC1 depth along the optical axis [m]; REP-117: +inf where
     nothing returned, NaN where invalid),
     ``camera_info`` (CameraInfo, pinhole, no distortion), ``tf`` / ``tf_static``
-    (TFMessage), ``theta`` (Float64, once: the calibrated threshold θ [m]);
-    ``truth_labels`` (Image, 32SC1 instance ids) and ``truth_names`` (String, JSON
-    ``{id: name}``, once) carry the simulator's truth for scoring only — the replay
-    never reads them.
+    (TFMessage), ``theta`` (Float64, once: the calibrated threshold θ [m]),
+    ``calibration`` (String, once: JSON of the whole calibration, θ and its noise
+    statistics);
+    ``truth_labels`` (Image, 32SC1 instance ids), ``truth_names`` (String, JSON
+    ``{id: name}``, once), ``truth_boxes`` (String, JSON of the boxes, once) and
+    ``truth_times`` (Float64 per frame: its capture time as the simulator's float,
+    which a nanosecond stamp rounds; the simulated perception draws by it) carry
+    the simulator's truth — for scoring, and for the simulated perception model when a
+    simulator log is replayed with it; a real robot's log has none.
     """
 
     odometry: str = "/odom"
@@ -46,8 +51,11 @@ class RosConventions:
     tf: str = "/tf"
     tf_static: str = "/tf_static"
     theta: str = "/dfm2/calibration/theta_m"
+    calibration: str = "/dfm2/calibration/json"
     truth_labels: str = "/dfm2/truth/labels"
     truth_names: str = "/dfm2/truth/label_names"
+    truth_boxes: str = "/dfm2/truth/boxes"
+    truth_times: str = "/dfm2/truth/frame_time_s"
     map_frame: str = "map"
     odom_frame: str = "odom"
     base_frame: str = "base_link"

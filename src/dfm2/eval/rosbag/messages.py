@@ -181,4 +181,4 @@ class RosMessages:
         return self.types["std_msgs/msg/Float64"](data=float(value))
 
     def json_string(self, value: Mapping[Any, Any]) -> Any:
-        return self.types["std_msgs/msg/String"](data=json.dumps(value, sort_keys=True))
+        return self.types["std_msgs/msg/String"](data=json.dumps(value))  # key order kept

@@ -42,7 +42,17 @@ _COLOUR = {
     "bgra8": (4, [2, 1, 0]),
     "mono8": (1, [0, 0, 0]),
 }
-_OPTIONAL = ("setpoint", "tf", "tf_static", "theta", "truth_labels", "truth_names")
+_OPTIONAL = (
+    "setpoint",
+    "tf",
+    "tf_static",
+    "theta",
+    "calibration",
+    "truth_labels",
+    "truth_names",
+    "truth_boxes",
+    "truth_times",
+)
 
 
 class BagError(ValueError):
@@ -57,9 +67,11 @@ class MissionLog:
     attitude_rpy_rad (N, 3); angular_velocity_radps (N, 3) body frame; pose_covariance:
     (N, 6, 6) or None when every covariance is zero; setpoint_t_s (M,),
     setpoint_m (M, 3) (M = 0 without a setpoint topic); frames: camera frames in time
-    order; theta_m: the recorded θ [m] (None if the log has none); truth_labels:
-    frame time → instance ids, truth_names: id → name (simulator logs only; for
-    scoring); notes: what was odd but readable.
+    order; theta_m: the recorded θ [m] and calibration: the recorded calibration
+    (``Calibration.to_dict()``; None if the log has none); truth_labels: frame time →
+    instance ids, truth_names: id → name, truth_boxes: ``{"centers_m", "sizes_m",
+    "yaws_rad"}``, truth_times: frame time → the simulator's exact float time
+    (simulator logs only); notes: what was odd but readable.
     """
 
     t_s: NDArray[np.float64]
@@ -72,8 +84,11 @@ class MissionLog:
     setpoint_m: NDArray[np.float64]
     frames: list[Frame]
     theta_m: float | None = None
+    calibration: dict[str, Any] | None = None
     truth_labels: dict[float, NDArray[np.int32]] = field(default_factory=dict)
     truth_names: dict[int, str] = field(default_factory=dict)
+    truth_boxes: dict[str, Any] | None = None
+    truth_times: dict[float, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
 
@@ -187,8 +202,10 @@ def read_mission_log(path: str | Path, conventions: RosConventions | None = None
                     f"topics: {sorted(present)} — map them with a --topics file"
                 )
             conns = [x for x in reader.connections if x.topic in wanted]
-            for conn, _, data in reader.messages(connections=conns):
-                raw[wanted[conn.topic]].append(reader.deserialize(data, conn.msgtype))
+            for conn, t_ns, data in reader.messages(connections=conns):
+                msg = reader.deserialize(data, conn.msgtype)
+                key = wanted[conn.topic]
+                raw[key].append((t_ns, msg) if key == "truth_times" else msg)
     except BagError:
         raise
     except Exception as exc:  # rosbags, mcap and zstd raise many kinds on a broken file
@@ -235,8 +252,26 @@ def _assemble(raw: dict[str, list[Any]], c: RosConventions) -> MissionLog:
         ids = np.asarray(m.data, np.uint8).view(np.int32)
         log.truth_labels[_t(m.header)] = ids.reshape(int(m.height), int(m.width))
     if raw["truth_names"]:
-        log.truth_names = {int(k): v for k, v in json.loads(raw["truth_names"][-1].data).items()}
+        log.truth_names = {int(k): v for k, v in _json(raw, "truth_names", c).items()}
+    if raw["truth_boxes"]:
+        log.truth_boxes = _json(raw, "truth_boxes", c)
+    if raw["calibration"]:
+        log.calibration = _json(raw, "calibration", c)
+    for t_ns, m in raw["truth_times"]:
+        sec, nanosec = divmod(int(t_ns), 10**9)
+        log.truth_times[float(sec) + 1e-9 * float(nanosec)] = float(m.data)
     return log
+
+
+def _json(raw: dict[str, list[Any]], key: str, c: RosConventions) -> dict[str, Any]:
+    """The JSON object of the last String message of a topic."""
+    try:
+        value = json.loads(raw[key][-1].data)
+    except json.JSONDecodeError as exc:
+        raise BagError(f"{getattr(c, key)}: not JSON ({exc})") from None
+    if not isinstance(value, dict):
+        raise BagError(f"{getattr(c, key)}: expected a JSON object, got {type(value).__name__}")
+    return value
 
 
 def _static(messages: list[Any], parent: str, child: str) -> NDArray[np.float64] | None:

@@ -10,7 +10,7 @@ goes on ``truth_labels`` for scoring only.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -24,6 +24,7 @@ from dfm2.types import Observation
 
 if TYPE_CHECKING:
     from dfm2.agent.base import Agent
+    from dfm2.monitor import Calibration
     from dfm2.sim.core.truth import SceneTruth
 
 _INSTALL = "recording ROS 2 bags needs the 'rosbags' package: pip install 'dfm2[ros]'"
@@ -81,20 +82,29 @@ class MissionRecorder:
         self._last_ns = ns if self._last_ns is None else max(self._last_ns, ns)
 
     def mission_start(
-        self, t_s: float, theta_m: float | None, label_names: Mapping[int, str] | None = None
+        self, t_s: float, calibration: Calibration | None, truth: SceneTruth | None = None
     ) -> None:
         """The once-per-mission messages: ``map → odom`` (identity) on ``tf_static``,
-        the calibrated θ [m] (when there is one) and the truth's label names."""
+        the calibration (θ, and all of it as JSON) when there is one, and the truth's
+        label names and boxes when given."""
         c, m = self.conventions, self.messages
         if not self._static_written:
             identity = m.transforms([(t_s, c.map_frame, c.odom_frame, np.eye(4))])
             self.write(c.tf_static, identity, t_s)
             self._static_written = True
-        if theta_m is not None:
-            self.write(c.theta, m.float64(theta_m), t_s)
-        if label_names:
-            names = {str(int(k)): str(v) for k, v in label_names.items()}
+        if calibration is not None:
+            self.write(c.theta, m.float64(calibration.threshold), t_s)
+            self.write(c.calibration, m.json_string(calibration.to_dict()), t_s)
+        if truth is not None:
+            names = {str(int(k)): str(v) for k, v in truth.label_names.items()}
             self.write(c.truth_names, m.json_string(names), t_s)
+            b = truth.boxes
+            boxes = {
+                "centers_m": b.centers_m.tolist(),
+                "sizes_m": b.sizes_m.tolist(),
+                "yaws_rad": b.yaws_rad.tolist(),
+            }  # box b is instance id b + 2
+            self.write(c.truth_boxes, m.json_string(boxes), t_s)
 
     def observation(self, obs: Observation, setpoint_m: NDArray[np.float64] | None) -> None:
         """One control step: odometry, the setpoint (when the agent has a plan) and
@@ -123,10 +133,11 @@ class MissionRecorder:
         c = self.conventions
         ids = np.asarray(labels).astype(np.int32, copy=False)
         self.write(c.truth_labels, self.messages.image(t_s, ids, c.camera_frame), t_s)
+        self.write(c.truth_times, self.messages.float64(t_s), t_s)
 
     def step_hook(self, truth: SceneTruth | None = None) -> Callable[[Observation, Agent], None]:
         """A mission's ``on_step(obs, agent)``: the first call writes the
-        once-per-mission messages (θ from ``agent.calibration``), every call the
+        once-per-mission messages (``agent.calibration``), every call the
         step's observation and the agent's setpoint; ``truth`` (the world's
         :class:`SceneTruth`): also each frame's instance ids and the label names."""
         started = False
@@ -134,9 +145,7 @@ class MissionRecorder:
         def on_step(obs: Observation, agent: Agent) -> None:
             nonlocal started
             if not started:
-                cal = getattr(agent, "calibration", None)
-                theta = None if cal is None else float(cal.threshold)
-                self.mission_start(obs.t_s, theta, None if truth is None else truth.label_names)
+                self.mission_start(obs.t_s, getattr(agent, "calibration", None), truth)
                 started = True
             self.observation(obs, agent.planned_position_m)
             if truth is not None and obs.frame is not None:

@@ -30,6 +30,8 @@ import numpy as np
 from rich.console import Console
 
 from dfm2.eval.common.cli import add_run_options, parse_resolution
+from dfm2.eval.common.events import event_list
+from dfm2.eval.common.mission import sqlite_library
 from dfm2.eval.common.perception import (
     add_perception_option,
     perception_label,
@@ -190,7 +192,8 @@ def run_mission_demo(
         json.dumps({"report": report, "agent": summary}, indent=2)
     )
     if figures:
-        from dfm2.eval.warehouse.demo_figures import plot_signal, plot_trajectory
+        from dfm2.eval.common.figures import plot_signal
+        from dfm2.eval.warehouse.demo_figures import plot_trajectory
 
         report["figures"] = [
             str(plot_trajectory(out_dir / "trajectory.png", scenario, record, fields)),
@@ -217,14 +220,11 @@ def _demo_agent_config(method: str, saved: dict[str, Any] | None) -> Any:
 def _agent_with_library(config: Any, lib_path: Path) -> tuple[Any, Any]:
     """The agent with a SQLite-backed library at ``lib_path`` (created if absent)."""
     from dfm2.agent import ExperienceAgent
-    from dfm2.library import DangerLibrary, SqliteLibraryStore
 
-    if not config.needs_perception:
+    encoder, library = sqlite_library(config, lib_path)
+    if library is None:
         agent = ExperienceAgent(config)
         return agent, agent.library
-    encoder = config.encoder.build()
-    store = SqliteLibraryStore(lib_path, encoder.encoder_id, encoder.embedding_dim)
-    library = DangerLibrary(encoder.encoder_id, encoder.embedding_dim, store)
     return ExperienceAgent(config, encoder=encoder, library=library), library
 
 
@@ -267,6 +267,7 @@ def mission_report(
         "second_encounter_peak_nu": peaks[1] if len(peaks) > 1 else None,
         "second_to_first_ratio": peaks[1] / peaks[0] if len(peaks) > 1 and peaks[0] else None,
         "events": len(summary.get("events", [])),
+        "event_list": event_list(summary),
         "library_entries": len(summary.get("library", [])),
         "reidentified": summary.get("reidentified", {}).get("count", 0),
         "wall_time_s": wall_s,

@@ -54,30 +54,3 @@ def plot_trajectory(
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
-
-
-def plot_signal(path: Path, record: MissionRecord, summary: dict[str, Any]) -> Path:
-    """ν(t) with the calibrated θ and the events' onset–offset spans."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(10, 3.2), constrained_layout=True)
-    ax.plot(record.t_s, record.nu_m, lw=1.0, label="ν(t)")
-    theta = summary.get("theta_m")
-    if theta is not None:
-        ax.axhline(theta, color="tab:red", ls="--", lw=1.0, label=f"θ = {theta:.3f} m")
-    for i, ev in enumerate(summary.get("events", [])):
-        ax.axvspan(
-            ev["onset_s"],
-            ev["offset_s"],
-            color="tab:orange",
-            alpha=0.3,
-            label="events" if i == 0 else None,
-        )
-        cause = ev.get("cause")
-        if cause:
-            ax.annotate(cause, (ev["onset_s"], ev["peak_nu"]), fontsize=7)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("ν [m]")
-    ax.legend(fontsize=8, loc="upper right")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
