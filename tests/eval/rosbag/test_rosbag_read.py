@@ -259,3 +259,35 @@ def test_replay_needs_a_calibration_and_the_simulators_truth_for_its_model(tmp_p
     geometry = replay_log(log, method_config("droan-gl"), log_calibration(log, theta_m=0.01))
     assert geometry.theta_m == 0.01 and len(geometry.nu_m) == len(log.t_s)
     np.testing.assert_allclose(geometry.nu_m[1:], 0.05, atol=1e-9)  # the 5 cm setpoint offset
+
+
+def test_a_mavros_realsense_log_reads_through_the_preset_and_a_static_tf_chain(tmp_path):
+    m, obs = RosMessages(), _observations()
+    c = load_topic_map("mavros-realsense")
+    assert c.odometry == "/mavros/local_position/odom" and c.image.startswith("/camera/camera/")
+    T_base_link = np.eye(4)
+    T_base_link[:3, 3] = [0.1, 0.0, -0.05]  # base_link → camera_link: where it is mounted
+    T_link_optical = np.eye(4)
+    T_link_optical[:3, :3] = R_BASE_CAM  # camera_link (FLU) → optical (RDF)
+    chain = [
+        (0.0, "base_link", "camera_link", T_base_link),
+        (0.0, "camera_link", c.camera_frame, T_link_optical),
+    ]
+    msgs = [("/tf_static", m.transforms(chain), 0.0)]
+    topic = {
+        "/odom": c.odometry,
+        "/camera/color/image_raw": c.image,
+        "/camera/depth/image_raw": c.depth,
+        "/camera/color/camera_info": c.camera_info,
+    }
+    for x in _base_messages(m, obs):
+        if x[0] != "/tf":
+            msgs.append((topic[x[0]], x[1], x[2]))
+    log = read_mission_log(_raw_bag(tmp_path / "bag", msgs), c)
+    want = [o.frame for o in obs if o.frame is not None]
+    for got, w in zip(log.frames, want, strict=True):
+        np.testing.assert_allclose(got.T_world_cam, w.T_world_cam, atol=1e-9)
+    with pytest.raises(
+        BagError, match="no preset of that name; presets: \\['dfm2', 'mavros-realsense'\\]"
+    ):
+        load_topic_map("px5")

@@ -92,11 +92,27 @@ class MissionLog:
     notes: list[str] = field(default_factory=list)
 
 
+def topic_map_presets() -> dict[str, Path]:
+    """The packaged topic maps by name (``dfm2``, ``mavros-realsense``)."""
+    from importlib import resources
+
+    folder = Path(str(resources.files("dfm2.eval.rosbag") / "presets"))
+    return {p.stem: p for p in sorted(folder.glob("*.toml"))}
+
+
 def load_topic_map(path: str | Path) -> RosConventions:
     """A :class:`RosConventions` from a TOML file of ``key = "value"`` pairs (every key
-    a field: ``odometry = "/mavros/local_position/odom"``, ``camera_frame = …``);
-    unknown keys and non-string values are refused by name."""
+    a field: ``odometry = "/mavros/local_position/odom"``, ``camera_frame = …``), or a
+    packaged preset by name (:func:`topic_map_presets`); unknown keys and non-string
+    values are refused by name."""
     p = Path(path)
+    presets = topic_map_presets()
+    if not p.exists() and str(path) in presets:
+        p = presets[str(path)]
+    elif not p.exists():
+        raise BagError(
+            f"--topics: no file {p} and no preset of that name; presets: {sorted(presets)}"
+        )
     try:
         doc = tomllib.loads(p.read_text())
     except (OSError, UnicodeDecodeError) as exc:
@@ -284,6 +300,25 @@ def _static(messages: list[Any], parent: str, child: str) -> NDArray[np.float64]
     return found
 
 
+def _static_chain(messages: list[Any], parent: str, child: str) -> NDArray[np.float64] | None:
+    """``parent → child`` composed along the static TF tree (child-to-parent (4, 4)),
+    e.g. base_link → camera_link → camera_color_optical_frame; None if not connected."""
+    up: dict[str, tuple[str, NDArray[np.float64]]] = {}
+    for m in messages:
+        for tr in m.transforms:
+            T = _matrix(tr.transform.translation, tr.transform.rotation)
+            up[tr.child_frame_id] = (tr.header.frame_id, T)
+    T, frame = np.eye(4), child
+    for _ in range(len(up) + 1):
+        if frame == parent:
+            return T
+        if frame not in up:
+            return None
+        frame, T_step = up[frame][0], up[frame][1]
+        T = T_step @ T
+    return None  # a cycle
+
+
 def _transforms(messages: list[Any], parent: str, child: str) -> tuple[NDArray, NDArray]:
     """Stamps (K,) and child-to-parent poses (K, 4, 4) of ``parent → child`` in ``tf``."""
     ts, Ts = [], []
@@ -340,7 +375,7 @@ def _frames(
         gap_s = t_img[g + 1] - t_img[g]
         log.notes.append(f"{c.image}: {gap_s:.2f} s without frames after {t_img[g]:.2f} s")
     cam_t, cam_T = _transforms(raw["tf"], c.base_frame, c.camera_frame)
-    static_cam = _static(raw["tf_static"], c.base_frame, c.camera_frame)
+    static_cam = _static_chain(raw["tf_static"], c.base_frame, c.camera_frame)
     if not len(cam_t) and static_cam is None:
         raise BagError(
             f"{c.tf}: no transform {c.base_frame} → {c.camera_frame} on {c.tf} or "
