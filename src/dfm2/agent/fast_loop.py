@@ -69,6 +69,7 @@ class FastLoop:
             self.anticipative = AnticipativeHazards(encoder, lister, amap, c, detector)
         self.planner = self._new_planner(c.planner.trajectory.robot_radius_m)
         self.reference: ReferencePath | None = None
+        self.plans = True  # False: nothing is planned (a log replay), so no occupancy map
         self.reset(None, perceive=False)
 
     def _new_planner(self, robot_radius_m: float) -> TrajectoryLibraryPlanner:
@@ -117,12 +118,13 @@ class FastLoop:
         """Integrate one camera frame; returns its dense features if it was encoded."""
         c = self.config
         t0 = time.perf_counter()
-        self.occupancy.integrate_depth(
-            frame.depth_m,
-            frame.K,
-            frame.T_world_cam,
-            pixel_stride=c.perception.occupancy_pixel_stride,
-        )
+        if self.plans:  # the occupancy map is the planner's
+            self.occupancy.integrate_depth(
+                frame.depth_m,
+                frame.K,
+                frame.T_world_cam,
+                pixel_stride=c.perception.occupancy_pixel_stride,
+            )
         t1 = time.perf_counter()
         self.ms["occupancy"].append(1e3 * (t1 - t0))
         self._frames += 1

@@ -41,6 +41,7 @@ class LogReplayAgent(ExperienceAgent):
 
     def __init__(self, config: AgentConfig, log: MissionLog, **components: Any) -> None:
         super().__init__(config, **components)
+        self.fast.plans = False
         self._setpoint_t_s = np.asarray(log.setpoint_t_s, dtype=float)
         self._setpoint_m = np.asarray(log.setpoint_m, dtype=float).reshape(-1, 3)
 
