@@ -52,6 +52,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="planner top speed [m/s] of every method (default 1.5; the paper flies ≈ 1)",
     )
+    p.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="warehouse suite: write each trial's mission as a ROS 2 bag under DIR "
+        "(<method>/trial-<k>; docs/rosbag.md)",
+    )
     add_perception_option(p, "each agent's own, realistic")
     add_run_options(p, "bench")
     p.set_defaults(func=_run)

@@ -252,3 +252,19 @@ def test_replaying_the_bag_gives_the_online_runs_events_causes_and_fits(recorded
     assert replayed["theta_m"] == pytest.approx(report["theta_m"])
     assert replayed["library_entries"] == report["library_entries"]
     assert (out / "library.db").stat().st_size > 0 and (out / "config.json").exists()
+
+
+@pytest.mark.slow
+def test_bench_records_each_trial_as_a_bag_and_never_overwrites(tmp_path, capsys) -> None:
+    rec = tmp_path / "bags"
+    args = ["bench", "--trials", "1", "--methods", "droan-gl", "--resolution", "64x48"]
+    args += ["--workers", "1", "--json", "--record", str(rec)]
+    assert main([*args, "--out", str(tmp_path / "run")]) == 0
+    trial = json.loads((tmp_path / "run" / "trials.json").read_text())[0]
+    summary = read_bag_summary(rec / "droan-gl" / "trial-000")
+    n_odom = summary.topics[C.odometry][1]
+    assert summary.topics[C.image][1] > 10 and n_odom >= 2 * summary.topics[C.image][1] - 1
+    assert abs(summary.duration_s - trial["arrival_time_s"]) < 0.1
+    capsys.readouterr()
+    assert main([*args, "--out", str(tmp_path / "run2")]) == 2  # the folder exists now
+    assert "never overwritten" in capsys.readouterr().err

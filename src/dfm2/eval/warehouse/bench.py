@@ -64,7 +64,10 @@ class BenchConfig:
     perception: every agent's simulated perception preset (``oracle``, ``realistic``,
     ``harsh``; None: each agent's own encoder settings, ``realistic`` by default);
     agents: saved agent configs by method (``AgentConfig.to_dict()``, from a run's
-    config.json): a method listed here is built from it, not from the registry."""
+    config.json): a method listed here is built from it, not from the registry;
+    record_dir: write every trial's mission as a ROS 2 bag under this folder,
+    ``<method>/trial-<k>`` (docs/rosbag.md; None: no recording).
+    """
 
     trials: int = 25
     methods: tuple[str, ...] = DEFAULT_METHODS
@@ -77,10 +80,15 @@ class BenchConfig:
     cruise_speed_mps: float | None = None
     perception: str | None = None
     agents: dict[str, Any] = field(default_factory=dict)
+    record_dir: str | None = None
 
     def __post_init__(self) -> None:
         check_suite_config(self)
         check_perception(self.perception)
+        if self.record_dir is not None and Path(self.record_dir).exists():
+            raise ValueError(
+                f"--record: {self.record_dir} exists; recordings are never overwritten"
+            )
         v = self.cruise_speed_mps
         if v is not None and not (isinstance(v, int | float) and 0.0 < v <= 5.0):
             raise ValueError(f"cruise_speed_mps: must be in (0, 5] m/s or None, got {v!r}")
@@ -149,10 +157,20 @@ def run_trial(
     t0 = time.perf_counter()
     scenario, seed = trial_scenario(config, trial)
     own_world = world is None
+    recorder = None
     world = DroneWorld() if own_world else world
     try:
         agent = agent if agent is not None else make_bench_agent(config, method)
-        run = fly_mission(world, agent, scenario, seed, config.calibration_s, calibration)
+        if config.record_dir is not None:
+            from dfm2.eval.rosbag import MissionRecorder
+
+            bag = Path(config.record_dir) / method / f"trial-{trial:03d}"
+            bag.parent.mkdir(parents=True, exist_ok=True)
+            recorder = MissionRecorder(bag)
+        on_step = None if recorder is None else recorder.step_hook(world.scene_truth)
+        run = fly_mission(
+            world, agent, scenario, seed, config.calibration_s, calibration, on_step=on_step
+        )
         res = run.result
         summary = agent.summary()
         return TrialResult(
@@ -179,6 +197,8 @@ def run_trial(
             TrialResult, exc, method=method, trial=trial, seed=seed, wall_time_s=wall
         )
     finally:
+        if recorder is not None:
+            recorder.close()
         if own_world:
             world.close()
 

@@ -39,6 +39,7 @@ def run_warehouse_cli(args: argparse.Namespace) -> int:
     settings = suite_settings(args, WAREHOUSE_DEFAULTS, METHODS, saved)
     if args.cruise_speed is not None or saved is None:
         settings["cruise_speed_mps"] = args.cruise_speed
+    settings["record_dir"] = None if args.record is None else str(args.record)
     config = config_from_file(saved, **settings) if saved else BenchConfig(**settings)
     console = Console(stderr=True)
     out = run_folder(args.out, "bench")
