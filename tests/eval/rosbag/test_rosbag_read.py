@@ -291,3 +291,20 @@ def test_a_mavros_realsense_log_reads_through_the_preset_and_a_static_tf_chain(t
         BagError, match="no preset of that name; presets: \\['dfm2', 'mavros-realsense'\\]"
     ):
         load_topic_map("px5")
+
+
+def test_a_bad_bag_leaves_the_library_it_was_to_write_untouched(tmp_path, capsys) -> None:
+    from dfm2.cli import main
+
+    bag = _record(tmp_path / "bag", _observations())
+    mcap = next(bag.glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[:-200])  # truncated
+    from dfm2.library import DangerLibrary, SqliteLibraryStore
+    from dfm2.perception.text import MINILM_DIM, MINILM_MODEL_NAME
+
+    lib, space = tmp_path / "lib.db", (f"sim-appearance/{MINILM_MODEL_NAME}", MINILM_DIM)
+    DangerLibrary(*space, SqliteLibraryStore(lib, *space)).close()
+    before = lib.read_bytes()
+    code = main(["replay", str(bag), "--library", str(lib), "--out", str(tmp_path / "run")])
+    assert code == 2 and "unreadable" in capsys.readouterr().err
+    assert lib.read_bytes() == before
