@@ -177,3 +177,21 @@ def test_stall_limit_round_trips_and_a_bad_one_is_named() -> None:
     text = dump_scenario(scenario).replace("stall_limit_s = 30.0", "stall_limit_s = 0")
     with pytest.raises(ScenarioError, match="stall_limit_s: must be > 0"):
         loads_scenario(text)
+
+
+def test_a_scenario_error_crosses_a_process_pool_intact(tmp_path, capsys) -> None:
+    import pickle
+
+    from dfm2.cli import main
+    from dfm2.sim.core.schema import ScenarioError
+
+    err = ScenarioError("robot.radius_m", "must be > 0", "w.toml")
+    back = pickle.loads(pickle.dumps(err))
+    assert type(back) is ScenarioError and str(back) == str(err)
+    assert (back.key_path, back.problem, back.source) == ("robot.radius_m", "must be > 0", "w.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "bad"\n[robot]\nradius_m = -1\n')
+    args = ["bench", "--scenario", str(bad), "--trials", "2", "--methods", "droan-gl"]
+    assert main([*args, "--workers", "2", "--out", str(tmp_path / "run")]) == 2
+    err_text = " ".join(capsys.readouterr().err.split())  # rich wraps long lines
+    assert "bad.toml: world: missing required key" in err_text and "Traceback" not in err_text

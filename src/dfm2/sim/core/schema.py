@@ -39,6 +39,10 @@ class ScenarioError(ValueError):
         text = f"{key_path}: {problem}" if key_path else problem
         super().__init__(f"{source}: {text}" if source else text)
 
+    def __reduce__(self) -> tuple[type, tuple[str, str, str | None]]:
+        # pickled by its own arguments, so it crosses a process pool intact
+        return type(self), (self.key_path, self.problem, self.source)
+
 
 # ---------------------------------------------------------------- schema from type hints
 @dataclasses.dataclass(frozen=True)
