@@ -19,6 +19,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
+from dfm2._text import printable
 from dfm2.library.base import LibraryMismatchError
 from dfm2.library.entry import DangerEntry
 from dfm2.library.json_io import read_library_json, write_library_json
@@ -76,7 +77,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
             f"{args.db}: {len(entries)} entries, encoder_id={store.encoder_id}, "
             f"D={store.embedding_dim}"
         )
-    table = Table(title=Text(title))
+    table = Table(title=Text(printable(title)))
     for name, justify in (
         ("id", "left"),
         ("label / description", "left"),
@@ -105,8 +106,8 @@ def _cmd_list(args: argparse.Namespace) -> int:
         )
         table.add_row(
             e.entry_id[:8],
-            Text(what),
-            Text(e.signal_kind),
+            Text(printable(what)),
+            Text(printable(e.signal_kind)),
             str(e.encounter_count),
             *field_cells,
             str(e.n_voxels),
@@ -160,7 +161,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
     table.add_column("key", style="bold")
     table.add_column("value")
     for key, value in rows:
-        table.add_row(key, Text(value))
+        table.add_row(key, Text(printable(value)))
     console.print(table)
     return 0
 

@@ -18,8 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
-from rich.markup import escape
 
+from dfm2._text import shown as escape
 from dfm2.eval.common.cli import add_run_options
 from dfm2.eval.common.events import event_list
 from dfm2.eval.common.perception import add_perception_option, perception_label, with_perception

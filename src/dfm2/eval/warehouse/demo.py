@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
+from dfm2._text import printable, shown
 from dfm2.eval.common.cli import add_run_options, parse_resolution
 from dfm2.eval.common.events import event_list
 from dfm2.eval.common.mission import sqlite_library
@@ -152,7 +153,8 @@ def run_mission_demo(
     agent, library = _agent_with_library(config, lib_path)
     log = console.print if console is not None else (lambda *a, **k: None)
     log(
-        f"[bold]dfm2 demo[/bold]: {scenario.name} ({path}), method {method}, seed {seed}, "
+        f"[bold]dfm2 demo[/bold]: {shown(scenario.name)} ({shown(path)}), method "
+        f"{shown(method)}, seed {seed}, "
         f"perception {perception_label(config)}, "
         f"library {lib_path} ({len(library)} entries before the mission)"
     )
@@ -204,7 +206,7 @@ def run_mission_demo(
     library.close()
     if console is not None:
         print_timeline(console, report, summary)
-        console.print(f"run folder: {out_dir}")
+        console.print(f"run folder: {shown(out_dir)}")
     return {"report": report, "summary": summary, "record": record}
 
 
@@ -290,11 +292,11 @@ def print_timeline(console: Console, report: dict[str, Any], summary: dict[str, 
             markup=True,
         )
         if "narration" in ev:
-            console.print(f"    narration: {ev['narration']}", markup=False, style="dim")
+            console.print(f"    narration: {printable(ev['narration'])}", markup=False, style="dim")
         causes = (ev.get("attribution") or {}).get("causes", [])
         if causes:
             ranked = ", ".join(f"{c['description']} ({c['confidence']:.2f})" for c in causes[:3])
-            console.print(f"    ranked causes: {ranked}", markup=False)
+            console.print(f"    ranked causes: {printable(ranked)}", markup=False)
         fit = ev.get("fit")
         if fit:
             console.print(
@@ -307,19 +309,19 @@ def print_timeline(console: Console, report: dict[str, Any], summary: dict[str, 
             console.print(f"    in the library at t = {ev['ready_at_s']:.1f} s", markup=False)
         for key in ("skipped", "failure"):
             if key in ev:
-                console.print(f"    {key}: {ev[key]}", markup=False)
+                console.print(f"    {key}: {printable(ev[key])}", markup=False)
     names = {e["entry_id"]: e["description"] for e in summary.get("library", [])}
     for inst in summary.get("reidentified", {}).get("instances", []):
         c = inst.get("centroid_m", [np.nan] * 3)
         console.print(
             f"[green]t = {inst['first_seen_s']:5.1f} s[/green]  recognised "
-            f"'{names.get(inst.get('entry_id'), inst.get('entry_id'))}' on sight at "
+            f"'{shown(names.get(inst.get('entry_id'), inst.get('entry_id')))}' on sight at "
             f"({c[0]:.1f}, {c[1]:.1f}, {c[2]:.1f}) m; the planner routes around its field"
         )
     for i, e in enumerate(report["encounters"]):
         console.print(
-            f"encounter {i + 1}: {e['label']} at x = {e['position_m'][0]:.1f} m, closest "
-            f"{e['closest_m']:.2f} m, peak ν {e['peak_nu']:.2f} m",
+            f"encounter {i + 1}: {printable(e['label'])} at x = {e['position_m'][0]:.1f} m, "
+            f"closest {e['closest_m']:.2f} m, peak ν {e['peak_nu']:.2f} m",
             markup=False,
         )
     ratio = report.get("second_to_first_ratio")
