@@ -71,6 +71,9 @@ def test_quantised_signal_falls_back_to_std() -> None:
         (np.r_[np.ones(30), np.nan], "non-finite"),
         (np.r_[np.ones(30), np.inf], "non-finite"),
         (np.full(50, 0.07), "constant"),
+        (np.full(50, 0.1), "constant"),  # its float std is 1.4e-17, not 0
+        (np.full(64, 0.3), "constant"),
+        (np.full(30, 123.456), "constant"),
         (np.ones((30, 2)), "1-D"),
         ("abc", "float"),
     ],
@@ -78,6 +81,11 @@ def test_quantised_signal_falls_back_to_std() -> None:
 def test_bad_samples_raise_naming_nu_samples(nu, match) -> None:
     with pytest.raises(ValueError, match=f"^nu_samples:.*{match}"):
         calibrate(nu)
+
+
+def test_a_signal_that_varies_at_all_is_calibrated() -> None:
+    cal = calibrate(np.r_[np.full(49, 0.1), 0.1000001])
+    assert 0.1 < cal.threshold < 0.1001
 
 
 @pytest.mark.parametrize(

@@ -132,8 +132,8 @@ def calibrate(nu_samples: ArrayLike, config: CalibrationConfig | None = None) ->
     """Threshold θ from the signal samples (N,) of a nominal calibration run.
 
     Raises ``ValueError`` naming ``nu_samples`` if it is not 1-D, has fewer than
-    ``config.min_samples`` values, contains NaN/inf, or is constant (MAD and
-    std both 0).
+    ``config.min_samples`` values, contains NaN/inf, or is constant (its values
+    differ by no more than floating-point rounding).
     """
     cfg = CalibrationConfig() if config is None else config
     nu = as_float_array(nu_samples, "nu_samples", ndim=1)
@@ -144,7 +144,8 @@ def calibrate(nu_samples: ArrayLike, config: CalibrationConfig | None = None) ->
     median = float(np.median(nu))
     mad_sigma = MAD_TO_SIGMA * float(np.median(np.abs(nu - median)))
     std = float(np.std(nu))
-    if mad_sigma == 0.0 and std == 0.0:
+    spread = float(np.max(nu) - np.min(nu))  # exact: a constant's is 0 (its std may not be)
+    if spread <= 4 * np.finfo(float).eps * float(np.max(np.abs(nu))):
         raise ValueError(
             f"nu_samples: constant calibration signal (all {nu.shape[0]} values = {median!r}); "
             "cannot estimate a noise floor"
