@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bag_helpers import calibration, one_fan_truth
 from PIL import Image
 from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -28,21 +29,6 @@ from dfm2.types import Observation, RobotState
 H, W = 12, 16
 K = np.array([[20.0, 0.0, 7.5], [0.0, 20.0, 5.5], [0.0, 0.0, 1.0]])
 R_BASE_CAM = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # RDF in FLU
-
-
-def _calibration(theta: float):
-    from dfm2.monitor import Calibration
-
-    return Calibration(theta, 0.01, 0.005, 0.04, 0.012, 0.006, 0.05, 100)
-
-
-def _truth():
-    from dfm2.sim.core.geometry import BoxSet
-    from dfm2.sim.core.truth import SceneTruth
-
-    truth = SceneTruth()
-    truth.reset({2: "floor fan"}, BoxSet.from_boxes([((1.0, 2.0, 0.5), (1.0, 1.0, 1.0), 0.0)]))
-    return truth
 
 
 def _observations(n: int = 12, every: int = 2, seed: int = 1) -> list[Observation]:
@@ -71,7 +57,7 @@ def _observations(n: int = 12, every: int = 2, seed: int = 1) -> list[Observatio
 
 def _record(path: Path, obs: list[Observation], conventions: RosConventions | None = None):
     with MissionRecorder(path, conventions) as rec:
-        rec.mission_start(0.0, _calibration(0.07), _truth())
+        rec.mission_start(0.0, calibration(0.07), one_fan_truth())
         for k, o in enumerate(obs):
             rec.observation(o, None if k == 0 else o.state.position_m + [0.0, 0.05, 0.0])
     return path

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bag_helpers import calibration, one_fan_truth
 from rosbags.highlevel import AnyReader
 from scipy.spatial.transform import Rotation
 
@@ -17,21 +18,6 @@ from dfm2.eval.rosbag import MissionRecorder, RosConventions, read_bag_summary
 from dfm2.eval.rosbag.messages import RosMessages, pose_covariance_6x6, stamp_ns
 
 C = RosConventions()
-
-
-def _calibration(theta: float):
-    from dfm2.monitor import Calibration
-
-    return Calibration(theta, 0.01, 0.005, 0.04, 0.012, 0.006, 0.05, 100)
-
-
-def _truth():
-    from dfm2.sim.core.geometry import BoxSet
-    from dfm2.sim.core.truth import SceneTruth
-
-    truth = SceneTruth()
-    truth.reset({2: "floor fan"}, BoxSet.from_boxes([((1.0, 2.0, 0.5), (1.0, 1.0, 1.0), 0.0)]))
-    return truth
 
 
 def _matrix(pose) -> np.ndarray:
@@ -203,7 +189,7 @@ def test_messages_refuse_what_they_cannot_encode() -> None:
 def test_a_written_bag_reads_back_and_an_unclosed_one_is_finished_on_exit(tmp_path) -> None:
     m = RosMessages()
     with MissionRecorder(tmp_path / "b") as rec:
-        rec.mission_start(0.0, _calibration(0.05), _truth())
+        rec.mission_start(0.0, calibration(0.05), one_fan_truth())
         rec.write(C.setpoint, m.pose_stamped(0.1, np.zeros(3), "odom"), 0.1)
     summary = read_bag_summary(tmp_path / "b")
     assert summary.topics[C.theta] == ("std_msgs/msg/Float64", 1)
