@@ -131,3 +131,17 @@ def test_missing_db_is_a_clean_error(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert dfm2.cli.main(["library", "list", "--db", str(tmp_path / "none.db")]) == 2
     assert "none.db" in capsys.readouterr().err
     assert not (tmp_path / "none.db").exists()
+
+
+def test_export_onto_the_library_itself_is_refused_and_loses_nothing(tmp_path, capsys, monkeypatch):
+    db = tmp_path / "a.db"
+    _db_with(db)
+    before = db.read_bytes()
+    (tmp_path / "link.json").symlink_to(db)
+    monkeypatch.chdir(tmp_path)
+    for target in (str(db), "a.db", str(tmp_path / "link.json")):
+        assert dfm2.cli.main(["library", "export", "--db", str(db), target]) == 2
+        assert "is the library itself" in " ".join(capsys.readouterr().err.split())
+    assert db.read_bytes() == before
+    with SqliteLibraryStore.open_existing(db) as store:
+        assert len(store.load_all()) == 5

@@ -166,7 +166,22 @@ def _cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether two paths name one file (through links and relative paths too)."""
+    try:
+        return a.exists() and b.exists() and a.samefile(b)
+    except OSError:
+        return False
+
+
 def _cmd_export(args: argparse.Namespace) -> int:
+    db = Path(args.db)
+    sidecars = [db, db.with_name(db.name + "-wal"), db.with_name(db.name + "-shm")]
+    if any(_same_file(Path(args.file), f) for f in sidecars) or Path(args.file) == db:
+        raise ValueError(
+            f"FILE.json: {args.file} is the library itself ({args.db}); exporting there would "
+            "overwrite it — name another file"
+        )
     with SqliteLibraryStore.open_existing(args.db) as store:
         entries = store.load_all()
         path = write_library_json(args.file, store.encoder_id, store.embedding_dim, entries)
