@@ -241,3 +241,23 @@ def test_voxel_weight_scales_the_template_and_is_learned_through() -> None:
     zero = VoxelKernelField(voxel_weight=0.0)  # stored, checked by fit
     with pytest.raises(ValueError, match="^voxel_weight"):
         zero.fit(data2.centers_m, data2.X_m, data2.d)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("prior_precision", (np.nan, 1e-2)),
+        ("prior_precision", (1e-2, 0.0)),
+        ("prior_mean", (np.nan, 0.0)),
+        ("prior_mean", (0.0, np.inf)),
+        ("prior_noise_var", np.nan),
+        ("prior_noise_var", 0.0),
+        ("prior_noise_dof", np.nan),
+        ("prior_noise_dof", -1.0),
+    ],
+)
+def test_priors_must_be_finite_and_in_range(field, value) -> None:
+    from dfm2.disturbance import KernelFieldConfig
+
+    with pytest.raises(ValueError, match=f"^{field}:"):
+        KernelFieldConfig(**{field: value})

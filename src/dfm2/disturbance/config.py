@@ -51,10 +51,17 @@ class KernelFieldConfig:
             )
         if not (np.isfinite(self.cutoff_sigmas) and self.cutoff_sigmas > 0):
             raise ValueError(f"cutoff_sigmas: must be > 0, got {self.cutoff_sigmas}")
-        if len(self.prior_precision) != 2 or min(self.prior_precision) <= 0:
-            raise ValueError(f"prior_precision: need two values > 0, got {self.prior_precision}")
-        if self.prior_noise_var <= 0 or self.prior_noise_dof < 0:
-            raise ValueError("prior_noise_var must be > 0 and prior_noise_dof >= 0")
+        # NaN fails every comparison, so each check asks for what is valid, finite first
+        prec, mean = self.prior_precision, self.prior_mean
+        if not (len(prec) == 2 and all(np.isfinite(p) and p > 0 for p in prec)):
+            raise ValueError(f"prior_precision: need two finite values > 0, got {prec}")
+        if not (len(mean) == 2 and all(np.isfinite(m) for m in mean)):
+            raise ValueError(f"prior_mean: need two finite values, got {mean}")
+        var, dof = self.prior_noise_var, self.prior_noise_dof
+        if not (np.isfinite(var) and var > 0):
+            raise ValueError(f"prior_noise_var: must be finite and > 0, got {var}")
+        if not (np.isfinite(dof) and dof >= 0):
+            raise ValueError(f"prior_noise_dof: must be finite and >= 0, got {dof}")
         if self.init_grid < 1:
             raise ValueError(f"init_grid: must be >= 1, got {self.init_grid}")
 
