@@ -88,6 +88,8 @@ def read_library_json(path: str | PathLike[str]) -> LibraryDump:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise ValueError(f"{source}: malformed JSON ({exc})") from None
+    except RecursionError:
+        raise ValueError(f"{source}: malformed JSON (nested too deeply to read)") from None
     if not isinstance(data, dict):
         raise ValueError(f"{source}: expected a JSON object, got {type(data).__name__}")
     for key in ("schema_version", "encoder_id", "embedding_dim", "entries"):

@@ -57,6 +57,8 @@ class RunConfig:
             raise ValueError(f"--config: {p}: cannot read ({exc.strerror or exc})") from None
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise ValueError(f"--config: {p}: not valid JSON ({exc})") from None
+        except RecursionError:
+            raise ValueError(f"--config: {p}: not valid JSON (nested too deeply)") from None
         if not isinstance(doc, Mapping) or doc.get("format") != FORMAT:
             raise ValueError(f"--config: {p}: not a dfm2 run config (no format {FORMAT!r})")
         if doc.get("version") != VERSION:

@@ -119,6 +119,8 @@ def load_topic_map(path: str | Path) -> RosConventions:
         raise BagError(f"--topics: cannot read {p}: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise BagError(f"--topics: {p} is not valid TOML: {exc}") from None
+    except RecursionError:
+        raise BagError(f"--topics: {p} is not valid TOML: nested too deeply") from None
     known = {f.name for f in fields(RosConventions)}
     table = doc.get("topics", doc)
     unknown = sorted(set(table) - known)

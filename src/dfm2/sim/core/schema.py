@@ -292,6 +292,8 @@ def loads_toml(text: str, from_dict: Callable[[Any], T], source: str = "<string>
         return from_dict(tomllib.loads(text))
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError("", f"invalid TOML: {exc}", source) from None
+    except RecursionError:
+        raise ScenarioError("", "invalid TOML: nested too deeply to read", source) from None
     except ScenarioError as exc:
         raise ScenarioError(exc.key_path, exc.problem, source) from None
 
