@@ -261,3 +261,15 @@ def test_priors_must_be_finite_and_in_range(field, value) -> None:
 
     with pytest.raises(ValueError, match=f"^{field}:"):
         KernelFieldConfig(**{field: value})
+
+
+def test_score_on_a_constant_signal_is_defined_not_minus_1e30() -> None:
+    from dfm2.disturbance import VoxelKernelField
+
+    rng = np.random.default_rng(1)
+    X, centers = rng.uniform(-2, 2, (200, 3)), np.zeros((5, 3))
+    d = 0.3 * np.exp(-np.sum(X**2, axis=1) / 2) + rng.normal(0, 0.01, 200)
+    field = VoxelKernelField().fit(centers, X, d)
+    assert 0.9 < field.score(X, d) <= 1.0
+    for constant in (0.1, 0.3, 0.0):  # 0.1 repeated has a float variance of ~1e-33
+        assert field.score(X, np.full(200, constant)) == 0.0

@@ -216,13 +216,19 @@ class VoxelKernelField(BaseEstimator):
         return self._phi(as_points(X, "X", min_rows=0))
 
     def score(self, X: ArrayLike, d: ArrayLike) -> float:
-        """Coefficient of determination R² of the mean prediction on (X, d)."""
+        """Coefficient of determination R² of the mean prediction on (X, d). For a
+        constant ``d`` (values differing by no more than rounding, whose float variance
+        may still be 1e-33) R² is undefined: 1.0 for a prediction as constant and
+        equal, else 0.0 (scikit-learn's convention)."""
         self._check_fitted("score")
         d = as_float_array(d, "d", ndim=1)
         pred = self.predict(X)
         check_same_length(pred, "X", d, "d")
-        ss_tot = float(((d - d.mean()) ** 2).sum())
-        return 1.0 - float(((d - pred) ** 2).sum()) / ss_tot if ss_tot > 0 else 0.0
+        ss_res = float(((d - pred) ** 2).sum())
+        tiny = 4 * np.finfo(float).eps * max(float(np.max(np.abs(d))), 1e-300)
+        if d.size == 0 or float(np.ptp(d)) <= tiny:
+            return 1.0 if ss_res <= (tiny**2) * max(d.size, 1) else 0.0
+        return 1.0 - ss_res / float(((d - d.mean()) ** 2).sum())
 
     # ----------------------------------------------------------- transfer / io
     def transfer(self, new_centers: ArrayLike) -> VoxelKernelField:
