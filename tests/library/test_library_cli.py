@@ -145,3 +145,26 @@ def test_export_onto_the_library_itself_is_refused_and_loses_nothing(tmp_path, c
     assert db.read_bytes() == before
     with SqliteLibraryStore.open_existing(db) as store:
         assert len(store.load_all()) == 5
+
+
+def test_read_only_commands_leave_every_file_as_it_was(tmp_path, capsys) -> None:
+    import sqlite3
+
+    db = tmp_path / "a.db"
+    entries = _db_with(db)
+    foreign = tmp_path / "foreign.db"
+    with sqlite3.connect(foreign) as conn:
+        conn.execute("CREATE TABLE songs (title TEXT)")
+    empty = tmp_path / "empty.db"
+    empty.write_bytes(b"")
+    before = {p: p.read_bytes() for p in (db, foreign, empty)}
+    assert dfm2.cli.main(["library", "list", "--db", str(db)]) == 0
+    assert dfm2.cli.main(["library", "show", entries[0].entry_id[:8], "--db", str(db)]) == 0
+    assert dfm2.cli.main(["library", "export", "--db", str(db), str(tmp_path / "x.json")]) == 0
+    for bad in (foreign, empty):
+        assert dfm2.cli.main(["library", "list", "--db", str(bad)]) == 2
+    capsys.readouterr()
+    assert {p: p.read_bytes() for p in before} == before
+    with sqlite3.connect(foreign) as conn:
+        assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "delete"  # not switched
+    assert not any(tmp_path.glob("foreign.db-*")) and not any(tmp_path.glob("empty.db-*"))

@@ -71,7 +71,7 @@ def _num(value: float) -> str:
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
-    with SqliteLibraryStore.open_existing(args.db) as store:
+    with SqliteLibraryStore.open_existing(args.db, read_only=True) as store:
         entries = store.load_all()
         title = (
             f"{args.db}: {len(entries)} entries, encoder_id={store.encoder_id}, "
@@ -129,7 +129,7 @@ def _find(entries: list[DangerEntry], prefix: str) -> DangerEntry:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    with SqliteLibraryStore.open_existing(args.db) as store:
+    with SqliteLibraryStore.open_existing(args.db, read_only=True) as store:
         entry = _find(store.load_all(), args.entry_id)
     console = _console()
     rows: list[tuple[str, str]] = [
@@ -182,7 +182,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
             f"FILE.json: {args.file} is the library itself ({args.db}); exporting there would "
             "overwrite it — name another file"
         )
-    with SqliteLibraryStore.open_existing(args.db) as store:
+    with SqliteLibraryStore.open_existing(args.db, read_only=True) as store:
         entries = store.load_all()
         path = write_library_json(args.file, store.encoder_id, store.embedding_dim, entries)
     _console().print(f"exported {len(entries)} entries from {args.db} to {path}", markup=False)

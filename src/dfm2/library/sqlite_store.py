@@ -73,19 +73,29 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
 
     @classmethod
     def open_existing(
-        cls, path: str | PathLike[str], *, timeout_s: float = 5.0
+        cls, path: str | PathLike[str], *, timeout_s: float = 5.0, read_only: bool = False
     ) -> SqliteLibraryStore:
-        """Open an existing library, reading its encoder id and dimension from the file."""
+        """Open an existing library, reading its encoder id and dimension from the file;
+        ``read_only``: never write to it (no journal-mode switch, no schema; a write
+        raises), for commands that only look."""
         p = Path(path)
         if not p.is_file():
             raise FileNotFoundError(f"library database not found: {p}")
         store = cls.__new__(cls)
-        store._open(p, None, None, timeout_s)
+        store._open(p, None, None, timeout_s, read_only=read_only)
         return store
 
     # -- opening -------------------------------------------------------------------------
 
-    def _open(self, path: Path, encoder_id: str | None, dim: int | None, timeout_s: float) -> None:
+    def _open(
+        self,
+        path: Path,
+        encoder_id: str | None,
+        dim: int | None,
+        timeout_s: float,
+        *,
+        read_only: bool = False,
+    ) -> None:
         self._path = path
         self._lock = threading.Lock()
         self._conn: sqlite3.Connection | None = None
@@ -93,16 +103,20 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
             raise ValueError(f"path: {path} is a directory, expected a library file")
         if not path.parent.is_dir():
             raise ValueError(f"path: directory {path.parent} does not exist")
+        target, uri = str(path), False
+        if read_only:
+            target, uri = f"{path.resolve().as_uri()}?mode=ro", True
         try:
             conn = sqlite3.connect(
-                str(path), timeout=timeout_s, isolation_level=None, check_same_thread=False
+                target, timeout=timeout_s, isolation_level=None, check_same_thread=False, uri=uri
             )
         except sqlite3.Error as exc:
             raise ValueError(f"path: cannot open library database {path} ({exc})") from None
         conn.row_factory = sqlite3.Row
         try:
-            conn.execute("PRAGMA journal_mode=WAL")
-            conn.execute("PRAGMA synchronous=FULL")
+            if not read_only:
+                conn.execute("PRAGMA journal_mode=WAL")
+                conn.execute("PRAGMA synchronous=FULL")
             status = conn.execute("PRAGMA quick_check").fetchone()[0]
             if status != "ok":
                 raise LibraryCorruptError(f"path: {path} failed integrity check ({status})")
