@@ -13,6 +13,8 @@ from collections.abc import Callable, Sequence
 
 from rich.console import Console
 
+from dfm2._text import printable
+
 # (module, attribute) pairs: each attribute is ``register(subparsers) -> None``.
 _COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
     ("dfm2.eval.warehouse.demo", "register"),
@@ -54,9 +56,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     err = Console(stderr=True)
     try:
         return int(args.func(args) or 0)
-    except (CliError, ValueError, FileNotFoundError) as exc:
+    except (CliError, ValueError, OSError) as exc:  # OSError: a path that cannot be used
         err.print(f"[bold red]dfm2 {args.command}: error:[/] ", end="")
-        err.print(str(exc), markup=False, highlight=False)
+        err.print(printable(exc), markup=False, highlight=False)
         return 2
 
 

@@ -168,3 +168,18 @@ def test_read_only_commands_leave_every_file_as_it_was(tmp_path, capsys) -> None
     with sqlite3.connect(foreign) as conn:
         assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "delete"  # not switched
     assert not any(tmp_path.glob("foreign.db-*")) and not any(tmp_path.glob("empty.db-*"))
+
+
+def test_an_output_path_that_cannot_be_used_is_an_error_naming_it(tmp_path, capsys) -> None:
+    db = tmp_path / "a.db"
+    _db_with(db)
+    (tmp_path / "folder.json").mkdir()
+    cases = [
+        (tmp_path / "folder.json", "Is a directory"),
+        (tmp_path / "a.db" / "x.json", "Not a directory"),
+    ]
+    for target, why in cases:
+        assert dfm2.cli.main(["library", "export", "--db", str(db), str(target)]) == 2
+        err = " ".join(capsys.readouterr().err.split())
+        assert (why in err or "does not exist" in err) and "Traceback" not in err, err
+        assert str(target.parent) in err  # the path is named
