@@ -17,6 +17,7 @@ from dfm2.eval.common.run_config import RunConfig
 from dfm2.eval.corridor.cli import run_corridor_cli
 from dfm2.eval.warehouse.bench import BenchConfig
 from dfm2.eval.warehouse.cli import run_warehouse_cli
+from dfm2.sim.core.splits import SPLITS
 
 SUITES: dict[str, Callable[[argparse.Namespace], int]] = {
     "warehouse": run_warehouse_cli,
@@ -35,7 +36,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--trials", type=int, default=None, help="default 25 (warehouse), 40 (corridor)")
     p.add_argument("--methods", default=None, help="comma-separated names (default: the suite's)")
     p.add_argument("--workers", type=int, default=BenchConfig.workers, help="processes")
-    p.add_argument("--first-seed", type=int, default=None, help="seed of trial 0 (default 1)")
+    p.add_argument(
+        "--split",
+        choices=SPLITS,
+        default=None,
+        help="worlds to run: test (default; the reported results) or tune (development; "
+        "docs/bench.md, Protocol)",
+    )
+    p.add_argument(
+        "--first-seed",
+        type=int,
+        default=None,
+        help="seed of trial 0 (default: the split's first, 1 for tune, 100001 for test)",
+    )
     p.add_argument("--scenario", default=None, help="fly this scenario file in every trial")
     p.add_argument(
         "--resolution", default=None, help="camera WIDTHxHEIGHT (240x180; corridor 160x120)"

@@ -111,7 +111,7 @@ def test_a_mission_learns_a_cov_trace_field_with_the_shared_voxel_kernel_field(
     assert summary["signal"] == "cov_trace" and summary["calibrated"]
     ok = [e for e in summary["events"] if e.get("ok")]
     assert ok, summary["events"]
-    assert "bedsheet" in ok[0]["cause"]
+    assert ok[0]["cause"] in {x.label for x in scenario.surfaces}  # a sheet
     assert "wheeled robot" in ok[0]["narration"] and "pose uncertainty" in ok[0]["narration"]
     entries = list(agent.library)
     assert entries and all(e.signal_kind == "cov_trace" for e in entries)

@@ -12,6 +12,7 @@ import pytest
 from dfm2.cli import main
 from dfm2.eval.common.cli import SuiteDefaults, suite_settings
 from dfm2.eval.common.run_config import RunConfig
+from dfm2.eval.common.suite import read_trials
 from dfm2.eval.warehouse.bench import BenchConfig, agent_config, config_from_file, run_config
 
 
@@ -96,7 +97,7 @@ def test_bench_config_file_reproduces_the_run_and_carries_edits(tmp_path: Path, 
     assert main(["bench", "--config", str(first), "--out", str(again), *common]) == 0
 
     def trials(folder: Path) -> list[dict]:
-        rows = json.loads((folder / "trials.json").read_text())
+        rows = read_trials(folder)
         return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rows]
 
     assert trials(again) == trials(first)  # same settings, same agents: the same run

@@ -39,8 +39,10 @@ class Toy:
 class ToyConfig:
     trials: int = 2
     methods: tuple[str, ...] = ("a", "b")
-    first_seed: int = 1
+    first_seed: int | None = 1
     library_mode: str = "carry"
+    split: str = "tune"
+    scenario_file: str | None = None
 
 
 def toy_job(method: str, trials: tuple[int, ...], *, report=None) -> list[Toy]:
@@ -56,6 +58,14 @@ def toy_job(method: str, trials: tuple[int, ...], *, report=None) -> list[Toy]:
     return out
 
 
+def test_first_seed_none_is_the_splits_first_and_a_scenario_file_needs_no_range() -> None:
+    for split, first in (("tune", 1), ("test", 100_001)):
+        config = ToyConfig(first_seed=None, split=split)
+        check_suite_config(config)
+        assert config.first_seed == first
+    check_suite_config(ToyConfig(split="test", scenario_file="mine.toml"))  # seeds 1, 2: ok
+
+
 def test_failed_trial_fills_required_fields() -> None:
     r = failed_trial(Toy, RuntimeError("boom"), method="a", trial=3, seed=4, wall_time_s=1.5)
     assert (r.outcome, r.error, r.label, r.notes) == ("error", "RuntimeError: boom", None, [])
@@ -67,7 +77,10 @@ def test_failed_trial_fills_required_fields() -> None:
     [
         ({"trials": 0}, "trials: must be an integer >= 1"),
         ({"trials": True}, "trials: must be an integer >= 1"),
-        ({"first_seed": 0}, "first_seed: must be >= 1"),
+        ({"first_seed": 0}, "first_seed: must be an integer >= 1"),
+        ({"split": "validation"}, r"split: must be one of \('tune', 'test'\)"),
+        ({"split": "test"}, r"first_seed: seeds 1–2 are not all in the test split"),
+        ({"first_seed": 100_000}, r"seeds 100000–100001 are not all in the tune split"),
         ({"library_mode": "keep"}, "library_mode: 'fresh' or 'carry'"),
         ({"methods": ()}, "methods: need at least one method"),
     ],

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from dfm2.cli import main
+from dfm2.eval.common.suite import read_trials
 from dfm2.eval.corridor.bench import corridor_jobs, markdown_table, summarise_corridor
 from dfm2.eval.corridor.config import CorridorBenchConfig, CorridorTrialResult
 
@@ -80,7 +81,7 @@ def test_tiny_corridor_bench_end_to_end(tmp_path: Path, capsys, monkeypatch) -> 
     for s in summary["methods"].values():
         for key in ("inlier_ratio", "cov_trace", "degradation_time_s"):
             assert math.isfinite(s[key]["mean"]) and math.isfinite(s[key]["std"])
-    trials = json.loads((out / "trials.json").read_text())
+    trials = read_trials(out)
     for m, s in summary["methods"].items():  # success counts the trials that reached the goal
         goals = sum(t["outcome"] == "goal" for t in trials if t["method"] == m)
         assert s["success_pct"] == pytest.approx(100.0 * goals / 2)

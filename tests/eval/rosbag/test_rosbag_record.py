@@ -14,6 +14,7 @@ from rosbags.highlevel import AnyReader
 from scipy.spatial.transform import Rotation
 
 from dfm2.cli import main
+from dfm2.eval.common.suite import read_trials
 from dfm2.eval.rosbag import MissionRecorder, RosConventions, read_bag_summary
 from dfm2.eval.rosbag.messages import RosMessages, pose_covariance_6x6, stamp_ns
 
@@ -246,7 +247,7 @@ def test_bench_records_each_trial_as_a_bag_and_never_overwrites(tmp_path, capsys
     args = ["bench", "--trials", "1", "--methods", "droan-gl", "--resolution", "64x48"]
     args += ["--workers", "1", "--json", "--record", str(rec)]
     assert main([*args, "--out", str(tmp_path / "run")]) == 0
-    trial = json.loads((tmp_path / "run" / "trials.json").read_text())[0]
+    trial = read_trials(tmp_path / "run")[0]
     summary = read_bag_summary(rec / "droan-gl" / "trial-000")
     n_odom = summary.topics[C.odometry][1]
     assert summary.topics[C.image][1] > 10 and n_odom >= 2 * summary.topics[C.image][1] - 1

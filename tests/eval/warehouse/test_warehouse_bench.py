@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from dfm2.cli import main
+from dfm2.eval.common.suite import read_trials
 from dfm2.eval.warehouse.bench import BenchConfig, TrialResult, markdown_table, summarise
 
 
@@ -93,7 +94,9 @@ def test_tiny_end_to_end_bench_gives_finite_metrics_and_a_table(tmp_path: Path, 
     summary = json.loads(capsys.readouterr().out)
     assert summary["suite"] == "warehouse" and summary["trials"] == 2
     assert set(summary["methods"]) == set(methods.split(","))
-    trials = json.loads((out / "trials.json").read_text())
+    doc = json.loads((out / "trials.json").read_text())
+    trials = read_trials(out)
+    assert trials == doc["trials"] and set(doc["configs"]) == set(methods.split(","))
     assert sorted((t["method"], t["trial"]) for t in trials) == sorted(
         (m, i) for m in methods.split(",") for i in (0, 1)
     )

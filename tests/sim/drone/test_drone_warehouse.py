@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from dfm2.sim.core.geometry import BoxSet
+from dfm2.sim.core.splits import vocabulary
 from dfm2.sim.drone.bodies import hazard_body
 from dfm2.sim.drone.scenario import Scenario
 from dfm2.sim.drone.scenario_io import validate_scenario
@@ -16,7 +17,13 @@ from dfm2.sim.drone.warehouse import MAX_PROUD_M, PASSAGE_ALTITUDE_M, WarehouseC
 from dfm2.sim.drone.wind import HazardWindField
 
 SEEDS = range(1, 13)
-DECOY_LABELS = {"parked forklift", "wet floor sign", "switched-off floor fan"}
+DECOY_KINDS = ("forklift", "floor-sign", "idle-fan")
+
+
+def _kind_of(label: str, split: str = "tune") -> str:
+    """The vocabulary kind whose ``split`` names hold ``label``."""
+    v = vocabulary()
+    return next(k for k in v.kinds if label in v.names(k, split))
 
 
 @pytest.fixture(scope="module")
@@ -75,10 +82,10 @@ def test_layout_seven_aisles_between_racks_and_an_open_area(scenarios) -> None:
     assert w.open_area_m == (0.0, 0.0, 8.0, w.size_m[1])
     racks = BoxSet.from_boxes([(r.center_m, r.size_m, r.yaw_rad) for r in w.racks])
     for a in w.aisles:
-        assert a.width_m == 3.0 and a.start_m[0] == 8.0 and a.end_m[0] == 32.0
-        y = a.start_m[1]
+        assert a.width_m == w.aisles[0].width_m and a.start_m[0] == 8.0 and a.end_m[0] == 32.0
+        y, h = a.start_m[1], a.width_m / 2
         # racks on both sides: the aisle's edges touch racks, its inside is free
-        for dy, inside in ((-1.55, True), (1.55, True), (-1.4, False), (0.0, False), (1.4, False)):
+        for dy, inside in ((-h - 0.05, True), (h + 0.05, True), (-h + 0.1, False), (0.0, False)):
             d = racks.nearest([(20.0, y + dy, 2.0)])[0][0]
             assert (d < 0) == inside
     assert racks.nearest([(4.0, 10.0, 1.5)])[0][0] > 3.0  # the open area is open
@@ -94,7 +101,8 @@ def test_clutter_is_dense_labelled_and_on_the_rack_faces(scenarios) -> None:
         half_depth = np.array([c.size_m[1] / 2 for c in plain])
         assert np.all(d <= half_depth + 1e-3)  # touches or overlaps a rack: sits on a shelf
         for c in plain:
-            assert c.center_m[2] - c.size_m[2] / 2 >= 0.0 and c.center_m[2] + c.size_m[2] / 2 <= 4.0
+            top = c.center_m[2] + c.size_m[2] / 2
+            assert c.center_m[2] - c.size_m[2] / 2 >= 0.0 and top <= s.world.racks[0].size_m[2]
             i = _aisle_of(s, c.center_m[1])
             if i is not None:  # the front face sticks out at most MAX_PROUD_M
                 a = s.world.aisles[i]
@@ -139,14 +147,12 @@ def test_no_hazard_inside_a_rack_and_hazards_are_placed_by_the_rules(scenarios) 
 def test_decoys_are_present_and_do_not_block(scenarios) -> None:
     for s in scenarios.values():
         decoys = [c for c in s.clutter if c.decoy]
-        assert {c.label for c in decoys} == DECOY_LABELS
-        forklift = next(c for c in decoys if c.label == "parked forklift")
+        assert tuple(_kind_of(c.label) for c in decoys) == DECOY_KINDS
+        forklift = decoys[0]
         assert forklift.center_m[0] < 4.0  # open area, near the wall
-        for c in decoys:
-            i = _aisle_of(s, c.center_m[1])
-            if c.label != "parked forklift":
-                a = s.world.aisles[i]
-                assert abs(c.center_m[1] - a.start_m[1]) >= 0.8  # at an aisle edge
+        for c in decoys[1:]:
+            a = s.world.aisles[_aisle_of(s, c.center_m[1])]
+            assert abs(c.center_m[1] - a.start_m[1]) >= a.width_m / 2 - 0.7  # at an aisle edge
 
 
 def test_mission_starts_in_the_open_area_and_ends_down_an_aisle(scenarios) -> None:

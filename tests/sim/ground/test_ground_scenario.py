@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from dfm2.sim.core.schema import ScenarioError, toml_dumps
+from dfm2.sim.core.splits import vocabulary
 from dfm2.sim.ground.corridor import arc_length, corridor_geometry, distance_to_centerline
 from dfm2.sim.ground.corridor_gen import generate_corridor, nominal_corridor
 from dfm2.sim.ground.corridor_io import (
@@ -34,9 +35,10 @@ def test_generated_corridors_have_the_paper_structure(seed: int) -> None:
     assert s.corridor.width_m == 2.5
     assert 18.0 <= arc_length(s.corridor) <= 36.0
     assert len(s.corridor.waypoints) >= 4  # at least two turns
-    sheets = [x for x in s.surfaces if "bedsheet" in x.label]
-    assert len(sheets) >= 2 and all(x.texture <= 0.05 for x in sheets)
-    assert 1 <= len(s.torches) <= 2 and all(t.label == "pocket torch" for t in s.torches)
+    sheets = [x for x in s.surfaces if x.label in vocabulary().names("sheet", "tune")]
+    assert len(sheets) == len(s.surfaces) >= 2 and all(x.texture <= 0.05 for x in sheets)
+    assert 1 <= len(s.torches) <= 2
+    assert all(t.label in vocabulary().names("torch", "tune") for t in s.torches)
     # sheets sit at turns: within a corridor width of a corner
     corners = np.array([w.xy_m for w in s.corridor.waypoints[1:-1]])
     for x in sheets:

@@ -35,10 +35,11 @@ from dfm2.reasoning.vlm_registry import (
     make_hazard_lister,
     make_reasoner,
 )
+from dfm2.sim.core.splits import SPLITS
 from dfm2.sim.perception import PRESETS
 
-DEFAULT_DATASET = Path("dfm2-out/attribution-dataset")  # + /<perception preset>
-DEFAULT_OUT = Path("dfm2-out/attribution")  # + /<perception preset>
+DEFAULT_DATASET = Path("dfm2-out/attribution-dataset")  # + /<split>-<perception preset>
+DEFAULT_OUT = Path("dfm2-out/attribution")  # + /<split>-<perception preset>
 _BUILD_LEFTOVERS = {"events", "flights", "index.json", "index.tmp"}
 
 
@@ -53,7 +54,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--dataset",
         type=Path,
         default=None,
-        help=f"dataset directory (default {DEFAULT_DATASET}/<perception>)",
+        help=f"dataset directory (default {DEFAULT_DATASET}/<split>-<perception>)",
+    )
+    p.add_argument(
+        "--split",
+        choices=SPLITS,
+        default="test",
+        help="worlds the events come from: test (default; reported results) or tune "
+        "(development; docs/bench.md, Protocol)",
     )
     p.add_argument("--build", action="store_true", help="rebuild the dataset even if present")
     p.add_argument(
@@ -90,7 +98,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--out",
         type=Path,
         default=None,
-        help=f"output directory (default {DEFAULT_OUT}/<perception>)",
+        help=f"output directory (default {DEFAULT_OUT}/<split>-<perception>)",
     )
     p.set_defaults(func=run_cli)
 
@@ -104,8 +112,9 @@ def load_or_build(
 ) -> Dataset:
     """The dataset in ``directory``: loaded if it has an index.json (unless
     ``rebuild``; refused if built with another ``perception`` preset than one asked
-    for), else built there — only into an empty directory or one holding a dataset
-    (or an interrupted build), never over other files."""
+    for, or from another split than ``config``'s), else built there — only into an
+    empty directory or one holding a dataset (or an interrupted build), never over
+    other files."""
     if directory.exists() and not directory.is_dir():
         raise ValueError(f"--dataset: {directory} is not a directory")
     if (directory / "index.json").exists() and not rebuild:
@@ -115,6 +124,12 @@ def load_or_build(
             raise ValueError(
                 f"--dataset: {directory} was built with perception {built_with!r}, not "
                 f"{perception!r}; pass --build to rebuild it or another --dataset"
+            )
+        split = dataset.index.config.get("split", "tune")  # older datasets: seeds 1-130
+        if split != config.split:
+            raise ValueError(
+                f"--dataset: {directory} holds the {split} split, not {config.split}; pass "
+                "--build to rebuild it, another --dataset or --split"
             )
         return dataset
     if directory.exists():
@@ -174,9 +189,9 @@ def run_cli(args: argparse.Namespace) -> int:
     reasoner = _backend("reasoner", args.reasoner, args.model)
     lister = _backend("lister", lister_name, args.model if lister_name != "offline" else None)
     preset = args.perception or "realistic"
-    args.dataset = args.dataset or DEFAULT_DATASET / preset
-    args.out = args.out or DEFAULT_OUT / preset
-    ds_cfg = AttributionDatasetConfig(n_events_min=args.events, perception=preset)
+    args.dataset = args.dataset or DEFAULT_DATASET / f"{args.split}-{preset}"
+    args.out = args.out or DEFAULT_OUT / f"{args.split}-{preset}"
+    ds_cfg = AttributionDatasetConfig(n_events_min=args.events, perception=preset, split=args.split)
     if args.max_flights is not None:
         ds_cfg = dataclasses.replace(ds_cfg, max_flights=args.max_flights)
     dataset = load_or_build(args.dataset, ds_cfg, args.build, err, args.perception)
@@ -219,7 +234,8 @@ def _print_table(
     scenes = ", ".join(f"{k} {v}" for k, v in sorted(result.by_scene_counts().items()))
     table = Table(
         title=f"Causal attribution on {result.post_hoc.n_events} events ({scenes}), "
-        f"perception {dataset.index.config.get('perception', '?')}, scored by {result.scoring}"
+        f"{dataset.index.config.get('split', 'tune')} split, perception "
+        f"{dataset.index.config.get('perception', '?')}, scored by {result.scoring}"
     )
     for col in ("Mechanism", "Model", "Prec@1 (%)", "Output prec. (%)", "MRR", "O_p"):
         table.add_column(col, justify="left" if col in ("Mechanism", "Model") else "right")

@@ -21,6 +21,7 @@ from dfm2.perception.objects import ObjectDetector
 from dfm2.reasoning.base import Experience
 from dfm2.reasoning.experience import write_experience
 from dfm2.sim.core.geometry import BoxSet
+from dfm2.sim.core.splits import check_split, first_seed, split_of_seed
 from dfm2.sim.core.truth import SceneTruth
 from dfm2.sim.perception import SimulatedPerception, perception_preset
 from dfm2.types import Observation, VelocityCommand
@@ -34,13 +35,28 @@ def _is_count(v: object) -> bool:
     return isinstance(v, int | np.integer) and not isinstance(v, bool) and v >= 1
 
 
+# the tune split's seeds of each scene list; the test split's are these + 100 000
+DEFAULT_SEEDS = {
+    "cluttered_seeds": range(1, 31),
+    "sparse_seeds": range(101, 131),
+    "wheeled_seeds": range(1, 5),
+}
+
+
 @dataclass(frozen=True)
 class AttributionDatasetConfig:
-    """How the dataset is made (see module docstring); lengths [m], times [s]."""
+    """How the dataset is made (see module docstring); lengths [m], times [s].
+
+    split: the worlds' split (``"test"`` for reported results, ``"tune"`` for
+    development; :mod:`dfm2.sim.core.splits`); cluttered_seeds, sparse_seeds,
+    wheeled_seeds: None for the split's (tune: 1–30, 101–130, 1–4; test: the same
+    plus 100 000), or explicit seeds, all in the split.
+    """
 
     n_events_min: int = 40
-    cluttered_seeds: tuple[int, ...] = tuple(range(1, 31))
-    sparse_seeds: tuple[int, ...] = tuple(range(101, 131))
+    split: str = "test"
+    cluttered_seeds: tuple[int, ...] | None = None  # None: the split's (see scenes)
+    sparse_seeds: tuple[int, ...] | None = None
     max_flights: int = 60
     min_wind_mps: float = 1.0
     aisles_per_scene: int = 4
@@ -54,13 +70,23 @@ class AttributionDatasetConfig:
     min_visible_pixels: int = 20
     ignore_labels: tuple[str, ...] = ("floor", "wall")
     robot: str = "quadrotor"
-    wheeled_seeds: tuple[int, ...] = (1, 2, 3, 4)  # corridor runs: attribution_wheeled
+    wheeled_seeds: tuple[int, ...] | None = None  # corridor runs: attribution_wheeled
     perception: str = "realistic"  # the simulated perception preset (candidates, views)
 
     def __post_init__(self) -> None:
         check_perception(self.perception)
-        for key in ("cluttered_seeds", "sparse_seeds", "ignore_labels", "wheeled_seeds"):
-            object.__setattr__(self, key, tuple(getattr(self, key)))
+        offset = first_seed(check_split(self.split)) - 1  # tune 0, test 100 000
+        for key, default in DEFAULT_SEEDS.items():
+            seeds = getattr(self, key)
+            seeds = tuple(default) if seeds is None else tuple(seeds)
+            if getattr(self, key) is None:
+                seeds = tuple(offset + v for v in seeds)
+            elif not all(_is_count(v) and split_of_seed(v) == self.split for v in seeds):
+                raise ValueError(
+                    f"{key}: every seed must lie in the {self.split} split, got {seeds}"
+                )
+            object.__setattr__(self, key, seeds)
+        object.__setattr__(self, "ignore_labels", tuple(self.ignore_labels))
         for key in ("n_events_min", "max_flights", "aisles_per_scene", "min_visible_pixels"):
             if not _is_count(getattr(self, key)):
                 raise ValueError(f"{key}: must be an integer >= 1, got {getattr(self, key)!r}")

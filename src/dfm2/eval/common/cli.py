@@ -83,10 +83,15 @@ def suite_settings(
     if unknown:
         raise ValueError(f"--methods: unknown {unknown}; known: {sorted(known)}")
     res = parse_resolution(args.resolution) if args.resolution else None
+    split = getattr(args, "split", None)
     return {
         "trials": pick(args.trials, "trials", defaults.trials),
         "methods": chosen,
-        "first_seed": pick(args.first_seed, "first_seed", 1),
+        "split": pick(split, "split", "test"),
+        # a new --split starts at its own first seed unless --first-seed says otherwise
+        "first_seed": pick(args.first_seed, "first_seed", None)
+        if split is None
+        else args.first_seed,
         "workers": args.workers,
         "resolution": tuple(pick(res, "resolution", parse_resolution(defaults.resolution))),
         "scenario_file": pick(args.scenario, "scenario_file", None),
@@ -99,7 +104,7 @@ def run_suite(
     config: Any,
     run: Callable[..., Sequence[Any]],
     summarise: Callable[[Sequence[Any], Any, float], dict[str, Any]],
-    write: Callable[[Path, Sequence[Any], dict[str, Any]], Any],
+    write: Callable[[Path, Sequence[Any], dict[str, Any], dict[str, Any]], Any],
     run_config: Callable[[Any], RunConfig],
     *,
     out: Path,
@@ -107,8 +112,9 @@ def run_suite(
     quiet: bool,
 ) -> dict[str, Any]:
     """``run(config, progress=...)`` under a progress bar, then its summary (with the
-    wall time) written by ``write`` into the run folder ``out`` beside the run's
-    config.json (``run_config(config)``); returns the summary."""
+    wall time) written by ``write`` (with every method's resolved agent config) into
+    the run folder ``out`` beside the run's config.json (``run_config(config)``);
+    returns the summary."""
     t0 = time.perf_counter()
     results = run_with_progress(
         config.trials * len(config.methods),
@@ -117,8 +123,9 @@ def run_suite(
         quiet=quiet,
     )
     summary = summarise(results, config, time.perf_counter() - t0)
-    write(out, results, summary)
-    run_config(config).write(out)
+    resolved = run_config(config)
+    write(out, results, summary, resolved.agents)
+    resolved.write(out)
     return summary
 
 

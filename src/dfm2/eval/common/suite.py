@@ -20,20 +20,30 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from dfm2.eval.common.workers import collect, spawn_pool
+from dfm2.sim.core.splits import check_seed_range, check_split, first_seed
 
 R = TypeVar("R")
 LIBRARY_MODES = ("fresh", "carry")
 
 
 def check_suite_config(config: Any) -> None:
-    """Refuse a suite config whose shared settings are unusable, naming the field."""
+    """Refuse a suite config whose shared settings are unusable, naming the field; a
+    ``first_seed`` of None becomes its split's first seed (1 for tune, 100 001 for
+    test), a given one must keep every trial's seed in the split (unless the trials
+    fly a scenario file)."""
     trials = config.trials
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise ValueError(f"trials: must be an integer >= 1, got {trials!r}")
-    if config.first_seed < 1:
+    check_split(config.split)
+    if config.first_seed is None:
+        object.__setattr__(config, "first_seed", first_seed(config.split))
+    seed = config.first_seed
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 1:
         raise ValueError(
-            f"first_seed: must be >= 1 (PyFlyt treats 0 as none), got {config.first_seed}"
+            f"first_seed: must be an integer >= 1 (PyFlyt treats 0 as none), got {seed!r}"
         )
+    if getattr(config, "scenario_file", None) is None:
+        check_seed_range(config.split, seed, trials)
     if config.library_mode not in LIBRARY_MODES:
         raise ValueError(f"library_mode: 'fresh' or 'carry', got {config.library_mode!r}")
     if not config.methods:
@@ -138,14 +148,25 @@ def write_suite_run(
     summary: dict[str, Any],
     markdown: Callable[[dict[str, Any]], str],
     figures: Callable[[Path, Sequence[Any], dict[str, Any]], Any] | None = None,
+    configs: dict[str, Any] | None = None,
 ) -> Path:
     """Write summary.json, trials.json, table.md (``markdown(summary)``) and the
-    ``figures`` into ``directory``."""
+    ``figures`` into ``directory``. trials.json is ``{"configs": {method: its resolved
+    agent config}, "trials": [one object per trial]}`` (:func:`read_trials`)."""
     directory.mkdir(parents=True, exist_ok=True)
     (directory / "summary.json").write_text(json.dumps(summary, indent=2))
-    trials = [dataclasses.asdict(r) for r in results]
+    trials = {"configs": configs or {}, "trials": [dataclasses.asdict(r) for r in results]}
     (directory / "trials.json").write_text(json.dumps(trials, indent=1))
     (directory / "table.md").write_text(markdown(summary))
     if figures is not None:
         figures(directory, results, summary)
     return directory
+
+
+def read_trials(directory: Path) -> list[dict[str, Any]]:
+    """The per-trial objects of a run folder's trials.json (see :func:`write_suite_run`)."""
+    path = Path(directory) / "trials.json"
+    doc = json.loads(path.read_text())
+    if not isinstance(doc, dict) or not isinstance(doc.get("trials"), list):
+        raise ValueError(f"{path}: not a dfm2 trials.json (no 'trials' list)")
+    return doc["trials"]

@@ -225,9 +225,15 @@ def config_from_file(saved: RunConfig, **settings: Any) -> CorridorBenchConfig:
 
 
 def write_corridor_run(
-    directory: Path, results: Sequence[CorridorTrialResult], summary: dict[str, Any]
+    directory: Path,
+    results: Sequence[CorridorTrialResult],
+    summary: dict[str, Any],
+    configs: dict[str, Any] | None = None,
 ) -> Path:
-    """Write summary.json, trials.json, table.md and figures into ``directory``."""
+    """Write summary.json, trials.json (with ``configs``: every method's resolved agent
+    config), table.md and figures into ``directory``."""
     from dfm2.eval.corridor.figures import plot_corridor_bench
 
-    return write_suite_run(directory, results, summary, markdown_table, plot_corridor_bench)
+    return write_suite_run(
+        directory, results, summary, markdown_table, plot_corridor_bench, configs
+    )

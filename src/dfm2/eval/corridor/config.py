@@ -17,8 +17,10 @@ METRIC_KEYS = ("inlier_ratio", "cov_trace", "degradation_time_s")
 
 @dataclass(frozen=True)
 class CorridorBenchConfig:
-    """trials: corridors; methods: ground-agent names; first_seed: seed of trial 0
-    (≥ 1); workers: processes; resolution: camera (width, height) [px];
+    """trials: corridors; methods: ground-agent names; split: ``"test"`` or ``"tune"``
+    (docs/bench.md "Protocol"); first_seed: seed of trial 0 (None: the split's first;
+    every trial's seed must lie in the split); workers: processes; resolution:
+    camera (width, height) [px];
     scenario_file: drive this corridor file in every trial; calibration_s: length of
     the calibration run [s]; library_mode: ``"carry"`` or ``"fresh"``
     (:mod:`dfm2.eval.corridor.bench`); perception: every agent's simulated perception
@@ -29,7 +31,7 @@ class CorridorBenchConfig:
 
     trials: int = 40
     methods: tuple[str, ...] = CORRIDOR_METHODS
-    first_seed: int = 1
+    first_seed: int | None = None
     workers: int = max(1, os.cpu_count() or 1)
     resolution: tuple[int, int] = (160, 120)
     scenario_file: str | None = None
@@ -37,6 +39,7 @@ class CorridorBenchConfig:
     library_mode: str = "carry"
     perception: str | None = None
     agents: dict[str, Any] = field(default_factory=dict)
+    split: str = "test"
 
     def __post_init__(self) -> None:
         from dfm2.agent.ground.agent import GROUND_METHODS

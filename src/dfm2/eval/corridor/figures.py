@@ -58,9 +58,10 @@ def plot_corridor_bench(
     scenario, _ = trial_scenario(bench_cfg, trial)
     geo = corridor_geometry(scenario)
     fig, ax = plt.subplots(figsize=(7, 6), constrained_layout=True)
-    for corners, label, kind in zip(geo.boxes.corners_xy(), geo.labels, geo.kinds, strict=True):
+    light = iter([sum(s.rgb) > 1.5 for s in scenario.surfaces])  # surfaces in order
+    for corners, kind in zip(geo.boxes.corners_xy(), geo.kinds, strict=True):
         color = {"wall": "0.6", "surface": "k", "torch": "red", "object": "0.8"}[kind]
-        if kind == "surface" and "white" in label:
+        if kind == "surface" and next(light):
             color = "gold"
         ax.fill(corners[:, 0], corners[:, 1], color=color)
     for r in rs:
@@ -70,7 +71,7 @@ def plot_corridor_bench(
                 xy[:, 0], xy[:, 1], color=_STYLE.get(r.method), label=f"{r.method} ({r.outcome})"
             )
     ax.set_aspect("equal")
-    title = f"trial {trial}: black = black bedsheet, gold = white bedsheet, red = torch"
+    title = f"trial {trial}: black / gold = dark / light sheet, red = torch"
     out.append(_finish(fig, ax, directory / "trajectories.png", title, ("x [m]", "y [m]")))
 
     fig, ax = plt.subplots(figsize=(8, 3.4), constrained_layout=True)

@@ -39,6 +39,7 @@ from dfm2.eval.common.suite import (
     write_suite_run,
 )
 from dfm2.eval.common.workers import finite_stat
+from dfm2.eval.warehouse.outcomes import crash_site, outcome_breakdown, outcome_table
 
 DEFAULT_METHODS = (
     "droan-gl",
@@ -52,8 +53,11 @@ DEFAULT_METHODS = (
 
 @dataclass(frozen=True)
 class BenchConfig:
-    """trials: random warehouses; methods: registered agent names; first_seed: seed
-    of trial 0 (≥ 1); workers: processes; resolution: camera (width, height) [px];
+    """trials: random warehouses; methods: registered agent names; split: the worlds'
+    split, ``"test"`` (reported results) or ``"tune"`` (development; docs/bench.md
+    "Protocol"); first_seed: seed of trial 0 (None: the split's first, 1 or 100 001;
+    every trial's seed must lie in the split); workers: processes; resolution:
+    camera (width, height) [px];
     scenario_file: fly this scenario instead of generated warehouses (its seed
     varies per trial); calibration_s: calibration flight length; library_mode:
     "carry" (default: a learning method's library carries over its trials in
@@ -71,7 +75,7 @@ class BenchConfig:
 
     trials: int = 25
     methods: tuple[str, ...] = DEFAULT_METHODS
-    first_seed: int = 1
+    first_seed: int | None = None
     workers: int = max(1, os.cpu_count() or 1)
     resolution: tuple[int, int] = (240, 180)
     scenario_file: str | None = None
@@ -81,6 +85,7 @@ class BenchConfig:
     perception: str | None = None
     agents: dict[str, Any] = field(default_factory=dict)
     record_dir: str | None = None
+    split: str = "test"
 
     def __post_init__(self) -> None:
         check_suite_config(self)
@@ -122,6 +127,7 @@ class TrialResult:
     error: str | None = None
     cum_tracking_error_m: float = float("nan")
     theta_m: float = float("nan")
+    crash_site: str | None = None
 
     @property
     def success(self) -> bool:
@@ -173,6 +179,9 @@ def run_trial(
         )
         res = run.result
         summary = agent.summary()
+        site = None
+        if res.outcome == "crash":
+            site = crash_site(run.position_m, [h.position_m for h in scenario.hazards])
         return TrialResult(
             method=method,
             trial=trial,
@@ -190,6 +199,7 @@ def run_trial(
             trajectory_xy=np.round(run.position_m[1::5, :2], 3).tolist(),
             cum_tracking_error_m=run.cum_tracking_error_m,
             theta_m=run.theta_m,
+            crash_site=site,
         )
     except Exception as exc:  # a broken trial is reported, never hides the others
         wall = time.perf_counter() - t0
@@ -353,6 +363,7 @@ def summarise(
             "trials": len(rs),
             "crashes": sum(r.outcome == "crash" for r in rs),
             "errors": sum(r.outcome == "error" for r in rs),
+            **outcome_breakdown(rs),
         }
     return {
         "suite": "warehouse",
@@ -363,11 +374,17 @@ def summarise(
     }
 
 
-def write_run(directory: Path, results: Sequence[TrialResult], summary: dict[str, Any]) -> Path:
-    """Write summary.json, trials.json, table.md and figures into ``directory``."""
+def write_run(
+    directory: Path,
+    results: Sequence[TrialResult],
+    summary: dict[str, Any],
+    configs: dict[str, Any] | None = None,
+) -> Path:
+    """Write summary.json, trials.json (with ``configs``: every method's resolved agent
+    config), table.md and figures into ``directory``."""
     from dfm2.eval.warehouse.figures import plot_bench
 
-    return write_suite_run(directory, results, summary, markdown_table, plot_bench)
+    return write_suite_run(directory, results, summary, markdown_table, plot_bench, configs)
 
 
 def mean_std(method_summary: dict[str, Any], key: str) -> str:
@@ -391,4 +408,4 @@ def markdown_table(summary: dict[str, Any]) -> str:
         cells.append(f"{s['survival_pct']:.1f}")
         cells += [mean_std(s, k) for k in ("cum_disturbance_m", "norm_cum_disturbance_cm")]
         rows.append(f"| {m} | " + " | ".join(cells) + " |")
-    return head + "\n".join(rows) + "\n"
+    return head + "\n".join(rows) + "\n\nHow the trials ended:\n\n" + outcome_table(summary)

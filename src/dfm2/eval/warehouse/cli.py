@@ -27,6 +27,7 @@ from dfm2.eval.warehouse.bench import (
     summarise,
     write_run,
 )
+from dfm2.eval.warehouse.outcomes import OUTCOME_COLUMNS, outcome_cells
 
 WAREHOUSE_DEFAULTS = SuiteDefaults(trials=25, methods=DEFAULT_METHODS, resolution="240x180")
 
@@ -57,7 +58,7 @@ def run_warehouse_cli(args: argparse.Namespace) -> int:
         print(json.dumps({k: v for k, v in summary.items() if k != "config"}, indent=2))
         return 0
     table = Table(
-        title=f"Warehouse benchmark: {config.trials} trials, perception "
+        title=f"Warehouse benchmark: {config.trials} trials ({config.split} split), perception "
         f"{config.perception or 'realistic (default)'} (successful trials: mean ± std)"
     )
     for col in (
@@ -79,5 +80,16 @@ def run_warehouse_cli(args: argparse.Namespace) -> int:
             mean_std(s, "norm_cum_disturbance_cm"),
         )
     Console().print(table)
+    Console().print(outcome_rich_table(summary))
     print_footer(console, out, summary)
     return 0
+
+
+def outcome_rich_table(summary: dict) -> Table:
+    """How each method's trials ended (:mod:`dfm2.eval.warehouse.outcomes`)."""
+    table = Table(title="How the trials ended (crashes by where they happened)")
+    for col in ("Method", *OUTCOME_COLUMNS):
+        table.add_column(col, justify="left" if col == "Method" else "right")
+    for m, s in summary["methods"].items():
+        table.add_row(m, *(str(v) for v in outcome_cells(s)))
+    return table

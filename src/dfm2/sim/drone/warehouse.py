@@ -30,10 +30,11 @@ model over many seeds), while the 1.5 m centre line crosses the fan jets.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from dfm2.sim.core.splits import split_of_seed, vocabulary
 from dfm2.sim.drone.bodies import hazard_body
 from dfm2.sim.drone.scenario import (
     AisleSpec,
@@ -50,47 +51,35 @@ from dfm2.sim.drone.scenario_io import validate_scenario
 PASSAGE_ALTITUDE_M = 3.5  # altitude of the documented hazard-free passage
 MAX_PROUD_M = 0.2  # how far clutter sticks out of a rack face, at most
 
-# label, (min, max) of length along the rack, depth into it, height
+# vocabulary kind (sim/core/data/vocabulary.toml), (min, max) of length along the
+# rack, depth into it, height
 _CLUTTER_KINDS: tuple[tuple[str, tuple[float, ...], tuple[float, ...]], ...] = (
-    ("cardboard box", (0.4, 0.3, 0.3), (0.8, 0.6, 0.6)),
-    ("wooden crate", (0.6, 0.5, 0.4), (1.0, 0.8, 0.7)),
-    ("plastic crate", (0.4, 0.3, 0.25), (0.6, 0.4, 0.35)),
+    ("box", (0.4, 0.3, 0.3), (0.8, 0.6, 0.6)),
+    ("crate", (0.4, 0.3, 0.25), (1.0, 0.8, 0.7)),
     ("pallet", (1.0, 0.8, 0.14), (1.2, 0.8, 0.16)),
-    ("shrink-wrapped pallet", (1.0, 0.8, 0.7), (1.2, 0.8, 0.9)),
-    ("blue barrel", (0.58, 0.58, 0.85), (0.6, 0.6, 0.9)),
-    ("oil drum", (0.57, 0.57, 0.85), (0.6, 0.6, 0.88)),
-    ("step ladder", (0.45, 0.1, 0.8), (0.55, 0.2, 0.9)),
-    ("fire extinguisher", (0.18, 0.18, 0.5), (0.22, 0.22, 0.65)),
-    ("warning sign", (0.4, 0.03, 0.3), (0.6, 0.05, 0.45)),
-    ("paint can stack", (0.3, 0.3, 0.35), (0.4, 0.4, 0.6)),
-    ("toolbox", (0.45, 0.2, 0.2), (0.6, 0.3, 0.3)),
-    ("traffic cone", (0.3, 0.3, 0.45), (0.36, 0.36, 0.7)),
-    ("hard hat rack", (0.6, 0.25, 0.4), (0.9, 0.35, 0.6)),
-    ("coiled hose", (0.45, 0.45, 0.15), (0.6, 0.6, 0.25)),
-    ("cable reel", (0.5, 0.4, 0.5), (0.7, 0.5, 0.7)),
-    ("stack of tyres", (0.6, 0.6, 0.6), (0.75, 0.75, 0.85)),
-    ("bucket", (0.28, 0.28, 0.3), (0.32, 0.32, 0.38)),
-    ("first aid kit", (0.35, 0.1, 0.25), (0.45, 0.15, 0.35)),
-    ("cement sacks", (0.6, 0.4, 0.3), (0.7, 0.5, 0.5)),
+    ("wrapped-pallet", (1.0, 0.8, 0.7), (1.2, 0.8, 0.9)),
+    ("drum", (0.57, 0.57, 0.85), (0.6, 0.6, 0.9)),
+    ("pail", (0.28, 0.28, 0.3), (0.4, 0.4, 0.6)),
+    ("ladder", (0.45, 0.1, 0.8), (0.55, 0.2, 0.9)),
+    ("cylinder", (0.18, 0.18, 0.5), (0.22, 0.22, 0.65)),
+    ("sign", (0.4, 0.03, 0.3), (0.6, 0.05, 0.45)),
+    ("case", (0.35, 0.1, 0.2), (0.6, 0.3, 0.35)),
+    ("cone", (0.3, 0.3, 0.45), (0.36, 0.36, 0.7)),
+    ("gear-station", (0.6, 0.25, 0.4), (0.9, 0.35, 0.6)),
+    ("coil", (0.45, 0.45, 0.15), (0.6, 0.6, 0.25)),
+    ("reel", (0.5, 0.4, 0.5), (0.7, 0.5, 0.7)),
+    ("tyres", (0.6, 0.6, 0.6), (0.75, 0.75, 0.85)),
+    ("sacks", (0.6, 0.4, 0.3), (0.7, 0.5, 0.5)),
 )
 _MEAN_CLUTTER_LENGTH_M = float(np.mean([(lo[0] + hi[0]) / 2 for _, lo, hi in _CLUTTER_KINDS]))
-# label, outlet diameter range [m], outlet centre height range [m]. The simulator's
-# features are label embeddings (``sim-labels``, MiniLM), so the labels decide what
-# looks alike: these three fans score 0.75–0.76 against each other (a camera sees
-# fans as alike too) and ≤ 0.57 against every clutter and vent label, so a fan
-# learned once is recognised in its other kinds at the 0.6 hotspot threshold. With
-# "box fan" and "pedestal fan" (0.50 to "industrial floor fan", and "box fan" 0.57 to
-# "cardboard box") a fan of another kind went unrecognised.
-_FANS = (
-    ("industrial floor fan", (0.9, 1.1), (1.1, 1.55)),
-    ("pedestal floor fan", (0.65, 0.8), (1.3, 1.7)),
-    ("portable floor fan", (0.65, 0.8), (1.1, 1.6)),
-)
-_VENTS = ("floor air vent", "floor vent grille")  # 0.79 to each other, ≤ 0.57 to fans
+# fan models: outlet diameter range [m], outlet centre height range [m]; a fan's name
+# is drawn from the split's fan vocabulary, independently of its model (what a fan
+# is called says nothing about how it blows)
+_FAN_MODELS = (((0.9, 1.1), (1.1, 1.55)), ((0.65, 0.8), (1.3, 1.7)), ((0.65, 0.8), (1.1, 1.6)))
 _DECOYS = (
-    ("parked forklift", (2.4, 1.2, 2.1)),
-    ("wet floor sign", (0.3, 0.3, 0.62)),
-    ("switched-off floor fan", (0.4, 0.75, 1.25)),
+    ("forklift", (2.4, 1.2, 2.1)),
+    ("floor-sign", (0.3, 0.3, 0.62)),
+    ("idle-fan", (0.4, 0.75, 1.25)),
 )
 
 
@@ -101,6 +90,10 @@ class WarehouseConfig:
     clutter_per_m: objects per metre of rack face per shelf level; hazards_per_aisle:
     inclusive (min, max); hazard_kind_weights: (fan, vent, window) odds of each hazard
     after an aisle's first, which is always a fan (at most one window per aisle).
+
+    aisle_width_m, rack_height_m, ceiling_height_m: a value, or an inclusive (min,
+    max) range each mission draws its value from (uniform, cm): the layouts of the
+    protocol's splits (docs/bench.md) vary the aisle 2.6–3.8 m, the racks 3.5–5 m.
 
     The hazard defaults are the benchmark's world calibration (docs/bench.md): fixed
     once with the geometry-only ``droan-gl`` on seeds 101–140, which are not
@@ -114,15 +107,15 @@ class WarehouseConfig:
     """
 
     n_aisles: int = 7
-    aisle_width_m: float = 3.0
+    aisle_width_m: float | tuple[float, float] = (2.6, 3.8)
     rack_depth_m: float = 1.0
-    rack_height_m: float = 4.0
+    rack_height_m: float | tuple[float, float] = (3.5, 5.0)
     rack_length_m: float = 24.0
     flue_gap_m: float = 0.2
     wall_clearance_m: float = 0.2
     open_area_width_m: float = 8.0
     back_aisle_width_m: float = 2.0
-    ceiling_height_m: float = 6.0
+    ceiling_height_m: float | tuple[float, float] = (5.5, 7.0)
     n_shelves: int = 4
     clutter_per_m: float = 0.25
     hazards_per_aisle: tuple[int, int] = (3, 4)
@@ -142,14 +135,15 @@ class WarehouseConfig:
     camera: CameraSpec = field(default_factory=CameraSpec)
 
     def __post_init__(self) -> None:
+        for name in ("aisle_width_m", "rack_height_m", "ceiling_height_m"):
+            lo, hi = value_range(name, getattr(self, name))
+            if not 0 < lo <= hi:
+                raise ValueError(f"{name}: must be > 0 (min <= max), got {getattr(self, name)!r}")
         for name in (
-            "aisle_width_m",
             "rack_depth_m",
-            "rack_height_m",
             "rack_length_m",
             "open_area_width_m",
             "back_aisle_width_m",
-            "ceiling_height_m",
             "max_speed_mps",
             "time_limit_s",
             "stall_limit_s",
@@ -176,8 +170,34 @@ class WarehouseConfig:
             raise ValueError(f"hazard_kind_weights: need 3 weights >= 0, not all 0, got {w}")
         if self.clutter_per_m < 0 or self.n_decoys < 0:
             raise ValueError("clutter_per_m, n_decoys: must be >= 0")
-        if not self.rack_height_m < self.ceiling_height_m:
-            raise ValueError("rack_height_m: must be below ceiling_height_m")
+        lowest_ceiling_m = value_range("", self.ceiling_height_m)[0]
+        if not value_range("", self.rack_height_m)[1] < lowest_ceiling_m:
+            raise ValueError("rack_height_m: must be below ceiling_height_m (every draw)")
+        if lowest_ceiling_m < PASSAGE_ALTITUDE_M + 0.5:
+            raise ValueError(
+                f"ceiling_height_m: must leave 0.5 m above the {PASSAGE_ALTITUDE_M} m passage"
+            )
+
+    def drawn(self, rng: np.random.Generator) -> WarehouseConfig:
+        """This config with every (min, max) layout range replaced by one draw (cm)."""
+        values = {}
+        for name in ("aisle_width_m", "rack_height_m", "ceiling_height_m"):
+            lo, hi = value_range(name, getattr(self, name))
+            values[name] = _r(rng.uniform(lo, hi), 2) if hi > lo else float(lo)
+        return replace(self, **values)
+
+
+def value_range(name: str, value: float | tuple[float, float]) -> tuple[float, float]:
+    """(min, max) of a config value given as a number or as a (min, max) pair."""
+    if isinstance(value, tuple | list) and len(value) == 2:
+        lo, hi = (float(v) for v in value)
+    elif isinstance(value, int | float) and not isinstance(value, bool):
+        lo = hi = float(value)
+    else:
+        raise ValueError(f"{name}: expected a number or a (min, max) pair, got {value!r}")
+    if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+        raise ValueError(f"{name}: need finite min <= max, got {value!r}")
+    return lo, hi
 
 
 def _r(v: float, digits: int = 3) -> float:
@@ -214,7 +234,7 @@ def _layout(cfg: WarehouseConfig) -> tuple[list[RackSpec], list[tuple[float, flo
 
 
 def _face_clutter(
-    rng: np.random.Generator, cfg: WarehouseConfig, face_y: float, inward: float
+    rng: np.random.Generator, cfg: WarehouseConfig, face_y: float, inward: float, split: str
 ) -> list[ClutterSpec]:
     """Labelled objects on every shelf level of one rack face (inward: toward the aisle)."""
     if cfg.clutter_per_m <= 0:
@@ -226,8 +246,9 @@ def _face_clutter(
     for level in range(cfg.n_shelves):
         x = x0 + 0.05 + rng.uniform(0.0, mean_gap)
         while True:
-            label, lo, hi = _CLUTTER_KINDS[rng.integers(len(_CLUTTER_KINDS))]
+            kind, lo, hi = _CLUTTER_KINDS[rng.integers(len(_CLUTTER_KINDS))]
             length, depth, height = (_r(v) for v in rng.uniform(lo, hi))
+            label = vocabulary().draw(rng, kind, split)
             depth, height = min(depth, cfg.rack_depth_m), min(height, _r(pitch - 0.05))
             if x + length > x1 - 0.05:
                 break
@@ -265,6 +286,7 @@ def _aisle_hazards(
     span: tuple[float, float],
     kinds: list[str],
     wall_x: float,
+    split: str,
 ) -> list[HazardSpec]:
     """One aisle's hazards on a random side of it, following the passability rule."""
     (y_lo, y_hi), half_w = span, (span[1] - span[0]) / 2
@@ -282,7 +304,8 @@ def _aisle_hazards(
     out = []
     for kind, x in zip(inner, xs, strict=True):
         if kind == "fan":
-            label, size_range, z_range = _FANS[rng.integers(len(_FANS))]
+            size_range, z_range = _FAN_MODELS[rng.integers(len(_FAN_MODELS))]
+            label = vocabulary().draw(rng, "fan", split)
             size, z = _r(rng.uniform(*size_range), 2), _r(rng.uniform(*z_range), 2)
             jitter = math.radians(rng.uniform(-cfg.fan_yaw_jitter_deg, cfg.fan_yaw_jitter_deg))
             yaw = _r(math.atan2(inward, 0.0) + jitter, 4)
@@ -296,7 +319,7 @@ def _aisle_hazards(
             max_off = half_w - MAX_PROUD_M - 0.05 - _y_extent(size, size, yaw)
             y = center_y - inward * rng.uniform(min(0.5, max_off), max_off)
             strength = _r(rng.uniform(*cfg.vent_strength_mps), 2)
-            label = _VENTS[rng.integers(len(_VENTS))]
+            label = vocabulary().draw(rng, "vent", split)
             out.append(HazardSpec("vent", label, (_r(x), _r(y), 0.2), yaw, strength, size))
     if "window" in kinds:
         door = rng.integers(2) == 1
@@ -305,7 +328,7 @@ def _aisle_hazards(
         y = center_y - inward * min(size / 2 + rng.uniform(0.6, 0.9), half_w - 0.05)
         tilt = math.radians(rng.uniform(0.0, 30.0))
         yaw = _r(math.atan2(-inward * math.sin(tilt), -math.cos(tilt)), 4)
-        label = "open roller door" if door else "open window"
+        label = vocabulary().draw(rng, "door" if door else "window", split)
         strength = _r(rng.uniform(*cfg.window_strength_mps), 2)
         gust, period = _r(rng.uniform(0.2, 0.5), 2), _r(rng.uniform(2.0, 5.0), 1)
         position = (_r(wall_x), _r(y), z)
@@ -320,6 +343,7 @@ def _decoys(
     hazards: list[HazardSpec],
     start: tuple[float, float, float],
     size_y: float,
+    split: str,
 ) -> list[ClutterSpec]:
     """Harmless look-alikes: forklifts in the open area, the others at an aisle edge."""
     x0, x1 = cfg.open_area_width_m, cfg.open_area_width_m + cfg.rack_length_m
@@ -327,16 +351,17 @@ def _decoys(
     taken.append(start[:2])
     out = []
     for i in range(cfg.n_decoys):
-        label, size = _DECOYS[i % len(_DECOYS)]
+        kind, size = _DECOYS[i % len(_DECOYS)]
+        label = vocabulary().draw(rng, kind, split)
         for _ in range(100):
-            if label == "parked forklift":
+            if kind == "forklift":
                 x, y = rng.uniform(0.25, 0.4) * x0, rng.uniform(2.0, size_y - 2.0)
                 yaw, min_gap = rng.uniform(-math.pi, math.pi), 4.0
             else:
                 y_lo, y_hi = spans[rng.integers(len(spans))]
                 face_y, inward = (y_lo, 1.0) if rng.integers(2) == 0 else (y_hi, -1.0)
                 yaw = rng.uniform(-math.pi, math.pi)
-                if "fan" in label:
+                if kind == "idle-fan":
                     yaw = math.atan2(inward, 0.0) + math.radians(rng.uniform(-30.0, 30.0))
                 x = rng.uniform(x0 + 1.5, x1 - cfg.goal_margin_m)
                 y, min_gap = _at_face(face_y, inward, _y_extent(size[0], size[1], yaw)), 1.5
@@ -351,15 +376,20 @@ def _decoys(
 def generate(seed: int, config: WarehouseConfig | None = None) -> Scenario:
     """The warehouse mission for ``seed`` (an integer >= 1): same seed, same Scenario.
 
-    The result passes :func:`~dfm2.sim.drone.scenario_io.validate_scenario`; see the module
-    docstring for the layout and the passability rule.
+    The seed's split (:func:`~dfm2.sim.core.splits.split_of_seed`: tune up to 100 000,
+    test above) decides the vocabulary every object's name is drawn from; ``config``'s
+    layout ranges are drawn per seed. The result passes
+    :func:`~dfm2.sim.drone.scenario_io.validate_scenario`; see the module docstring
+    for the layout and the passability rule.
     """
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 1:
         raise ValueError(f"seed: must be an integer >= 1, got {seed!r}")
     cfg = WarehouseConfig() if config is None else config
     if not isinstance(cfg, WarehouseConfig):
         raise ValueError(f"config: expected a WarehouseConfig, got {type(cfg).__name__}")
+    split = split_of_seed(int(seed))
     rng = np.random.default_rng(int(seed))
+    cfg = cfg.drawn(rng)
     racks, spans, size_y = _layout(cfg)
     x0, x1 = cfg.open_area_width_m, cfg.open_area_width_m + cfg.rack_length_m
     size_x = _r(x1 + cfg.back_aisle_width_m)
@@ -371,11 +401,12 @@ def generate(seed: int, config: WarehouseConfig | None = None) -> Scenario:
     goal = (_r(x1 - 1.0), _r(mission_y), z)
     clutter: list[ClutterSpec] = []
     for y_lo, y_hi in spans:
-        clutter += _face_clutter(rng, cfg, y_lo, 1.0) + _face_clutter(rng, cfg, y_hi, -1.0)
+        clutter += _face_clutter(rng, cfg, y_lo, 1.0, split)
+        clutter += _face_clutter(rng, cfg, y_hi, -1.0, split)
     hazards: list[HazardSpec] = []
     for span, kinds in zip(spans, _hazard_kinds(rng, cfg), strict=True):
-        hazards += _aisle_hazards(rng, cfg, span, kinds, size_x)
-    clutter += _decoys(rng, cfg, spans, hazards, start, size_y)
+        hazards += _aisle_hazards(rng, cfg, span, kinds, size_x, split)
+    clutter += _decoys(rng, cfg, spans, hazards, start, size_y, split)
     aisles = tuple(
         AisleSpec(f"aisle {i + 1}", (x0, _r((a + b) / 2)), (x1, _r((a + b) / 2)), _r(b - a))
         for i, (a, b) in enumerate(spans)

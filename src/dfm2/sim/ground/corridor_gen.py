@@ -5,6 +5,8 @@ right at random, never folding back onto itself), ≈ 20–30 m of centre line. 
 starts near the first waypoint facing along the first leg and must reach a goal 1 m
 before the last waypoint.
 
+Names come from the seed's split (``dfm2.sim.core.splits``).
+
 * **Bedsheets** (textureless: ``texture`` ≤ 0.05, black or white at random) hang on
   the outer wall of at least ``min_sheets`` turns — the wall the robot faces while it
   approaches and turns — from the incoming leg's corner 2.4–3.6 m along the outgoing
@@ -30,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from dfm2.sim.core.specs import ClutterSpec
+from dfm2.sim.core.splits import split_of_seed, vocabulary
 from dfm2.sim.ground.corridor import (
     CorridorScenario,
     CorridorSpec,
@@ -40,14 +43,15 @@ from dfm2.sim.ground.corridor import (
 )
 from dfm2.sim.ground.corridor_io import corridor_from_dict, corridor_to_dict
 
-SHEETS = (("black bedsheet", (0.03, 0.03, 0.03)), ("white bedsheet", (0.95, 0.95, 0.95)))
-# label, size (along the wall, out of it, height), centre height or None (on the floor)
+SHEET_COLOURS = ((0.03, 0.03, 0.03), (0.95, 0.95, 0.95))  # black or white
+# vocabulary kind (sim/core/data/vocabulary.toml), size (along the wall, out of it,
+# height), centre height or None (on the floor)
 _OBJECTS: tuple[tuple[str, tuple[float, float, float], float | None], ...] = (
-    ("fire extinguisher", (0.2, 0.2, 0.6), None),
-    ("wooden door", (1.0, 0.06, 2.0), None),
-    ("notice board", (1.2, 0.04, 0.9), 1.4),
+    ("cylinder", (0.2, 0.2, 0.6), None),
+    ("door-closed", (1.0, 0.06, 2.0), None),
+    ("board", (1.2, 0.04, 0.9), 1.4),
     ("radiator", (1.0, 0.12, 0.6), 0.45),
-    ("rubbish bin", (0.4, 0.35, 0.7), None),
+    ("bin", (0.4, 0.35, 0.7), None),
     ("poster", (0.6, 0.02, 0.8), 1.3),
 )
 
@@ -103,10 +107,11 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def _sheet(rng: np.random.Generator, P: np.ndarray, k: int, half: float) -> SurfaceSpec:
+def _sheet(rng: np.random.Generator, P: np.ndarray, k: int, half: float, split: str) -> SurfaceSpec:
     """A bedsheet on the outer wall of the turn at waypoint k."""
     d_in, d_out = _unit(P[k] - P[k - 1]), _unit(P[k + 1] - P[k])
-    label, rgb = SHEETS[int(rng.integers(len(SHEETS)))]
+    rgb = SHEET_COLOURS[int(rng.integers(len(SHEET_COLOURS)))]
+    label = vocabulary().draw(rng, "sheet", split)
     length = float(rng.uniform(2.4, 3.6))
     height = float(rng.uniform(1.5, 2.0))
     # the outer wall's face: the line through P[k] + half·d_in, running along d_out,
@@ -123,7 +128,7 @@ def _sheet(rng: np.random.Generator, P: np.ndarray, k: int, half: float) -> Surf
     )
 
 
-def _torch(rng: np.random.Generator, P: np.ndarray, k: int, half: float) -> TorchSpec:
+def _torch(rng: np.random.Generator, P: np.ndarray, k: int, half: float, split: str) -> TorchSpec:
     """A torch on a side wall of leg k (from P[k] to P[k+1]) shining back along it."""
     d = _unit(P[k + 1] - P[k])
     n = np.array([-d[1], d[0]])
@@ -139,6 +144,7 @@ def _torch(rng: np.random.Generator, P: np.ndarray, k: int, half: float) -> Torc
     return TorchSpec(
         position_m=(float(pos[0]), float(pos[1]), float(rng.uniform(0.4, 0.7))),
         yaw_rad=float(np.arctan2(np.sin(yaw), np.cos(yaw))),
+        label=vocabulary().draw(rng, "torch", split),
         beam_half_angle_deg=float(rng.uniform(15.0, 22.0)),
         range_m=8.0,
         intensity=float(rng.uniform(0.8, 1.0)),
@@ -146,7 +152,13 @@ def _torch(rng: np.random.Generator, P: np.ndarray, k: int, half: float) -> Torc
 
 
 def _objects(
-    rng: np.random.Generator, P: np.ndarray, k: int, half: float, count: int, busy: list
+    rng: np.random.Generator,
+    P: np.ndarray,
+    k: int,
+    half: float,
+    count: int,
+    busy: list,
+    split: str,
 ) -> list[ClutterSpec]:
     """Up to ``count`` textured objects on the walls of leg k, clear of the turns and of
     each other (``busy``: (leg, side, s0, s1) intervals already taken)."""
@@ -158,7 +170,8 @@ def _objects(
     for _ in range(4 * count):
         if len(out) >= count or hi - lo < 1.5:
             break
-        label, size, z = _OBJECTS[int(rng.integers(len(_OBJECTS)))]
+        kind, size, z = _OBJECTS[int(rng.integers(len(_OBJECTS)))]
+        label = vocabulary().draw(rng, kind, split)
         side = float(rng.choice([-1.0, 1.0]))
         s = float(rng.uniform(lo + size[0] / 2.0, hi - size[0] / 2.0))
         span = (s - size[0] / 2.0 - 0.2, s + size[0] / 2.0 + 0.2)
@@ -179,9 +192,12 @@ def _objects(
 
 
 def generate_corridor(seed: int, config: CorridorGenConfig | None = None) -> CorridorScenario:
-    """The corridor mission of ``seed`` (integer ≥ 1); see the module docstring."""
+    """The corridor mission of ``seed`` (integer ≥ 1); see the module docstring. The
+    seed's split (:func:`~dfm2.sim.core.splits.split_of_seed`) decides the vocabulary
+    every sheet, torch and object is named from."""
     if isinstance(seed, bool) or int(seed) != seed or seed < 1:
         raise ValueError(f"seed: must be an integer >= 1, got {seed!r}")
+    split = split_of_seed(int(seed))
     cfg = config or CorridorGenConfig()
     rng = np.random.default_rng(int(seed))
     P = _legs(rng, cfg)
@@ -192,18 +208,18 @@ def generate_corridor(seed: int, config: CorridorGenConfig | None = None) -> Cor
     while len(sheets_at) < min(cfg.min_sheets, len(turns)):
         k = missing.pop(int(rng.integers(len(missing))))
         sheets_at.append(k)
-    surfaces = tuple(_sheet(rng, P, k, half) for k in sorted(sheets_at))
+    surfaces = tuple(_sheet(rng, P, k, half, split) for k in sorted(sheets_at))
     n_torch = int(rng.integers(cfg.n_torches[0], cfg.n_torches[1] + 1))
     # legs that do not start at a sheet's turn first: a torch beside a sheet would make
     # one event with two causes
     order = rng.permutation(np.arange(1, len(P) - 1))
     legs = sorted(order, key=lambda k: k in sheets_at)[:n_torch]
-    torches = tuple(_torch(rng, P, int(k), half) for k in sorted(legs))
+    torches = tuple(_torch(rng, P, int(k), half, split) for k in sorted(legs))
     busy: list = []
     objects: list[ClutterSpec] = []
     for k in range(len(P) - 1):
         count = int(rng.integers(cfg.objects_per_leg[0], cfg.objects_per_leg[1] + 1))
-        objects += _objects(rng, P, k, half, count, busy)
+        objects += _objects(rng, P, k, half, count, busy, split)
     d0, d1 = _unit(P[1] - P[0]), _unit(P[-1] - P[-2])
     start, goal = P[0] + 0.8 * d0, P[-1] - 1.0 * d1
     corridor = CorridorSpec(
