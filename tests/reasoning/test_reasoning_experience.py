@@ -4,6 +4,7 @@ views), and a lossless round trip through a directory."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -11,12 +12,14 @@ import pytest
 from reasoning_events import pushed_event
 
 from dfm2.monitor.buffer import Frame
+from dfm2.perception.base import DenseFeatures
 from dfm2.perception.objects import DetectedObject, ObjectDetector
 from dfm2.reasoning.base import Candidate
 from dfm2.reasoning.experience import (
     build_experience,
     candidates_from_detections,
     detected_candidates,
+    mask_feature,
     read_experience,
     select_keyframes,
     write_experience,
@@ -139,6 +142,51 @@ def test_one_object_seen_in_two_frames_under_two_names_is_one_candidate(
     assert cand.position_m[0] == pytest.approx(7.0, abs=0.01)
 
 
+def _features(looks: list[tuple[Region, np.ndarray]], stride: int = 2) -> DenseFeatures:
+    """Dense features (stride 2) of a 60 × 80 image: e0 everywhere, ``looks`` per region
+    (the regions are cell-aligned)."""
+    grid = np.zeros((H // stride, W // stride, 3), dtype=np.float32)
+    grid[..., 0] = 1.0
+    for (rows, cols), v in looks:
+        grid[
+            rows.start // stride : rows.stop // stride, cols.start // stride : cols.stop // stride
+        ] = v
+    return DenseFeatures(grid, stride, (H, W))
+
+
+def test_mask_feature_is_the_pixel_weighted_mean_of_the_cells_under_the_mask() -> None:
+    feats = _features([(FAN, np.array([0.0, 1.0, 0.0]))])
+    np.testing.assert_allclose(mask_feature(feats, _mask(FAN)), [0.0, 1.0, 0.0])
+    half = _mask((slice(20, 40), slice(20, 40)))  # 200 px on the fan, 200 px beside it
+    np.testing.assert_allclose(mask_feature(feats, half), [0.5, 0.5, 0.0])
+    assert mask_feature(feats, np.zeros((H, W), bool)) is None
+    assert mask_feature(feats, np.ones((H // 2, W), bool)) is None  # another image size
+
+
+def test_candidates_get_their_look_from_the_features_of_their_views() -> None:
+    blows = np.array([0.0, 1.0, 0.0], dtype=np.float32)  # "what blows air", unit
+    a, b = (
+        _frame(10.0, x_m=5.0, regions=((FAN, 2.0),)),
+        _frame(10.1, x_m=5.5, regions=((FAN, 1.5),)),
+    )
+    tilted = np.array([0.6, 0.8, 0.0], dtype=np.float32)
+    feats = [_features([(FAN, blows)]), _features([(FAN, tilted)])]
+    dets = [[_det("air circulator", FAN)], [_det("air circulator", FAN)]]
+    texts = np.stack([blows, np.array([0.0, 0.0, 1.0], np.float32)])
+    (cand,) = candidates_from_detections(
+        [a, b], dets, ONSET, 0.0, features=feats, cause_texts=texts
+    )
+    mean = (blows + tilted) / np.linalg.norm(blows + tilted)  # equal pixels in both views
+    assert cand.looks_like_cause == pytest.approx(float(mean @ blows))
+    # without texts, or without features, there is no look
+    (plain,) = candidates_from_detections([a, b], dets, ONSET, 0.0, features=feats)
+    assert plain.looks_like_cause is None
+    (blind,) = candidates_from_detections([a, b], dets, ONSET, 0.0, cause_texts=texts)
+    assert blind.looks_like_cause is None
+    with pytest.raises(ValueError, match=r"features: expected one per frame \(2\), got 1"):
+        candidates_from_detections([a, b], dets, ONSET, 0.0, features=feats[:1], cause_texts=texts)
+
+
 def test_objects_far_apart_stay_apart_and_one_frame_never_fuses_with_itself() -> None:
     near = _frame(10.0, regions=((FAN, 2.0),))
     far = _frame(10.1, regions=((FAN, 4.0),))  # same pixels, same name, 2 m farther
@@ -236,10 +284,12 @@ def test_build_write_read_round_trip(tmp_path: Path) -> None:
     assert [t for t, _ in detector.calls] == [k.frame.t_s for k in exp.keyframes]
     assert [c.label for c in exp.candidates] == ["industrial floor fan", "cardboard box"]
     assert all(c.views == len(exp.keyframes) == 4 for c in exp.candidates)
+    looked = replace(exp.candidates[0], looks_like_cause=0.61)
+    exp = replace(exp, candidates=(looked, *exp.candidates[1:]))
     write_experience(exp, tmp_path / "ev-1")
     back = read_experience(tmp_path / "ev-1")
     assert back.narrative == exp.narrative and back.facts == exp.facts
-    assert back.candidates == exp.candidates
+    assert back.candidates == exp.candidates and back.candidates[0].looks_like_cause == 0.61
     assert [k.role for k in back.keyframes] == [k.role for k in exp.keyframes]
     for a, b in zip(exp.keyframes, back.keyframes, strict=True):
         assert a.frame.t_s == b.frame.t_s

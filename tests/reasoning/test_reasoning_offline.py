@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from reasoning_events import covariance_event, pushed_event
@@ -69,6 +71,20 @@ def test_covariance_event_blames_the_textureless_sheet(reasoner: OfflineCauseRea
         robot="wheeled robot",
     )
     assert reasoner.infer(exp).causes[0].description == "white bedsheet on the wall"
+
+
+def test_an_unfamiliar_name_that_looks_like_a_vent_is_named_by_its_look(reasoner) -> None:
+    onset = np.array([5.0, 5.0, 1.5])
+    vent = replace(_candidate("floor register", (6.0, 3.6, 0.2), onset), looks_like_cause=0.6)
+    box = replace(_candidate("cardboard box", (5.5, 6.0, 1.2), onset), looks_like_cause=0.2)
+    assert reasoner.mechanism_prior(["floor register"], "tracking_error")[0] < 0.4
+    att = reasoner.infer(_push_experience([box, vent]))
+    assert att.ok and att.causes[0].description == "floor register"
+    names_only = OfflineCauseReasoner(OfflineReasonerConfig(use_looks=False))
+    assert names_only.infer(_push_experience([box, vent])).causes == ()  # nothing plausible
+    # a look below the name's prior never lowers it
+    fan = replace(_candidate("industrial floor fan", (6.0, 3.6, 1.4), onset), looks_like_cause=0.0)
+    assert reasoner.infer(_push_experience([box, fan])).causes[0].description == fan.label
 
 
 def test_no_candidates_and_broken_input_never_raise(reasoner: OfflineCauseReasoner) -> None:

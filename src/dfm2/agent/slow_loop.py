@@ -64,6 +64,7 @@ from dfm2.monitor.events import AdversityEvent
 from dfm2.perception import DenseFeatures, DenseLanguageEncoder, ObjectDetector
 from dfm2.reasoning.base import CauseReasoner
 from dfm2.reasoning.experience import build_experience, detected_candidates
+from dfm2.reasoning.signal_kinds import signal_kind as lookup_signal_kind
 
 SIGNAL_KIND = "tracking_error"
 
@@ -100,6 +101,9 @@ class SlowLoop:
         self.target = make_fit_target(config.fit.fit_target, config)
         self.records: list[dict[str, Any]] = []
         self.failures: list[dict[str, Any]] = []
+        phrases = lookup_signal_kind(self.signal_kind).mechanism_phrases
+        # what a candidate's look is compared with: the mechanism phrases in the encoder's space
+        self._cause_texts = encoder.encode_text(list(phrases)) if phrases else None
         self.start(1.0, 0.0)
 
     def start(self, threshold: float | Calibration, t0_s: float) -> None:
@@ -224,6 +228,7 @@ class SlowLoop:
                 exp.onset_position_m,
                 heading,
                 features=[self._features.get(float(f.t_s)) for f in views],
+                cause_texts=self._cause_texts,
             )
             exp = replace(exp, candidates=cands)
         rec["narration"] = exp.narrative

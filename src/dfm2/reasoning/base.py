@@ -28,7 +28,11 @@ class Candidate:
     label: decoded natural-language label; position_m: world ENU centre;
     relative_m: position in the robot's body frame at onset (x forward, y left,
     z up); distance_m: distance from where the breach began; views: in how many
-    of the event's frames perception found it.
+    of the event's frames perception found it; looks_like_cause: how much the
+    object *looks* like a cause of the event's signal — the largest cosine, in the
+    robot's encoder space, between its mean dense feature over its masks and the
+    signal kind's mechanism phrases (None when no features were at hand): what a
+    VLM sees in the pixels whatever the object is called.
     """
 
     label: str
@@ -36,6 +40,7 @@ class Candidate:
     relative_m: tuple[float, float, float]
     distance_m: float
     views: int = 1
+    looks_like_cause: float | None = None
 
 
 @dataclass(frozen=True)

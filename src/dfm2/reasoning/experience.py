@@ -63,6 +63,7 @@ class _Track:
     pixels: int
     votes: dict[str, float]
     frames: set[int]
+    feature_sum: NDArray[np.float64] | None = None  # pixel-weighted, over views
 
     @property
     def centre_m(self) -> NDArray[np.float64]:
@@ -70,12 +71,12 @@ class _Track:
 
 
 def _fuse(
-    views: Sequence[tuple[int, DetectedObject, NDArray[np.float64], int]], radius_m: float
+    views: Sequence[tuple[int, DetectedObject, NDArray[np.float64], int, Any]], radius_m: float
 ) -> list[_Track]:
     """Greedy multi-view association, largest detections first: a detection joins the
     nearest track within ``radius_m`` that has none from its frame, else starts one."""
     tracks: list[_Track] = []
-    for frame_index, det, total, n in sorted(views, key=lambda v: -v[3]):
+    for frame_index, det, total, n, feature in sorted(views, key=lambda v: -v[3]):
         centre = total / n
         near = [
             (float(np.linalg.norm(tr.centre_m - centre)), i)
@@ -91,7 +92,23 @@ def _fuse(
             tr = _Track(total.copy(), n, {}, {frame_index})
             tracks.append(tr)
         tr.votes[det.name] = tr.votes.get(det.name, 0.0) + float(det.confidence) * n
+        if feature is not None:
+            add = n * np.asarray(feature, dtype=np.float64)
+            tr.feature_sum = add if tr.feature_sum is None else tr.feature_sum + add
     return tracks
+
+
+def mask_feature(features: DenseFeatures, mask: NDArray[np.bool_]) -> NDArray[np.float64] | None:
+    """(D,) mean feature of the cells under ``mask`` (H, W), each cell weighted by its
+    masked pixels; None for an empty mask or a mask of another image size."""
+    mask = np.asarray(mask, dtype=bool)
+    if mask.shape != tuple(features.image_shape) or not mask.any():
+        return None
+    h, w, D = features.features.shape
+    s = int(features.stride_px)
+    rows, cols = np.nonzero(mask)
+    cells = np.bincount((rows // s) * w + cols // s, minlength=h * w)
+    return cells @ features.features.reshape(h * w, D).astype(np.float64) / len(rows)
 
 
 def candidates_from_detections(
@@ -104,6 +121,8 @@ def candidates_from_detections(
     min_pixels: int = 20,
     fuse_radius_m: float = 0.75,
     ignore_labels: Sequence[str] = ("floor",),
+    features: Sequence[DenseFeatures | None] | None = None,
+    cause_texts: NDArray[np.float32] | None = None,
 ) -> tuple[Candidate, ...]:
     """The objects perception found in ``frames`` (``detections[i]`` for ``frames[i]``),
     fused over views, nearest the onset first.
@@ -114,19 +133,31 @@ def candidates_from_detections(
     views (a fan seen once as "air conditioner" and twice as "floor fan" is a floor
     fan). Objects with fewer than ``min_pixels`` pixels over all views, farther than
     ``max_distance_m`` from the onset or named in ``ignore_labels`` are dropped.
+
+    With ``features`` (frame i's dense features, or None) and ``cause_texts`` (P, D)
+    (unit text embeddings, in the same space, of what causes the event's signal), each
+    candidate's ``looks_like_cause`` is the largest cosine between its pixel-weighted
+    mean feature over its views and those texts.
     """
     if len(detections) != len(frames):
         raise ValueError(
             f"detections: expected one list per frame ({len(frames)}), got {len(detections)}"
         )
+    feats = list(features) if features is not None else [None] * len(frames)
+    if len(feats) != len(frames):
+        raise ValueError(f"features: expected one per frame ({len(frames)}), got {len(feats)}")
+    if cause_texts is None:
+        feats = [None] * len(frames)
     views = []
-    for i, (f, dets) in enumerate(zip(frames, detections, strict=True)):
+    for i, (f, dets, fx) in enumerate(zip(frames, detections, feats, strict=True)):
         for det in dets:
             if det.name in ignore_labels:
                 continue
-            bp = backproject(f.depth_m, f.K, f.T_world_cam, mask=np.asarray(det.mask, bool))
+            mask = np.asarray(det.mask, bool)
+            bp = backproject(f.depth_m, f.K, f.T_world_cam, mask=mask)
             if len(bp.points_world):
-                views.append((i, det, bp.points_world.sum(axis=0), len(bp.points_world)))
+                feature = None if fx is None else mask_feature(fx, mask)
+                views.append((i, det, bp.points_world.sum(axis=0), len(bp.points_world), feature))
     onset = np.asarray(onset_position_m, dtype=float)
     c, s = np.cos(heading_rad), np.sin(heading_rad)
     out = []
@@ -140,6 +171,10 @@ def candidates_from_detections(
             continue
         label = max(tr.votes, key=lambda name: (tr.votes[name], name))
         rel = (c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2])
+        looks = None
+        if tr.feature_sum is not None and cause_texts is not None:
+            v = tr.feature_sum / max(float(np.linalg.norm(tr.feature_sum)), 1e-12)
+            looks = float(np.max(np.asarray(cause_texts, dtype=np.float64) @ v))
         out.append(
             Candidate(
                 label,
@@ -147,6 +182,7 @@ def candidates_from_detections(
                 tuple(float(v) for v in rel),
                 dist,
                 views=len(tr.frames),
+                looks_like_cause=looks,
             )
         )
     return tuple(sorted(out, key=lambda cand: cand.distance_m))
@@ -161,10 +197,13 @@ def detected_candidates(
     **options: Any,
 ) -> tuple[Candidate, ...]:
     """:func:`candidates_from_detections` with ``detector`` run on every frame
-    (``features[i]``: frame i's dense features if already computed)."""
+    (``features[i]``: frame i's dense features if already computed; with
+    ``cause_texts`` among the options they also give each candidate's look)."""
     feats = list(features) if features is not None else [None] * len(frames)
     dets = [detector.detect(f, x) for f, x in zip(frames, feats, strict=True)]
-    return candidates_from_detections(frames, dets, onset_position_m, heading_rad, **options)
+    return candidates_from_detections(
+        frames, dets, onset_position_m, heading_rad, features=feats, **options
+    )
 
 
 def build_experience(
@@ -277,6 +316,7 @@ def read_experience(directory: str | Path) -> Experience:
                 tuple(c["relative_m"]),
                 float(c["distance_m"]),
                 int(c.get("views", 1)),
+                None if c.get("looks_like_cause") is None else float(c["looks_like_cause"]),
             )
             for c in doc["candidates"]
         )

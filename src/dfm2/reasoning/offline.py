@@ -14,7 +14,13 @@ weighted sum and turned into confidences with a softmax:
 (c) mechanism prior — language similarity (the packaged MiniLM space) between the
     candidate's label and phrases the signal kind implies: airflow sources for
     tracking error, textureless / reflective / bright things for pose covariance
-    (``SignalKind.mechanism_phrases``, :mod:`dfm2.reasoning.signal_kinds`).
+    (``SignalKind.mechanism_phrases``, :mod:`dfm2.reasoning.signal_kinds`) — or, when
+    larger, how much the candidate *looks* like one (``Candidate.looks_like_cause``:
+    its mean dense feature against the same phrases, in the robot's encoder space;
+    what a VLM sees in the pixels). A name says little about mechanism in a small
+    sentence embedder: over the tune split's names an "ajar window" scores 0.41 and a
+    "floor register" 0.18, an "air hose" 0.51 (docs/attribution.md); the look of a
+    fan, vent, window or door scores 0.56–0.65 and of every clutter kind ≤ 0.41.
 
 Candidates within ``keep_ratio`` of the best score and above ``min_confidence``
 are returned, best first, at most ``max_causes``. A candidate whose mechanism prior
@@ -81,7 +87,11 @@ def default_text_embed() -> TextEmbed:
 
 @dataclass(frozen=True)
 class OfflineReasonerConfig:
-    """Weights and cut-offs of :class:`OfflineCauseReasoner` (see module docstring)."""
+    """Weights and cut-offs of :class:`OfflineCauseReasoner` (see module docstring).
+
+    use_looks: a candidate's mechanism prior is the larger of its name's and its look's
+    (``Candidate.looks_like_cause``, when perception measured it); False: names only.
+    """
 
     proximity_scale_m: float = 3.0
     weight_proximity: float = 1.0
@@ -92,6 +102,7 @@ class OfflineReasonerConfig:
     min_confidence: float = 0.1
     min_mechanism_prior: float = 0.4
     max_causes: int = 3
+    use_looks: bool = True
 
     def __post_init__(self) -> None:
         check_number_fields(
@@ -157,6 +168,9 @@ class OfflineCauseReasoner(_OfflineStandIn, CauseReasoner):
         proximity = np.exp(-np.maximum(dist, 0.0) / cfg.proximity_scale_m)
         drift = self._drift_cue(experience, cands)
         mech = self.mechanism_prior([c.label for c in cands], experience.signal_kind)
+        if cfg.use_looks:
+            looks = [-1.0 if c.looks_like_cause is None else c.looks_like_cause for c in cands]
+            mech = np.maximum(mech, np.clip(np.array(looks, dtype=float), 0.0, 1.0))
         score = (
             cfg.weight_proximity * proximity
             + cfg.weight_drift * drift

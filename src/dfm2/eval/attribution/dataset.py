@@ -55,6 +55,7 @@ from dfm2.eval.attribution.wheeled import add_wheeled_events
 from dfm2.eval.warehouse.flight import calibration_flight, fly_path
 from dfm2.monitor.events import AdversityEvent
 from dfm2.reasoning.experience import build_experience, detected_candidates, read_experience
+from dfm2.reasoning.signal_kinds import signal_kind
 from dfm2.sim.core.geometry import BoxSet
 from dfm2.sim.core.truth import SceneTruth
 from dfm2.sim.drone.scenario import AisleSpec, HazardSpec, Scenario
@@ -145,6 +146,7 @@ def build_dataset(
     root, say, t0 = Path(directory), progress or (lambda _msg: None), time.perf_counter()
     world = DroneWorld()
     perception = dataset_perception(cfg)
+    cause_texts = perception.encode_text(list(signal_kind(KIND).mechanism_phrases))
     recorder = QueryRecorder(world, cfg.anticipative_period_s, perception, cfg)
     scenes: list[dict[str, Any]] = []
     flights: list[FlightInfo] = []
@@ -184,7 +186,10 @@ def build_dataset(
                 onset = exp.onset_position_m
                 if onset is not None:  # candidates: the whole event window
                     heading = float(exp.facts.get("heading_rad", 0.0))
-                    cands = detected_candidates(frames, perception, onset, heading)
+                    feats = [perception.encode_frame(f) for f in frames]
+                    cands = detected_candidates(
+                        frames, perception, onset, heading, feats, cause_texts=cause_texts
+                    )
                     exp = replace(exp, candidates=cands)
                 views = localisation_views(frames, ev.offset_s, LOCALISATION_FRAMES)
                 write_event(root / "events" / eid, exp, truths[eid], truth, views)

@@ -26,7 +26,7 @@ from dfm2.sim.core.truth import SceneTruth
 from dfm2.sim.perception import SimulatedPerception, perception_preset
 from dfm2.types import Observation, VelocityCommand
 
-DATASET_SCHEMA_VERSION = 2  # 2: truth boxes and the frames' scene truth, for location scoring
+DATASET_SCHEMA_VERSION = 3  # 2: truth boxes and scene truth; 3: splits, candidates' looks
 SCENE_TRUTH_FILE = "scene_truth.npz"  # the simulator's truth of an event's / flight's frames
 Box = tuple[tuple[float, float, float], tuple[float, float, float], float]
 

@@ -37,6 +37,7 @@ from dfm2.eval.attribution.records import (
 )
 from dfm2.monitor import BreachDetector, BufferConfig, DetectorConfig, FrameRingBuffer
 from dfm2.reasoning.experience import build_experience, detected_candidates
+from dfm2.reasoning.signal_kinds import signal_kind
 
 ROBOT = "wheeled robot"
 KIND = "cov_trace"
@@ -103,6 +104,7 @@ def add_wheeled_events(
     world = GroundWorld()
     world.scene_truth.capacity_frames = 4000  # the whole run's frames, like the buffer below
     perception = dataset_perception(cfg)
+    cause_texts = perception.encode_text(list(signal_kind(KIND).mechanism_phrases))
     recorder = QueryRecorder(world, cfg.anticipative_period_s, perception, cfg)  # type: ignore[arg-type]
     try:
         for seed in cfg.wheeled_seeds:
@@ -153,8 +155,14 @@ def add_wheeled_events(
                 exp = build_experience(ev, KIND, frames, perception, event_id=eid, robot=ROBOT)
                 if exp.onset_position_m is not None and frames:
                     heading = float(exp.facts.get("heading_rad", 0.0))
+                    views = frames[::2]
                     cands = detected_candidates(
-                        frames[::2], perception, exp.onset_position_m, heading
+                        views,
+                        perception,
+                        exp.onset_position_m,
+                        heading,
+                        [perception.encode_frame(f) for f in views],
+                        cause_texts=cause_texts,
                     )
                     exp = replace(exp, candidates=cands)
                 views = localisation_views(frames, ev.offset_s, a.slow.localisation_frames)

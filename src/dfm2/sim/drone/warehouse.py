@@ -120,7 +120,7 @@ class WarehouseConfig:
     clutter_per_m: float = 0.25
     hazards_per_aisle: tuple[int, int] = (3, 4)
     hazard_kind_weights: tuple[float, float, float] = (0.85, 0.1, 0.05)
-    fan_strength_mps: tuple[float, float] = (5.5, 8.5)
+    fan_strength_mps: tuple[float, float] = (6.0, 9.0)
     vent_strength_mps: tuple[float, float] = (2.0, 5.0)
     window_strength_mps: tuple[float, float] = (3.0, 6.0)
     fan_yaw_jitter_deg: float = 20.0
