@@ -14,11 +14,12 @@ from dfm2.agent.hazard_terms import sphere_cost, thin_points
 from dfm2.agent.instance_fields import InstanceFields
 from dfm2.agent.learning import fit_cause_field
 from dfm2.agent.stage_configs import PerceptionConfig, TransferConfig
-from dfm2.agent.stages import StageError, check_field
+from dfm2.agent.stages import StageError, cause_query, check_field
 from dfm2.agent.targets import PeakHoldStream, peak_hold
 from dfm2.disturbance import ShapePrior, ShapePriorTable, VoxelKernelField
 from dfm2.library import DangerEntry, DangerLibrary
 from dfm2.monitor.buffer import Frame
+from dfm2.reasoning.base import Candidate
 from dfm2.sim.perception import SimulatedPerception
 from truth_helpers import hand_perception, seen
 
@@ -262,3 +263,21 @@ def test_reidentified_partial_instances_are_weighted_up_and_widened() -> None:
     assert (met.voxel_weight, met.instance_spread) == (1.0, 0.0)  # the object it met
     plain = InstanceFields(lib, _transfer()).fields_for([track(7, 10)])[0]
     assert (plain.voxel_weight, plain.instance_spread) == (1.0, 0.0)
+
+
+def test_a_named_candidate_is_grounded_by_its_own_look_anything_else_by_text() -> None:
+    texts = {"box fan": np.array([0.0, 0.0, 1.0], np.float32)}
+    asked: list[str] = []
+
+    def encode_text(items):
+        asked.extend(items)
+        return np.stack([texts.get(t, np.array([1.0, 0.0, 0.0], np.float32)) for t in items])
+
+    seen_fan = Candidate("box fan", (1, 2, 1), (1, 0, 0), 1.0, appearance=(0.0, 3.0, 4.0))
+    unmeasured = Candidate("crate", (2, 2, 1), (2, 0, 0), 2.0)
+    q = cause_query("box fan", [unmeasured, seen_fan], encode_text)
+    np.testing.assert_allclose(q, [0.0, 0.6, 0.8], atol=1e-7)  # its look, normalised
+    assert asked == []  # no text needed
+    np.testing.assert_array_equal(cause_query("crate", [unmeasured], encode_text), [1, 0, 0])
+    np.testing.assert_array_equal(cause_query("box fan", [], encode_text), [0, 0, 1])
+    assert asked == ["crate", "box fan"]

@@ -266,10 +266,11 @@ def test_detected_candidates_runs_the_detector_on_every_frame() -> None:
     assert detector.calls == [(10.0, None), (10.1, None)]
     expected = candidates_from_detections(frames, [SCENE_DETECTIONS] * 2, ONSET, 0.0)
     assert got == expected and all(c.views == 2 for c in got)
-    feats = ["features-0", "features-1"]  # handed through as given
+    feats = [_features([(FAN, np.array([0.0, 1.0, 0.0]))]) for _ in frames]
     near = detected_candidates(frames, detector, ONSET, 0.0, features=feats, max_distance_m=3.0)
-    assert [x for _, x in detector.calls[2:]] == feats
+    assert [x for _, x in detector.calls[2:]] == feats  # handed through as given
     assert [c.label for c in near] == ["industrial floor fan"]
+    assert near[0].appearance == (0.0, 1.0, 0.0) and near[0].looks_like_cause is None
     with pytest.raises(ValueError):
         detected_candidates(frames, detector, ONSET, 0.0, features=feats[:1])
 

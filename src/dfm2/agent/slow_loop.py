@@ -11,7 +11,9 @@ the robot's own manoeuvres — a climb and descent, braking at the goal — reac
    event frame, fused over views (:func:`~dfm2.reasoning.experience.candidates_from_detections`);
    without a detector the reasoner gets none;
 2. the cause reasoner ranks causes (run synchronously here, but *scheduled*: see
-   below); the top cause's description is embedded with the encoder's text side;
+   below); the top cause is grounded by the named candidate's own appearance (its
+   mean dense feature over its masks), or by its description's text embedding when
+   it is no candidate perception measured (:func:`~dfm2.agent.stages.cause_query`);
 3. cause localisation (Eq. 2) on up to ``localisation_frames`` event frames (their
    depth restricted to each cell's majority surface; s_p threshold max(absolute,
    relative × best cell similarity)) → cause embedding e and cause voxels V nearest
@@ -51,6 +53,7 @@ from dfm2.agent.learning import field_summary, fit_cause_field
 from dfm2.agent.stages import (
     StageError,
     attribution_record,
+    cause_query,
     check_field,
     localisation_views,
     localise_event,
@@ -255,8 +258,8 @@ class SlowLoop:
         rec["stage"] = "localise"
         views = localisation_views(frames, event.offset_s, c.slow.localisation_frames)
         pairs = [(self._features_of(f), f) for f in views]
-        e_t = self.encoder.encode_text([description])[0]
-        loc = localise_event(description, e_t, pairs, event, exp.onset_position_m, c, rec)
+        query = cause_query(description, exp.candidates, self.encoder.encode_text)
+        loc = localise_event(description, query, pairs, event, exp.onset_position_m, c, rec)
 
         rec["stage"] = "fit"
         t, X, d = self._samples(event.onset_s - c.fit.fit_window_pre_s, closed_at_s)

@@ -7,7 +7,7 @@ the event's record and carries on.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -20,7 +20,7 @@ from dfm2.monitor.buffer import Frame
 from dfm2.monitor.events import AdversityEvent
 from dfm2.perception import DenseFeatures
 from dfm2.perception.localisation import CauseLocalisation, LocalisationConfig, localise_cause
-from dfm2.reasoning.base import Attribution
+from dfm2.reasoning.base import Attribution, Candidate
 
 
 class StageError(Exception):
@@ -60,6 +60,22 @@ def localisation_views(frames: Sequence[Frame], offset_s: float, n: int) -> list
         return []
     pick = np.unique(np.linspace(0, len(window) - 1, min(n, len(window))).round().astype(int))
     return [window[i] for i in pick]
+
+
+def cause_query(
+    description: str,
+    candidates: Sequence[Candidate],
+    encode_text: Callable[[Sequence[str]], NDArray[np.float32]],
+) -> NDArray[np.float32]:
+    """(D,) unit vector a named cause is localised with (Eq. 2's query): the named
+    candidate's own appearance when the reasoner named one perception measured (what
+    the robot saw of it, whatever it is called — an unfamiliar name grounds as well as
+    a familiar one), else the description's text embedding."""
+    for c in candidates:
+        if c.label == description and c.appearance is not None:
+            v = np.asarray(c.appearance, dtype=np.float32)
+            return v / max(float(np.linalg.norm(v)), 1e-12)
+    return np.asarray(encode_text([description])[0], dtype=np.float32)
 
 
 def localise_description(

@@ -32,7 +32,9 @@ class Candidate:
     object *looks* like a cause of the event's signal — the largest cosine, in the
     robot's encoder space, between its mean dense feature over its masks and the
     signal kind's mechanism phrases (None when no features were at hand): what a
-    VLM sees in the pixels whatever the object is called.
+    VLM sees in the pixels whatever the object is called; appearance: that unit mean
+    feature (D,) itself (None without features) — what the agent grounds a cause it
+    was told is this candidate with (:func:`~dfm2.agent.stages.cause_query`).
     """
 
     label: str
@@ -41,6 +43,7 @@ class Candidate:
     distance_m: float
     views: int = 1
     looks_like_cause: float | None = None
+    appearance: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)

@@ -134,10 +134,11 @@ def candidates_from_detections(
     fan). Objects with fewer than ``min_pixels`` pixels over all views, farther than
     ``max_distance_m`` from the onset or named in ``ignore_labels`` are dropped.
 
-    With ``features`` (frame i's dense features, or None) and ``cause_texts`` (P, D)
-    (unit text embeddings, in the same space, of what causes the event's signal), each
-    candidate's ``looks_like_cause`` is the largest cosine between its pixel-weighted
-    mean feature over its views and those texts.
+    With ``features`` (frame i's dense features, or None) each candidate's
+    ``appearance`` is its pixel-weighted mean feature over its views (normalised);
+    with ``cause_texts`` (P, D) as well (unit text embeddings, in the same space, of
+    what causes the event's signal) its ``looks_like_cause`` is the largest cosine
+    between that feature and those texts.
     """
     if len(detections) != len(frames):
         raise ValueError(
@@ -146,8 +147,6 @@ def candidates_from_detections(
     feats = list(features) if features is not None else [None] * len(frames)
     if len(feats) != len(frames):
         raise ValueError(f"features: expected one per frame ({len(frames)}), got {len(feats)}")
-    if cause_texts is None:
-        feats = [None] * len(frames)
     views = []
     for i, (f, dets, fx) in enumerate(zip(frames, detections, feats, strict=True)):
         for det in dets:
@@ -171,10 +170,12 @@ def candidates_from_detections(
             continue
         label = max(tr.votes, key=lambda name: (tr.votes[name], name))
         rel = (c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2])
-        looks = None
-        if tr.feature_sum is not None and cause_texts is not None:
+        looks, appearance = None, None
+        if tr.feature_sum is not None:
             v = tr.feature_sum / max(float(np.linalg.norm(tr.feature_sum)), 1e-12)
-            looks = float(np.max(np.asarray(cause_texts, dtype=np.float64) @ v))
+            appearance = tuple(float(x) for x in v)
+            if cause_texts is not None:
+                looks = float(np.max(np.asarray(cause_texts, dtype=np.float64) @ v))
         out.append(
             Candidate(
                 label,
@@ -183,6 +184,7 @@ def candidates_from_detections(
                 dist,
                 views=len(tr.frames),
                 looks_like_cause=looks,
+                appearance=appearance,
             )
         )
     return tuple(sorted(out, key=lambda cand: cand.distance_m))
@@ -317,6 +319,7 @@ def read_experience(directory: str | Path) -> Experience:
                 float(c["distance_m"]),
                 int(c.get("views", 1)),
                 None if c.get("looks_like_cause") is None else float(c["looks_like_cause"]),
+                None if c.get("appearance") is None else tuple(float(v) for v in c["appearance"]),
             )
             for c in doc["candidates"]
         )

@@ -211,15 +211,17 @@ def _on_cause(
     scoring: LocationScoring,
     ev: DatasetEvent,
     outputs: Sequence[tuple[str, Sequence[Any], Any]],
+    candidates: Sequence[Any] = (),
 ) -> tuple[bool, ...]:
     """Per (description, frames, their scene truth): whether the description localises
-    on the event's true object."""
+    on the event's true object (a post-hoc answer grounded by the named one of the
+    event's ``candidates``, as the agent does)."""
     near = ev.experience.onset_position_m
     if near is None:
         return tuple(False for _ in outputs)
     boxes = ev.truth.box_set()
     return tuple(
-        on_object(locate.voxels(d, frames, truth, near), boxes, scoring)
+        on_object(locate.voxels(d, frames, truth, near, candidates), boxes, scoring)
         for d, frames, truth in outputs
     )
 
@@ -269,7 +271,11 @@ def evaluate_attribution(
             view_truth = flight.scene_truth if flight is not None else None
             by_place = (
                 _on_cause(
-                    locate, cfg.location, ev, [(c, event_views, ev.scene_truth) for c in causes]
+                    locate,
+                    cfg.location,
+                    ev,
+                    [(c, event_views, ev.scene_truth) for c in causes],
+                    ev.experience.candidates,
                 ),
                 _on_cause(
                     locate,

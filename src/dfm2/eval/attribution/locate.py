@@ -74,10 +74,14 @@ class CauseLocator:
         frames: Sequence[Frame],
         truth: SceneTruth,
         near_m: NDArray[np.float64],
+        candidates: Sequence[Any] = (),
     ) -> NDArray[np.float64]:
         """(V, 3) cause voxel centres [m] of ``description`` on ``frames`` (whose truth
-        ``truth`` holds), the cluster nearest ``near_m`` (3,); (0, 3) if none."""
-        from dfm2.agent.stages import localise_description
+        ``truth`` holds), the cluster nearest ``near_m`` (3,); (0, 3) if none. Grounded
+        as the agent grounds a reasoner's answer: by the named one of ``candidates``'
+        appearance if it is one, else by the description's text
+        (:func:`~dfm2.agent.stages.cause_query`)."""
+        from dfm2.agent.stages import cause_query, localise_description
 
         if not frames:
             return np.zeros((0, 3))
@@ -90,7 +94,11 @@ class CauseLocator:
                     self._bound = truth
                 self._features[key] = (truth, self.perception.encode_frame(f))
             pairs.append((self._features[key][1], f))
-        if description not in self._text:
-            self._text[description] = self.perception.encode_text([description])[0]
-        loc, _ = localise_description(self._text[description], pairs, near_m, self.agent_config)
+        if candidates:
+            query = cause_query(description, candidates, self.perception.encode_text)
+        else:
+            if description not in self._text:
+                self._text[description] = self.perception.encode_text([description])[0]
+            query = self._text[description]
+        loc, _ = localise_description(query, pairs, near_m, self.agent_config)
         return loc.voxel_centers_m
