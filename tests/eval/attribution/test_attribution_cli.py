@@ -143,3 +143,29 @@ def test_build_then_reuse_the_cached_dataset(cli, tmp_path: Path, capsys) -> Non
     second = capsys.readouterr()
     assert "building" not in second.err and (ds / "index.json").stat().st_mtime_ns == built
     assert json.loads(second.out) == json.loads(first.out)
+
+
+def test_a_dataset_of_another_split_is_refused_naming_both(cli, tmp_path: Path, capsys) -> None:
+    ds = write_small_dataset(tmp_path / "ds")  # a test-split dataset
+    args = ["attribution", "--dataset", str(ds), "--out", str(tmp_path / "o"), "--split", "tune"]
+    assert cli(args) == 2
+    assert _squeeze("holds the test split, not tune") in _err(capsys)
+
+
+def test_both_splits_side_by_side(cli, tmp_path: Path, capsys) -> None:
+    write_small_dataset(tmp_path / "ds" / "test")
+    tune = write_small_dataset(tmp_path / "ds" / "tune")
+    index = json.loads((tune / "index.json").read_text())
+    index["config"]["split"] = "tune"
+    (tune / "index.json").write_text(json.dumps(index))
+    out = tmp_path / "o"
+    base = ["attribution", "--dataset", str(tmp_path / "ds"), "--out", str(out), "--split", "both"]
+    assert cli([*base, "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert set(printed) == {"tune", "test"} and printed["tune"]["split"] == "tune"
+    assert (out / "tune" / "results.json").exists() and (out / "test" / "results.json").exists()
+    assert cli(base) == 0
+    text = _squeeze(capsys.readouterr().out)
+    assert "tuneandtestsplitssidebyside" in text
+    post, anti = printed["test"]["post_hoc"]["mrr"], printed["test"]["anticipative"]["mrr"]
+    assert f"│all│4│{post:.3f}│{anti:.3f}│4│{post:.3f}│{anti:.3f}│" in text  # same data twice

@@ -27,8 +27,12 @@ from truth_helpers import hand_perception, seen
 
 
 def test_config_validates_and_interleaves_scenes() -> None:
-    cfg = AttributionDatasetConfig(cluttered_seeds=range(1, 4), sparse_seeds=(7,))
+    cfg = AttributionDatasetConfig(split="tune", cluttered_seeds=range(1, 4), sparse_seeds=(7,))
     assert cfg.scenes() == [("cluttered", 1), ("sparse", 7), ("cluttered", 2), ("cluttered", 3)]
+    test = AttributionDatasetConfig()  # the test split's scenes by default
+    assert test.cluttered_seeds == tuple(range(100_001, 100_031))
+    assert test.sparse_seeds == tuple(range(100_101, 100_131))
+    assert AttributionDatasetConfig(split="tune").sparse_seeds == tuple(range(101, 131))
     for bad in (
         {"n_events_min": 0},
         {"max_flights": 1.5},
@@ -37,9 +41,12 @@ def test_config_validates_and_interleaves_scenes() -> None:
         {"cluttered_seeds": (0,)},
         {"cluttered_seeds": (), "sparse_seeds": ()},
         {"anticipative_period_s": 0.0},
+        {"split": "holdout"},
     ):
         with pytest.raises(ValueError, match=next(iter(bad)).split("_seeds")[0]):
-            AttributionDatasetConfig(**bad)
+            AttributionDatasetConfig(**{"split": "tune", **bad})
+    with pytest.raises(ValueError, match="cluttered_seeds: every seed must lie in the test split"):
+        AttributionDatasetConfig(cluttered_seeds=(5,))
 
 
 def test_sparse_scene_and_aisle_crop() -> None:
@@ -107,6 +114,7 @@ def test_visible_labels_ignore_floor_wall_and_specks() -> None:
 def test_small_build_reloads_and_scores(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     cfg = AttributionDatasetConfig(  # the oracle: every object in view is a candidate, named truly
+        split="tune",
         n_events_min=9,
         cluttered_seeds=(1,),
         sparse_seeds=(),

@@ -11,14 +11,16 @@ from dfm2.eval.attribution.dataset import AttributionDatasetConfig, build_datase
 
 
 def test_wheeled_seeds_are_configurable() -> None:
-    assert AttributionDatasetConfig().wheeled_seeds == (1, 2, 3, 4)
-    assert AttributionDatasetConfig(wheeled_seeds=[5]).wheeled_seeds == (5,)
+    assert AttributionDatasetConfig(split="tune").wheeled_seeds == (1, 2, 3, 4)
+    assert AttributionDatasetConfig().wheeled_seeds == (100_001, 100_002, 100_003, 100_004)
+    assert AttributionDatasetConfig(split="tune", wheeled_seeds=[5]).wheeled_seeds == (5,)
 
 
 @pytest.mark.slow
 def test_corridor_runs_add_wheeled_events(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
     cfg = AttributionDatasetConfig(
+        split="tune",
         n_events_min=1,
         cluttered_seeds=(1,),
         sparse_seeds=(),

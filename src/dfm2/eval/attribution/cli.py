@@ -58,10 +58,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--split",
-        choices=SPLITS,
+        choices=(*SPLITS, "both"),
         default="test",
-        help="worlds the events come from: test (default; reported results) or tune "
-        "(development; docs/bench.md, Protocol)",
+        help="worlds the events come from: test (default; reported results), tune "
+        "(development; docs/bench.md, Protocol) or both, side by side (--dataset and "
+        "--out are then parents of tune/ and test/)",
     )
     p.add_argument("--build", action="store_true", help="rebuild the dataset even if present")
     p.add_argument(
@@ -189,43 +190,99 @@ def run_cli(args: argparse.Namespace) -> int:
     reasoner = _backend("reasoner", args.reasoner, args.model)
     lister = _backend("lister", lister_name, args.model if lister_name != "offline" else None)
     preset = args.perception or "realistic"
-    args.dataset = args.dataset or DEFAULT_DATASET / f"{args.split}-{preset}"
-    args.out = args.out or DEFAULT_OUT / f"{args.split}-{preset}"
-    ds_cfg = AttributionDatasetConfig(n_events_min=args.events, perception=preset, split=args.split)
+    splits = SPLITS if args.split == "both" else (args.split,)
+    summaries = {}
+    for split in splits:
+        # one split: --dataset / --out are its folders; both: parents of <split>/
+        dataset_dir, out = (
+            (
+                args.dataset or DEFAULT_DATASET / f"{split}-{preset}",
+                args.out or DEFAULT_OUT / f"{split}-{preset}",
+            )
+            if len(splits) == 1
+            else (
+                args.dataset / split if args.dataset else DEFAULT_DATASET / f"{split}-{preset}",
+                args.out / split if args.out else DEFAULT_OUT / f"{split}-{preset}",
+            )
+        )
+        result, dataset, summary = _run_split(
+            args, split, preset, dataset_dir, out, reasoner, lister, lister_name, err
+        )
+        summaries[split] = summary
+        if not args.json:
+            _print_table(result, summary["models"], dataset, Console())
+            Console().print(f"results: {out / 'results.json'}")
+    if args.json:
+        print(json.dumps(summaries[splits[0]] if len(splits) == 1 else summaries, indent=2))
+    elif len(splits) > 1:
+        Console().print(_splits_table(summaries))
+    return 0
+
+
+def _run_split(
+    args: argparse.Namespace,
+    split: str,
+    preset: str,
+    dataset_dir: Path,
+    out: Path,
+    reasoner: Any,
+    lister: Any,
+    lister_name: str,
+    err: Console,
+) -> tuple[AttributionResult, Dataset, dict[str, Any]]:
+    """Build or load one split's dataset, score both mechanisms, write results.json and
+    config.json into ``out``; returns (result, dataset, JSON summary)."""
+    ds_cfg = AttributionDatasetConfig(n_events_min=args.events, perception=preset, split=split)
     if args.max_flights is not None:
         ds_cfg = dataclasses.replace(ds_cfg, max_flights=args.max_flights)
-    dataset = load_or_build(args.dataset, ds_cfg, args.build, err, args.perception)
+    dataset = load_or_build(dataset_dir, ds_cfg, args.build, err, args.perception)
     n = len(dataset.attributable_events)
     if n < args.events:
         err.print(
-            f"note: {args.dataset} holds {n} attributable events (< --events {args.events}); "
+            f"note: {dataset_dir} holds {n} attributable events (< --events {args.events}); "
             "scoring those (--build to rebuild)",
             soft_wrap=True,
         )
     eval_cfg = AttributionEvalConfig(scoring=args.scoring)
     result = evaluate_attribution(dataset, reasoner, lister, eval_cfg)
     models = {"post_hoc": _model_name(reasoner), "anticipative": _model_name(lister)}
-    summary = {**result.to_json(), "models": models, "dataset": str(args.dataset)}
-    args.out.mkdir(parents=True, exist_ok=True)
+    summary = {**result.to_json(), "models": models, "dataset": str(dataset_dir), "split": split}
+    out.mkdir(parents=True, exist_ok=True)
     details = {**result.to_json(details=True), "models": models, "counts": dataset.index.counts}
-    (args.out / "results.json").write_text(json.dumps(details, indent=2))
+    (out / "results.json").write_text(json.dumps(details, indent=2))
+    command = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
+    command.pop("func", None)
     resolved = {
-        "command": {
-            k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items() if k != "func"
-        },
+        "command": command,
         "lister": lister_name,
         "dataset_config": dataset.index.config,
         "eval_config": dataclasses.asdict(eval_cfg),
         "reasoner_config": _config_doc(reasoner),
         "lister_config": _config_doc(lister),
     }
-    (args.out / "config.json").write_text(json.dumps(resolved, indent=2))
-    if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
-        _print_table(result, models, dataset, Console())
-        Console().print(f"results: {args.out / 'results.json'}")
-    return 0
+    (out / "config.json").write_text(json.dumps(resolved, indent=2))
+    return result, dataset, summary
+
+
+def _splits_table(summaries: dict[str, dict[str, Any]]) -> Table:
+    """Post-hoc and anticipative MRR per scene, the splits side by side."""
+    table = Table(title="Attribution MRR per scene: tune and test splits side by side")
+    table.add_column("Scene")
+    for split in summaries:
+        for col in ("events", "post-hoc MRR", "anticipative MRR"):
+            table.add_column(f"{split} {col}", justify="right")
+    scenes = sorted({sc for s in summaries.values() for sc in s["by_scene"]})
+    for scene in [*scenes, "all"]:
+        cells = []
+        for s in summaries.values():
+            block = s if scene == "all" else s["by_scene"].get(scene)
+            if block is None:
+                cells += ["–", "–", "–"]
+                continue
+            post, anti = block["post_hoc"], block["anticipative"]
+            cells += [str(post["n_events"]), f"{post['mrr']:.3f}", f"{anti['mrr']:.3f}"]
+        table.add_row(scene, *cells)
+    return table
 
 
 def _print_table(
