@@ -84,7 +84,8 @@ class AgentConfig:
         (dfm2-avoid-R: keep-out spheres around the matched voxels),
         ``"anticipative-gaussian"`` (pro-active: Gaussians at the listed hazards'
         centroids), ``"anticipative-sphere"`` (pro-active-avoid: keep-out spheres of
-        the listed clearance).
+        the listed clearance), ``"anticipative-field"`` (dfm2-anticipative: learned
+        fields plus broad priors at the listed hazards experience has not settled).
     slow_loop: learn from events (detector → reasoner → localisation → field fit →
         library). Off for droan-gl and the pro-active baselines.
     library_mode: ``"fresh"`` (empty library at every ``reset``) or ``"carry"``.

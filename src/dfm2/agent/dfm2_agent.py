@@ -235,6 +235,10 @@ class ExperienceAgent(Agent):
         if slow is not None and obs.frame is not None:
             self._guarded("buffer", t, slow.push_frame, obs.frame, feats)
         nu, x_plan = self._signal(obs)
+        if fast.term.observes and slow is not None and nu is not None and t >= slow.armed_from_s:
+            theta = float(slow.detector.config.theta_on)
+            if self._guarded("hazard", t, fast.term.observe, t, state.position_m, nu, theta):
+                fast.mark_dirty()
         if slow is not None and nu is not None:
             t0 = time.perf_counter()
             slow.observe(t, state.position_m, x_plan, nu)

@@ -7,6 +7,7 @@
 | ``pro-active-avoid`` | same listing + clearance radius | keep-out spheres (clearance) | off |
 | ``dfm2-avoid-1.5``, ``-2.5`` | experience library | keep-out spheres, R = 1.5 / 2.5 m | on |
 | ``dfm2`` | experience-driven library | learned fields w·(μ + κσ) | on |
+| ``dfm2-anticipative`` | lister + library | learned fields + unsettled broad priors | on |
 
 ``make_agent(name, **overrides)`` builds an :class:`ExperienceAgent` from the named
 config with fields replaced — by unique leaf name as keywords
@@ -46,6 +47,7 @@ METHODS: Registry[ConfigFactory] = Registry(
         "dfm2-avoid-1.5": partial(_config, "dfm2-avoid-1.5", "sphere", True, sphere_radius_m=1.5),
         "dfm2-avoid-2.5": partial(_config, "dfm2-avoid-2.5", "sphere", True, sphere_radius_m=2.5),
         "dfm2": partial(_config, "dfm2", "field", True),
+        "dfm2-anticipative": partial(_config, "dfm2-anticipative", "anticipative-field", True),
     },
     arg="config_factory",
 )

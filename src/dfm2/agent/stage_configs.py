@@ -53,6 +53,13 @@ class HazardTermConfig:
     kappa: κ of ``"field"``'s μ + κσ.
     gaussian_sigma_per_clearance, gaussian_weight: ``"anticipative-gaussian"``'s
         Gaussians have σ = clearance × this and peak = weight × the lister's confidence.
+    prior_sigma_per_clearance, prior_weight: ``"anticipative-field"``'s broad priors
+        around listed hazards experience has not settled (σ = clearance × this, peak =
+        weight × confidence); prior_supersede_m: a prior within this of a learned
+        instance's voxels is dropped (the learned field takes over) [m];
+        prior_clear_radius_m: a listed hazard the robot passed this close to
+        (horizontally) with ν below θ throughout is cleared — harmless — and its
+        description gets no prior again [m].
     """
 
     _section: ClassVar[str] = "hazard"
@@ -61,11 +68,23 @@ class HazardTermConfig:
     kappa: float = 1.0
     gaussian_sigma_per_clearance: float = 0.5
     gaussian_weight: float = 1.0
+    prior_sigma_per_clearance: float = 0.75
+    prior_weight: float = 0.5
+    prior_supersede_m: float = 1.5
+    prior_clear_radius_m: float = 2.0
 
     def __post_init__(self) -> None:
-        names = ("sphere_radius_m", "sphere_cell_m", "gaussian_sigma_per_clearance")
+        names = (
+            "sphere_radius_m",
+            "sphere_cell_m",
+            "gaussian_sigma_per_clearance",
+            "prior_sigma_per_clearance",
+            "prior_clear_radius_m",
+        )
         _numbers(self, names, strictly=True)
-        _numbers(self, ("kappa", "gaussian_weight"), strictly=False)
+        _numbers(
+            self, ("kappa", "gaussian_weight", "prior_weight", "prior_supersede_m"), strictly=False
+        )
 
 
 def _agent_trajectory() -> TrajectoryLibraryConfig:

@@ -3,7 +3,8 @@
 * :class:`HazardTerm`, :class:`HazardContext` — the interface (:mod:`.base`).
 * :data:`HAZARD_TERMS`, :func:`register_hazard_term` — the registry; the five terms
   of Table I (``none``, ``field``, ``sphere``, ``anticipative-gaussian``,
-  ``anticipative-sphere``) are registered on import (:mod:`.builtin`).
+  ``anticipative-sphere``) and dfm2-anticipative's ``anticipative-field`` are
+  registered on import (:mod:`.builtin`).
 * :func:`field_cost`, :func:`sphere_cost`, :func:`gaussian_cost`,
   :func:`thin_points` — the cost builders they share (:mod:`.costs`).
 

@@ -25,7 +25,9 @@ The class declares what it needs; the fast loop provides exactly that:
   tracked (``ctx.listed``);
 * ``needs_perception`` — camera frames are encoded (default: any of the above);
 * ``builds_cost`` — False only for a term that never yields a cost (``"none"``),
-  which lets the agent skip the hazard step.
+  which lets the agent skip the hazard step;
+* ``observes`` — :meth:`HazardTerm.observe` is called every armed control tick with
+  ν and θ (a term that learns from what the robot felt where).
 
 A term is constructed once per agent with the agent's config (``term(config)``);
 its own settings are its constructor's business (built-in terms read
@@ -39,6 +41,9 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
 
 from dfm2.agent.hazard_map import InstanceTrack
 from dfm2.agent.registry import Registry
@@ -81,9 +86,17 @@ class HazardTerm(ABC):
     uses_fields: ClassVar[bool] = False
     uses_lister: ClassVar[bool] = False
     builds_cost: ClassVar[bool] = True
+    observes: ClassVar[bool] = False
 
     def __init__(self, config: Any) -> None:
         self.config = config
+
+    def observe(
+        self, t_s: float, position_m: NDArray[np.float64], nu: float, threshold: float
+    ) -> bool:
+        """One control tick of what the robot felt (``observes`` terms only): ν and
+        the monitor's θ at its position [m, world]; True when the cost must be rebuilt."""
+        return False
 
     @classmethod
     def needs_perception(cls) -> bool:

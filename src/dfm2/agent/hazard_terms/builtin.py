@@ -1,4 +1,5 @@
-"""The five hazard terms of Table I (DESIGN.md "Methods compared"), registered by name.
+"""The hazard terms of Table I (DESIGN.md "Methods compared") and dfm2-anticipative's,
+registered by name.
 
 * ``none`` (droan-gl): geometry only.
 * ``field`` (dfm2): :class:`~dfm2.planning.FieldHazardCost` over the transferred
@@ -10,10 +11,14 @@
 * ``anticipative-gaussian`` (pro-active, Language-as-Cost style): one Gaussian per
   grounded listed hazard at its voxels' centroid, σ = clearance × scale, peak =
   weight × the lister's confidence.
+* ``anticipative-field`` (dfm2-anticipative, beyond the paper): dfm2's learned fields
+  plus broad priors around the listed hazards experience has not settled
+  (:mod:`dfm2.agent.hazard_terms.anticipative_field`).
 """
 
 from __future__ import annotations
 
+from dfm2.agent.hazard_terms.anticipative_field import AnticipativeFieldTerm
 from dfm2.agent.hazard_terms.base import (
     HAZARD_TERMS,
     HazardContext,
@@ -83,11 +88,12 @@ BUILTIN_HAZARD_TERMS: dict[str, type[HazardTerm]] = {
     "sphere": SphereTerm,
     "anticipative-gaussian": ListedGaussianTerm,
     "anticipative-sphere": ListedSphereTerm,
+    "anticipative-field": AnticipativeFieldTerm,
 }
 
 
 def register_builtin_hazard_terms() -> None:
-    """Register the five built-in terms (idempotent; a user's override is kept)."""
+    """Register the built-in terms (idempotent; a user's override is kept)."""
     for name, cls in BUILTIN_HAZARD_TERMS.items():
         if name not in HAZARD_TERMS:
             register_hazard_term(name, cls)
