@@ -80,7 +80,7 @@ def test_an_unfamiliar_name_that_looks_like_a_vent_is_named_by_its_look(reasoner
     assert reasoner.mechanism_prior(["floor register"], "tracking_error")[0] < 0.4
     att = reasoner.infer(_push_experience([box, vent]))
     assert att.ok and att.causes[0].description == "floor register"
-    names_only = OfflineCauseReasoner(OfflineReasonerConfig(use_looks=False))
+    names_only = OfflineCauseReasoner(OfflineReasonerConfig(mechanism_cue="name"))
     assert names_only.infer(_push_experience([box, vent])).causes == ()  # nothing plausible
     # a look below the name's prior never lowers it
     fan = replace(_candidate("industrial floor fan", (6.0, 3.6, 1.4), onset), looks_like_cause=0.0)

@@ -63,6 +63,7 @@ from dfm2.reasoning.signal_kinds import SIGNAL_KINDS
 from dfm2.reasoning.signal_kinds import signal_kind as lookup_signal_kind
 
 TextEmbed = Callable[[Sequence[str]], NDArray[np.float32]]
+MECHANISM_CUES = ("name", "look", "max")
 
 # (category phrase, clearance radius [m]) for the anticipative lister.
 HAZARD_CATEGORIES: tuple[tuple[str, float], ...] = (
@@ -89,8 +90,9 @@ def default_text_embed() -> TextEmbed:
 class OfflineReasonerConfig:
     """Weights and cut-offs of :class:`OfflineCauseReasoner` (see module docstring).
 
-    use_looks: a candidate's mechanism prior is the larger of its name's and its look's
-    (``Candidate.looks_like_cause``, when perception measured it); False: names only.
+    mechanism_cue: what a candidate's mechanism prior comes from — ``"name"`` (its
+    label against the mechanism phrases), ``"look"`` (its ``looks_like_cause`` when
+    perception measured it, else its name) or ``"max"`` (the larger of the two).
     """
 
     proximity_scale_m: float = 3.0
@@ -102,7 +104,7 @@ class OfflineReasonerConfig:
     min_confidence: float = 0.1
     min_mechanism_prior: float = 0.4
     max_causes: int = 3
-    use_looks: bool = True
+    mechanism_cue: str = "max"
 
     def __post_init__(self) -> None:
         check_number_fields(
@@ -112,6 +114,10 @@ class OfflineReasonerConfig:
         unit = ("keep_ratio", "min_confidence", "min_mechanism_prior")
         check_number_fields(self, unit, low=0.0, high=1.0)
         check_count_fields(self, ("max_causes",))
+        if self.mechanism_cue not in MECHANISM_CUES:
+            raise ValueError(
+                f"mechanism_cue: must be one of {MECHANISM_CUES}, got {self.mechanism_cue!r}"
+            )
 
 
 class _OfflineStandIn:
@@ -168,9 +174,16 @@ class OfflineCauseReasoner(_OfflineStandIn, CauseReasoner):
         proximity = np.exp(-np.maximum(dist, 0.0) / cfg.proximity_scale_m)
         drift = self._drift_cue(experience, cands)
         mech = self.mechanism_prior([c.label for c in cands], experience.signal_kind)
-        if cfg.use_looks:
-            looks = [-1.0 if c.looks_like_cause is None else c.looks_like_cause for c in cands]
-            mech = np.maximum(mech, np.clip(np.array(looks, dtype=float), 0.0, 1.0))
+        if cfg.mechanism_cue != "name":
+            looks = np.array(
+                [np.nan if c.looks_like_cause is None else c.looks_like_cause for c in cands]
+            )
+            measured = np.isfinite(looks)
+            look = np.clip(np.where(measured, looks, 0.0), 0.0, 1.0)
+            if cfg.mechanism_cue == "look":
+                mech = np.where(measured, look, mech)
+            else:
+                mech = np.maximum(mech, look)
         score = (
             cfg.weight_proximity * proximity
             + cfg.weight_drift * drift
