@@ -82,9 +82,20 @@ def test_an_unfamiliar_name_that_looks_like_a_vent_is_named_by_its_look(reasoner
     assert att.ok and att.causes[0].description == "floor register"
     names_only = OfflineCauseReasoner(OfflineReasonerConfig(mechanism_cue="name"))
     assert names_only.infer(_push_experience([box, vent])).causes == ()  # nothing plausible
-    # a look below the name's prior never lowers it
+    # the default cue is the look alone: a familiar name that looks like nothing is not
+    # named; "max" keeps the name's prior, and an unmeasured look falls back to the name
     fan = replace(_candidate("industrial floor fan", (6.0, 3.6, 1.4), onset), looks_like_cause=0.0)
-    assert reasoner.infer(_push_experience([box, fan])).causes[0].description == fan.label
+    assert reasoner.config.mechanism_cue == "look"
+    assert reasoner.infer(_push_experience([box, fan])).causes == ()
+    larger = OfflineCauseReasoner(OfflineReasonerConfig(mechanism_cue="max"))
+    assert larger.infer(_push_experience([box, fan])).causes[0].description == fan.label
+    unmeasured = replace(fan, looks_like_cause=None)
+    assert reasoner.infer(_push_experience([box, unmeasured])).causes[0].description == fan.label
+
+
+def test_an_unknown_mechanism_cue_is_refused_naming_the_choices() -> None:
+    with pytest.raises(ValueError, match="mechanism_cue: must be one of"):
+        OfflineReasonerConfig(mechanism_cue="colour")
 
 
 def test_no_candidates_and_broken_input_never_raise(reasoner: OfflineCauseReasoner) -> None:

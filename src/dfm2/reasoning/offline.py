@@ -104,7 +104,7 @@ class OfflineReasonerConfig:
     min_confidence: float = 0.1
     min_mechanism_prior: float = 0.4
     max_causes: int = 3
-    mechanism_cue: str = "max"
+    mechanism_cue: str = "look"  # chosen on the tune attribution split (docs/attribution.md)
 
     def __post_init__(self) -> None:
         check_number_fields(

@@ -48,6 +48,7 @@ DEFAULT_METHODS = (
     "dfm2-avoid-1.5",
     "dfm2-avoid-2.5",
     "dfm2",
+    "dfm2-anticipative",
 )
 
 

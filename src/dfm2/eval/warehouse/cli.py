@@ -91,5 +91,5 @@ def outcome_rich_table(summary: dict) -> Table:
     for col in ("Method", *OUTCOME_COLUMNS):
         table.add_column(col, justify="left" if col == "Method" else "right")
     for m, s in summary["methods"].items():
-        table.add_row(m, *(str(v) for v in outcome_cells(s)))
+        table.add_row(m, *outcome_cells(s))
     return table

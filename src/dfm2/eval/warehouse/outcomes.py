@@ -11,6 +11,10 @@ stall limit, or the time limit) or ``error`` (the trial broke). A crash is place
   that learns from its first encounter should survive);
 * ``"no hazard near"`` — no hazard within ``HAZARD_NEAR_M`` (the method's own
   flying: a keep-out squeezing it into a rack, a detour into clutter).
+
+The *not-fooled-twice rate* is the share of goals among the trials that got past
+their first hazard (every trial but the first-hazard crashes): how well a method
+does once it has met, and lived through, one hazard.
 """
 
 from __future__ import annotations
@@ -53,7 +57,9 @@ def outcome_breakdown(results: Sequence[Any]) -> dict[str, Any]:
     for r in results:  # an outcome this module does not know is still counted
         outcomes.setdefault(r.outcome, sum(x.outcome == r.outcome for x in results))
     sites = {s: sum(r.crash_site == s for r in results) for s in CRASH_SITES}
-    return {"outcomes": outcomes, "crash_sites": sites}
+    past_first = len(results) - sites["first hazard"]
+    not_fooled = outcomes["goal"] / past_first if past_first else None
+    return {"outcomes": outcomes, "crash_sites": sites, "not_fooled_twice": not_fooled}
 
 
 OUTCOME_COLUMNS = (
@@ -64,13 +70,17 @@ OUTCOME_COLUMNS = (
     "Timeout",
     "Out of bounds",
     "Error",
+    "Not fooled twice",
 )
 
 
-def outcome_cells(method_summary: dict[str, Any]) -> list[int]:
-    """One method's trial counts in the order of :data:`OUTCOME_COLUMNS`."""
+def outcome_cells(method_summary: dict[str, Any]) -> list[str]:
+    """One method's trial counts (and not-fooled-twice rate, %) in the order of
+    :data:`OUTCOME_COLUMNS`."""
     o, c = method_summary["outcomes"], method_summary["crash_sites"]
-    return [o["goal"], *(c[k] for k in CRASH_SITES), o["timeout"], o["out_of_bounds"], o["error"]]
+    counts = [o["goal"], *(c[k] for k in CRASH_SITES), o["timeout"], o["out_of_bounds"], o["error"]]
+    rate = method_summary.get("not_fooled_twice")
+    return [str(v) for v in counts] + ["–" if rate is None else f"{100 * rate:.0f} %"]
 
 
 def outcome_table(summary: dict[str, Any]) -> str:
@@ -78,7 +88,6 @@ def outcome_table(summary: dict[str, Any]) -> str:
     head = "| Method | " + " | ".join(OUTCOME_COLUMNS) + " |\n"
     head += "|---" * (len(OUTCOME_COLUMNS) + 1) + "|\n"
     rows = [
-        f"| {m} | " + " | ".join(str(v) for v in outcome_cells(s)) + " |"
-        for m, s in summary["methods"].items()
+        f"| {m} | " + " | ".join(outcome_cells(s)) + " |" for m, s in summary["methods"].items()
     ]
     return head + "\n".join(rows) + "\n"
