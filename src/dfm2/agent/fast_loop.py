@@ -183,6 +183,8 @@ class FastLoop:
             listed,
             c.hazard_term,
             self.fields.fields_for if term.uses_fields else None,
+            self.occupancy if self.plans else None,
+            self.reference,
         )
         cost = term.build(ctx)
         self._hazard = cost

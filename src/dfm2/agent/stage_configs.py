@@ -50,6 +50,12 @@ class HazardTermConfig:
     sphere_radius_m: fixed keep-out radius of ``"sphere"`` [m] (dfm2-avoid-R).
     sphere_cell_m: matched voxels are thinned to one sphere per cell of this edge [m]
         (the union of spheres changes by at most cell·√3/2).
+    keep_out_passable: every keep-out (``"sphere"``, ``"anticipative-sphere"``) is
+        shrunk to leave the robot's width (2 × (robot radius + safety margin)) free
+        beside or over its object (:mod:`dfm2.agent.hazard_terms.passage`); False:
+        the fixed radius, whatever it closes.
+    keep_out_min_voxels: an instance with fewer matched voxels gets no keep-out (a
+        few stray voxels on a rack face are a false match more often than a hazard).
     kappa: κ of ``"field"``'s μ + κσ.
     gaussian_sigma_per_clearance, gaussian_weight: ``"anticipative-gaussian"``'s
         Gaussians have σ = clearance × this and peak = weight × the lister's confidence.
@@ -65,6 +71,8 @@ class HazardTermConfig:
     _section: ClassVar[str] = "hazard"
     sphere_radius_m: float = 1.5
     sphere_cell_m: float = 0.4
+    keep_out_passable: bool = True
+    keep_out_min_voxels: int = 1
     kappa: float = 1.0
     gaussian_sigma_per_clearance: float = 0.5
     gaussian_weight: float = 1.0
@@ -85,6 +93,7 @@ class HazardTermConfig:
         _numbers(
             self, ("kappa", "gaussian_weight", "prior_weight", "prior_supersede_m"), strictly=False
         )
+        check_count_fields(self, ("keep_out_min_voxels",))
 
 
 def _agent_trajectory() -> TrajectoryLibraryConfig:

@@ -52,6 +52,8 @@ from dfm2.planning import HazardCost
 
 if TYPE_CHECKING:
     from dfm2.agent.anticipative import ListedEntry
+    from dfm2.mapping import OccupancyMap
+    from dfm2.planning import ReferencePath
 
 
 @dataclass(frozen=True)
@@ -60,7 +62,9 @@ class HazardContext:
 
     t_s: sim time [s]; tracks: instances of library entries (empty unless the term
     ``uses_library`` or the slow loop maps); listed: (track, listed entry) pairs of
-    the grounded anticipative hazards (empty unless ``uses_lister``).
+    the grounded anticipative hazards (empty unless ``uses_lister``); occupancy,
+    reference: the planner's occupancy map and reference path (None when nothing is
+    planned, e.g. a log replay) — what a keep-out needs to stay passable.
     """
 
     t_s: float
@@ -68,6 +72,8 @@ class HazardContext:
     listed: Sequence[tuple[InstanceTrack, ListedEntry]]
     term: str
     transfer: Callable[[Sequence[InstanceTrack]], list[VoxelKernelField]] | None = None
+    occupancy: OccupancyMap | None = None
+    reference: ReferencePath | None = None
 
     def fields(self) -> list[VoxelKernelField]:
         """The learned field of every track whose entry has one, transferred to the

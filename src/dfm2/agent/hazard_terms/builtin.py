@@ -7,7 +7,9 @@ registered by name.
 * ``sphere`` (dfm2-avoid-R): keep-out spheres of the fixed radius R
   (``config.hazard.sphere_radius_m``) around the instances' matched voxels.
 * ``anticipative-sphere`` (pro-active-avoid): the same spheres around the grounded
-  listed hazards, with the clearance radius the lister gave each.
+  listed hazards, with the clearance radius the lister gave each. Both keep-outs
+  shrink to stay passable beside or over their object and skip instances of fewer
+  than ``hazard.keep_out_min_voxels`` voxels (:func:`keep_outs`).
 * ``anticipative-gaussian`` (pro-active, Language-as-Cost style): one Gaussian per
   grounded listed hazard at its voxels' centroid, σ = clearance × scale, peak =
   weight × the lister's confidence.
@@ -18,6 +20,12 @@ registered by name.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from dfm2.agent.hazard_map import InstanceTrack
 from dfm2.agent.hazard_terms.anticipative_field import AnticipativeFieldTerm
 from dfm2.agent.hazard_terms.base import (
     HAZARD_TERMS,
@@ -26,6 +34,7 @@ from dfm2.agent.hazard_terms.base import (
     register_hazard_term,
 )
 from dfm2.agent.hazard_terms.costs import field_cost, gaussian_cost, sphere_cost
+from dfm2.agent.hazard_terms.passage import passable_radii
 from dfm2.planning import HazardCost
 
 
@@ -48,14 +57,39 @@ class FieldTerm(HazardTerm):
         return field_cost(ctx.fields(), self.config.hazard.kappa)
 
 
+def keep_outs(
+    config: Any, ctx: HazardContext, tracks: Sequence[InstanceTrack], radii_m: Sequence[float]
+) -> HazardCost | None:
+    """Keep-out spheres of ``radii_m`` around ``tracks``' voxels, under the config's
+    ``hazard.keep_out_*`` rules: small instances dropped, radii made passable (when the
+    context has the planner's map and path)."""
+    h, traj = config.hazard, config.planner.trajectory
+    kept = [(tr, r) for tr, r in zip(tracks, radii_m, strict=True)]
+    kept = [(tr, r) for tr, r in kept if len(tr.centers_m) >= h.keep_out_min_voxels]
+    if not kept:
+        return None
+    radii = np.array([r for _, r in kept], dtype=float)
+    if h.keep_out_passable and ctx.occupancy is not None and ctx.reference is not None:
+        radii = passable_radii(
+            [tr for tr, _ in kept],
+            radii,
+            ctx.occupancy,
+            ctx.reference,
+            passage_m=2.0 * (traj.robot_radius_m + traj.safety_margin_m),
+            max_altitude_m=traj.max_altitude_m,
+        )
+    kept = [(tr, r) for (tr, _), r in zip(kept, radii, strict=True) if r > 0]
+    return sphere_cost([tr for tr, _ in kept], [r for _, r in kept], h.sphere_cell_m)
+
+
 class SphereTerm(HazardTerm):
     """Keep-out spheres of a fixed radius around matched voxels (dfm2-avoid-R)."""
 
     uses_library = True
 
     def build(self, ctx: HazardContext) -> HazardCost | None:
-        c = self.config
-        return sphere_cost(list(ctx.tracks), c.hazard.sphere_radius_m, c.hazard.sphere_cell_m)
+        radius = self.config.hazard.sphere_radius_m
+        return keep_outs(self.config, ctx, ctx.tracks, [radius] * len(ctx.tracks))
 
 
 class ListedSphereTerm(HazardTerm):
@@ -65,8 +99,7 @@ class ListedSphereTerm(HazardTerm):
 
     def build(self, ctx: HazardContext) -> HazardCost | None:
         tracks = [tr for tr, _ in ctx.listed]
-        clear = [e.clearance_m for _, e in ctx.listed]
-        return sphere_cost(tracks, clear, self.config.hazard.sphere_cell_m)
+        return keep_outs(self.config, ctx, tracks, [e.clearance_m for _, e in ctx.listed])
 
 
 class ListedGaussianTerm(HazardTerm):
