@@ -42,12 +42,17 @@ METHODS: Registry[ConfigFactory] = Registry(
     "method",
     {
         "droan-gl": partial(_config, "droan-gl", "none", False),
-        "pro-active": partial(_config, "pro-active", "anticipative-gaussian", False),
+        # constants picked by the tune grid (benchmarks/tune_grid.py, docs/bench.md)
+        "pro-active": partial(
+            _config, "pro-active", "anticipative-gaussian", False, gaussian_weight=2.0
+        ),
         "pro-active-avoid": partial(_config, "pro-active-avoid", "anticipative-sphere", False),
         "dfm2-avoid-1.5": partial(_config, "dfm2-avoid-1.5", "sphere", True, sphere_radius_m=1.5),
         "dfm2-avoid-2.5": partial(_config, "dfm2-avoid-2.5", "sphere", True, sphere_radius_m=2.5),
-        "dfm2": partial(_config, "dfm2", "field", True),
-        "dfm2-anticipative": partial(_config, "dfm2-anticipative", "anticipative-field", True),
+        "dfm2": partial(_config, "dfm2", "field", True, kappa=2.0),
+        "dfm2-anticipative": partial(
+            _config, "dfm2-anticipative", "anticipative-field", True, prior_weight=1.0
+        ),
     },
     arg="config_factory",
 )
