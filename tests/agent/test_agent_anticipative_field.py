@@ -41,7 +41,7 @@ def test_listed_hazards_are_broad_weak_priors(term) -> None:
     sigma = h.prior_sigma_per_clearance * 2.0
     at_sigma = float(cost.cost(np.array([[5.1, sigma, 1.5]]))[0])
     assert at_sigma == pytest.approx(peak * np.exp(-0.5), rel=1e-2)
-    assert h.prior_weight < CONFIG.hazard.gaussian_weight  # weaker than pro-active's
+    assert h.prior_weight < method_config("pro-active").hazard.gaussian_weight  # weaker
 
 
 def test_a_learned_instance_supersedes_the_prior(term) -> None:
