@@ -79,7 +79,8 @@ def test_the_bag_holds_every_stream_in_standard_messages(recorded) -> None:
     assert n_img == len(msgs[C.depth]) == len(msgs[C.camera_info]) == len(msgs[C.truth_labels])
     assert len(msgs[C.truth_times]) == n_img
     assert 9 * report["duration_s"] <= n_img <= 11 * report["duration_s"] + 2  # 10 Hz camera
-    assert n_odom >= 2 * n_img and len(msgs[C.tf]) == n_odom + n_img
+    # 20 Hz odometry, 10 Hz camera (a frame at both ends: one odometry message fewer)
+    assert n_odom >= 2 * (n_img - 1) and len(msgs[C.tf]) == n_odom + n_img
     assert n_odom - 5 < len(msgs[C.setpoint]) <= n_odom  # a setpoint once a plan exists
     for topic, items in msgs.items():
         stamps = [t for t, _ in items]
