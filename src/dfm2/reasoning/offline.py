@@ -14,13 +14,15 @@ weighted sum and turned into confidences with a softmax:
 (c) mechanism prior — language similarity (the packaged MiniLM space) between the
     candidate's label and phrases the signal kind implies: airflow sources for
     tracking error, textureless / reflective / bright things for pose covariance
-    (``SignalKind.mechanism_phrases``, :mod:`dfm2.reasoning.signal_kinds`) — or, when
-    larger, how much the candidate *looks* like one (``Candidate.looks_like_cause``:
-    its mean dense feature against the same phrases, in the robot's encoder space;
-    what a VLM sees in the pixels). A name says little about mechanism in a small
-    sentence embedder: over the tune split's names an "ajar window" scores 0.41 and a
-    "floor register" 0.18, an "air hose" 0.51 (docs/attribution.md); the look of a
-    fan, vent, window or door scores 0.56–0.65 and of every clutter kind ≤ 0.41.
+    (``SignalKind.mechanism_phrases``, :mod:`dfm2.reasoning.signal_kinds`) — or how
+    much the candidate *looks* like one (``Candidate.looks_like_cause``: its mean
+    dense feature against the same phrases, in the robot's encoder space; what a VLM
+    sees in the pixels): by default the look alone wherever perception measured it,
+    the name where it did not (``OfflineReasonerConfig.mechanism_cue``). A name says
+    little about mechanism in a small sentence embedder: over the tune split's names
+    an "ajar window" scores 0.41 and a "floor register" 0.18, an "air hose" 0.51
+    (docs/attribution.md); the look of a fan, vent, window or door scores 0.56–0.65
+    and of every clutter kind ≤ 0.41.
 
 Candidates within ``keep_ratio`` of the best score and above ``min_confidence``
 are returned, best first, at most ``max_causes``. A candidate whose mechanism prior

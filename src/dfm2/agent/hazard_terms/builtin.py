@@ -64,8 +64,8 @@ def keep_outs(
     ``hazard.keep_out_*`` rules: small instances dropped, radii made passable (when the
     context has the planner's map and path)."""
     h, traj = config.hazard, config.planner.trajectory
-    kept = [(tr, r) for tr, r in zip(tracks, radii_m, strict=True)]
-    kept = [(tr, r) for tr, r in kept if len(tr.centers_m) >= h.keep_out_min_voxels]
+    pairs = zip(tracks, radii_m, strict=True)
+    kept = [(tr, r) for tr, r in pairs if len(tr.centers_m) >= h.keep_out_min_voxels]
     if not kept:
         return None
     radii = np.array([r for _, r in kept], dtype=float)
