@@ -1,13 +1,20 @@
-"""Real-time factor of the embedded simulator (issue: embedded simulator).
+"""Real-time factor of the embedded simulator and the cost of a camera frame, for
+both camera backends side by side (issues: embedded simulator; twice the missions
+per CPU-second).
 
 Flies 30 s of simulated time through the seed-1 warehouse (the mission aisle,
 re-spawning if an episode ends early) with the camera at 240×180 @ 10 Hz and at
-the paper's 480×360 @ 10 Hz, and without a camera, and prints the real-time factor
-(simulated seconds per wall second; targets ≥ 3× and ≥ 1×) and, beside it, the
-simulated seconds per CPU second of this process (the same number on an idle
-machine; steadier than wall time on a shared one). ``--repeats N`` flies each case
-N times and reports medians. Importing PyFlyt and the first reset (numba's JIT
-compilation of PyFlyt's controllers) are timed separately from a warm reset.
+the paper's 480×360 @ 10 Hz — each with the ray-casting camera (``raycast``, the
+default) and with pybullet's TinyRenderer (``tinyrenderer``, the former path) —
+and without a camera, and prints the real-time factor (simulated seconds per wall
+second; targets ≥ 10× for raycast at 240×180, ≥ 3× and ≥ 1× for the former ones)
+and, beside it, the simulated seconds per CPU second of this process (the same
+number on an idle machine; steadier than wall time on a shared one). Then it
+renders the camera poses of the 240×180 flight with both backends in this process
+and prints the median frame time of each and their ratio (target ≥ 5×).
+``--repeats N`` flies each case N times and reports medians. Importing PyFlyt and
+the first reset (numba's JIT compilation of PyFlyt's controllers) are timed
+separately from a warm reset.
 
 Run:  .venv/bin/python benchmarks/bench_sim.py [--sim-seconds 30] [--repeats 1] [--json]
 """
@@ -23,7 +30,9 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from dfm2.sim.core.cameras import make_camera
 from dfm2.sim.core.pybullet_client import quiet_native_output
+from dfm2.sim.core.specs import CAMERA_BACKENDS
 from dfm2.sim.drone.scenario import Scenario
 from dfm2.sim.drone.warehouse import generate
 from dfm2.sim.drone.world import DroneWorld
@@ -44,8 +53,11 @@ def mission_waypoints(scenario: Scenario) -> list[np.ndarray]:
     return [np.array([aisle.start_m[0], aisle.start_m[1], goal[2]]), goal]
 
 
-def flight_rtf(world: DroneWorld, scenario: Scenario, sim_seconds: float) -> dict[str, float]:
-    """Fly ``sim_seconds`` of simulated time and return RTF, frames and resets."""
+def flight_rtf(
+    world: DroneWorld, scenario: Scenario, sim_seconds: float, poses: list | None = None
+) -> dict[str, float]:
+    """Fly ``sim_seconds`` of simulated time and return RTF, frames and resets (the
+    frames' camera poses are appended to ``poses``)."""
     sim_t, frames, resets, seed = 0.0, 0, 0, 1
     wall0, cpu0 = time.perf_counter(), time.process_time()
     obs = world.reset(scenario, seed=seed)
@@ -60,6 +72,8 @@ def flight_rtf(world: DroneWorld, scenario: Scenario, sim_seconds: float) -> dic
             waypoints.pop(0)
         obs = world.step(_towards_goal(pos, waypoints[0], scenario.robot.max_speed_mps))
         frames += obs.frame is not None
+        if obs.frame is not None and poses is not None:
+            poses.append(obs.frame.T_world_cam)
         sim_t += 1.0 / world.config.step_hz
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     return {
@@ -69,6 +83,26 @@ def flight_rtf(world: DroneWorld, scenario: Scenario, sim_seconds: float) -> dic
         "frames": frames,
         "resets": resets,
     }
+
+
+def frame_times(world: DroneWorld, base: Scenario, poses: list) -> dict[str, float]:
+    """Median time [ms] of one 240×180 frame per backend over the same camera poses,
+    rendered alternately in this process, and the ratio tinyrenderer / raycast."""
+    world.reset(base, seed=1)  # the world's pybullet scene, for both cameras
+    spec = replace(base.camera, width_px=240, height_px=180)
+    cameras = {b: make_camera(b, world._scene, world._built) for b in CAMERA_BACKENDS}
+    ms: dict[str, list[float]] = {b: [] for b in CAMERA_BACKENDS}
+    for T in poses:
+        for backend, camera in cameras.items():
+            t0 = time.process_time()
+            camera.capture(spec, T)
+            ms[backend].append(1e3 * (time.process_time() - t0))
+    out = {f"frame_ms_{b}_240x180": float(np.median(v)) for b, v in ms.items()}
+    out["frame_speedup_240x180"] = out["frame_ms_tinyrenderer_240x180"] / max(
+        out["frame_ms_raycast_240x180"], 1e-9
+    )
+    out["frames_timed"] = float(len(poses))
+    return out
 
 
 def main() -> None:
@@ -97,25 +131,35 @@ def main() -> None:
         "warm_reset_s": warm_reset_s,
         "n_bodies": float(len(world.obstacles)),
     }
-    cases = {
-        "camera_240x180_10hz": replace(base.camera, width_px=240, height_px=180, rate_hz=10.0),
-        "camera_480x360_10hz": replace(base.camera, width_px=480, height_px=360, rate_hz=10.0),
-        "camera_off": replace(base.camera, rate_hz=1e-3),
-    }
+    cases = {"camera_off": replace(base.camera, rate_hz=1e-3)}
+    for w, h in ((240, 180), (480, 360)):
+        for backend in CAMERA_BACKENDS:
+            camera = replace(base.camera, width_px=w, height_px=h, rate_hz=10.0, backend=backend)
+            cases[f"{backend}_{w}x{h}_10hz"] = camera
     runs: dict[str, list[dict[str, float]]] = {name: [] for name in cases}
+    poses: list = []
     for _ in range(max(1, args.repeats)):  # interleaved, so load drift hits every case
         for name, camera in cases.items():
-            runs[name].append(flight_rtf(world, replace(base, camera=camera), args.sim_seconds))
+            keep = poses if name == "raycast_240x180_10hz" and not poses else None
+            runs[name].append(
+                flight_rtf(world, replace(base, camera=camera), args.sim_seconds, keep)
+            )
     for name, stats in runs.items():
         results[f"rtf_{name}"] = float(np.median([s["rtf"] for s in stats]))
         results[f"cpu_rtf_{name}"] = float(np.median([s["cpu_rtf"] for s in stats]))
         results[f"frames_{name}"] = stats[0]["frames"]
         results[f"resets_{name}"] = stats[0]["resets"]
+    results.update(frame_times(world, base, poses))
     world.close()
     if args.json:
         print(json.dumps(results, indent=2))
         return
-    targets = {"rtf_camera_240x180_10hz": 3.0, "rtf_camera_480x360_10hz": 1.0}
+    targets = {
+        "rtf_raycast_240x180_10hz": 10.0,
+        "rtf_tinyrenderer_240x180_10hz": 3.0,
+        "rtf_tinyrenderer_480x360_10hz": 1.0,
+        "frame_speedup_240x180": 5.0,
+    }
     table = Table(
         title=f"dfm2.sim real-time factor ({args.sim_seconds:g} s flights, seed-1 warehouse)"
     )

@@ -73,7 +73,11 @@ def test_fast_render_draws_the_full_render_along_a_warehouse_flight() -> None:
     start = np.array(
         [scenario.world.aisles[3].start_m[0] - 3.0, scenario.world.aisles[3].start_m[1]]
     )
-    scenario = replace(scenario, robot=replace(scenario.robot, start_m=(*start, 1.5)))
+    scenario = replace(
+        scenario,
+        robot=replace(scenario.robot, start_m=(*start, 1.5)),
+        camera=replace(scenario.camera, backend="tinyrenderer"),
+    )
     fast_world = DroneWorld()
     fast, fast_ids = _flight_frames(fast_world, scenario, 60)
     shown = ViewCuller(fast_world.obstacles).visible(scenario.camera, fast[-1].T_world_cam)

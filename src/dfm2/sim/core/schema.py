@@ -27,6 +27,8 @@ from functools import cache
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
+from dfm2.sim.core.specs import CAMERA_BACKENDS, CameraSpec
+
 T = TypeVar("T")
 _Points = list[tuple[str, Any]]  # (key path, point) pairs to check against the world bounds
 
@@ -203,6 +205,19 @@ def _apply_rule(rule: Any, v: Any, path: str, points: _Points) -> None:
 def register_rules(rules: Mapping[tuple[type, str], Any]) -> None:
     """Add range rules (forms above) for the dataclasses of a scenario schema."""
     _RULES.update(rules)
+
+
+register_rules(  # the camera both embodiments' scenarios carry
+    {
+        (CameraSpec, "width_px"): (16, 4096, False, False),
+        (CameraSpec, "height_px"): (16, 4096, False, False),
+        (CameraSpec, "fov_deg"): (10.0, 170.0, True, True),
+        (CameraSpec, "rate_hz"): (0.0, 60.0, True, False),
+        (CameraSpec, "max_range_m"): GT0,
+        (CameraSpec, "pitch_down_deg"): (-90.0, 90.0, False, False),
+        (CameraSpec, "backend"): OneOf(CAMERA_BACKENDS),
+    }
+)
 
 
 def table_from_dict(cls: type, data: Any) -> Any:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 Vec3 = tuple[float, float, float]
 Vec2 = tuple[float, float]
+CAMERA_BACKENDS = ("raycast", "tinyrenderer")  # CameraSpec.backend; dfm2.sim.core.cameras
 
 
 @dataclass(frozen=True)
@@ -14,7 +15,10 @@ class CameraSpec:
     """Forward-looking RGB-D + semantic camera rigidly mounted on the robot.
 
     width_px × height_px image, horizontal field of view fov_deg, rate_hz frames per
-    second, depth valid up to max_range_m, tilted down by pitch_down_deg.
+    second, depth valid up to max_range_m, tilted down by pitch_down_deg; backend:
+    how frames are drawn, ``"raycast"`` (rays against the world's boxes, the fast
+    default) or ``"tinyrenderer"`` (pybullet's rasteriser, the reference); see
+    :mod:`dfm2.sim.core.cameras`.
     """
 
     width_px: int = 240
@@ -23,6 +27,7 @@ class CameraSpec:
     rate_hz: float = 10.0
     max_range_m: float = 20.0
     pitch_down_deg: float = 0.0
+    backend: str = "raycast"
 
 
 @dataclass(frozen=True)

@@ -139,6 +139,33 @@ def build_world(client: object, groups: Sequence[Sequence[LabelledBox]]) -> Buil
     )
 
 
+def box_links(world: BuiltWorld) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """(B,) pybullet body id and (B,) link index of every box of a built world."""
+    n = len(world.obstacle_labels)
+    body = np.full(n, -1, dtype=np.int64)
+    link = np.full(n, -1, dtype=np.int64)
+    for b, first in enumerate(world.body_first_instance):
+        count = int(world.body_link_count[b])
+        if first >= 0 and count > 0:
+            box = np.arange(count) + int(first) - 2
+            body[box], link[box] = b, np.arange(count)
+    return body, link
+
+
+def box_rgba(client: object, world: BuiltWorld) -> NDArray[np.float64]:
+    """(B, 4) colour of every box as pybullet holds it now (read back, so colours set
+    after :func:`build_world` count; white if pybullet reports none)."""
+    colors: dict[tuple[int, int], tuple[float, ...]] = {}
+    for b in np.flatnonzero(world.body_first_instance >= 0):
+        for shape in client.getVisualShapeData(int(b)):  # type: ignore[attr-defined]
+            colors[(int(shape[0]), int(shape[1]))] = tuple(float(v) for v in shape[7])
+    body, link = box_links(world)
+    rgba = [
+        colors.get((int(b), int(k)), (1.0, 1.0, 1.0, 1.0)) for b, k in zip(body, link, strict=True)
+    ]
+    return np.array(rgba, dtype=float).reshape(-1, 4)
+
+
 class BoxVisibility:
     """Show or hide each box of a built world in pybullet's renderer, per frame.
 
@@ -151,23 +178,9 @@ class BoxVisibility:
 
     def __init__(self, client: object, world: BuiltWorld) -> None:
         self._client = client
-        n = len(world.obstacle_labels)
-        self.body = np.full(n, -1, dtype=np.int64)
-        self.link = np.full(n, -1, dtype=np.int64)
-        colors: dict[tuple[int, int], tuple[float, ...]] = {}
-        for body, first in enumerate(world.body_first_instance):
-            count = int(world.body_link_count[body])
-            if first < 0 or count == 0:
-                continue
-            box = np.arange(count) + int(first) - 2
-            self.body[box], self.link[box] = body, np.arange(count)
-            for shape in client.getVisualShapeData(body):  # type: ignore[attr-defined]
-                colors[(int(shape[0]), int(shape[1]))] = tuple(float(v) for v in shape[7])
-        self._rgba = [
-            colors.get((int(b), int(k)), (1.0, 1.0, 1.0, 1.0))
-            for b, k in zip(self.body, self.link, strict=True)
-        ]
-        self.shown = np.ones(n, dtype=bool)
+        self.body, self.link = box_links(world)
+        self._rgba = [tuple(c) for c in box_rgba(client, world).tolist()]
+        self.shown = np.ones(len(self.body), dtype=bool)
 
     def apply(self, visible: NDArray[np.bool_]) -> None:
         """Show the boxes where ``visible`` (B,) is True, hide the others."""
@@ -178,6 +191,14 @@ class BoxVisibility:
                 int(self.body[i]), int(self.link[i]), rgbaColor=rgba
             )
         self.shown = visible.copy()
+
+
+def draw_order(world: BuiltWorld) -> NDArray[np.int64]:
+    """(B,) box indices in the order TinyRenderer draws them: body by body in creation
+    order (pybullet ids grow), link by link."""
+    bodies = np.flatnonzero(world.body_first_instance >= 0)
+    runs = [np.arange(world.body_link_count[b]) + world.body_first_instance[b] - 2 for b in bodies]
+    return np.concatenate(runs).astype(np.int64) if runs else np.zeros(0, dtype=np.int64)
 
 
 def instance_image(seg: NDArray[np.int64], world: BuiltWorld) -> NDArray[np.int32]:

@@ -25,12 +25,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from dfm2.sim.core.camera import ViewCuller, camera_pose, render, take_over_floor
+from dfm2.sim.core.camera import camera_pose
+from dfm2.sim.core.cameras import make_camera
 from dfm2.sim.core.geometry import BoxSet
 from dfm2.sim.core.pybullet_client import quiet_native_output, render_client
 from dfm2.sim.core.truth import SceneTruth
 from dfm2.sim.core.world import EpisodeWorld, check_seed
-from dfm2.sim.core.world_builder import BoxVisibility, build_world, instance_image
+from dfm2.sim.core.world_builder import build_world
 from dfm2.sim.drone.bodies import scenario_box_groups
 from dfm2.sim.drone.episode import EpisodeLog, EpisodeResult
 from dfm2.sim.drone.scenario import Scenario
@@ -56,7 +57,8 @@ class DroneWorldConfig:
     settle_s: hover time before t = 0 so that every episode starts steady.
     floor_contact_m: the body counts as touching the floor below this height.
     takeoff_height_m: floor contact only counts once the drone has been this high.
-    fast_render: render each frame with only the boxes that can show in it
+    fast_render: with the ``tinyrenderer`` camera backend (``CameraSpec.backend``),
+        render each frame with only the boxes that can show in it
         (:class:`dfm2.sim.core.camera.ViewCuller`) and the floor drawn in closed form
         (:class:`dfm2.sim.core.camera.FloorPlane`); False lets pybullet render every box
         and the floor plane (the same image, slower; see docs/simulator.md).
@@ -121,11 +123,7 @@ class DroneWorld(EpisodeWorld):
             scenario.hazards, rng=np.random.default_rng(seed), obstacles=built.obstacles
         )
         env.register_wind_field_function(self.wind)
-        self._culler = ViewCuller(built.obstacles)
-        self._visibility = BoxVisibility(scene, built)
-        self._floor = None
-        if cfg.fast_render:
-            self._floor = take_over_floor(scene, built.floor_body, built.obstacles)
+        self._camera = make_camera(scenario.camera.backend, scene, built, fast=cfg.fast_render)
 
         period = 1.0 / cfg.quadrotor.control_hz
         env.drones[0].register_controller(
@@ -253,12 +251,8 @@ class DroneWorld(EpisodeWorld):
     def _capture(self, t: float, state: RobotState) -> Frame:
         assert self._env is not None and self.scenario is not None
         spec = self.scenario.camera
-        T = camera_pose(state.position_m, state.yaw_rad, spec)
-        if self.config.fast_render:
-            self._visibility.apply(self._culler.visible(spec, T))
-        img = render(self._scene, spec, T, floor=self._floor)
-        labels = instance_image(img.segmentation, self._built)
-        self.scene_truth.record(t, labels, img.T_world_cam)
+        img = self._camera.capture(spec, camera_pose(state.position_m, state.yaw_rad, spec))
+        self.scene_truth.record(t, img.labels, img.T_world_cam)
         return Frame(t, img.rgb, img.depth_m, img.K, img.T_world_cam)
 
 

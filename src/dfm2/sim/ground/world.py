@@ -32,11 +32,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dfm2.sim.core.camera import camera_pose, render
+from dfm2.sim.core.camera import camera_pose
+from dfm2.sim.core.cameras import make_camera
 from dfm2.sim.core.pybullet_client import quiet_native_output, render_client
 from dfm2.sim.core.truth import SceneTruth
 from dfm2.sim.core.world import EpisodeWorld, check_seed
-from dfm2.sim.core.world_builder import LabelledBox, build_world, instance_image, labelled_box
+from dfm2.sim.core.world_builder import LabelledBox, build_world, labelled_box
 from dfm2.sim.ground.corridor import (
     CEILING_LABEL,
     CorridorScenario,
@@ -119,6 +120,7 @@ class GroundWorld(EpisodeWorld):
         self.scene_truth.reset(built.label_names, built.obstacles)
         self.geometry = geo = corridor_geometry(scenario)
         self._recolour(scenario)
+        self._camera = make_camera(scenario.camera.backend, client, built, fast=False)
         n_ids = max(self.label_names) + 1
         vo = self.config.vo
         self.texture_by_id = np.zeros(n_ids)
@@ -221,8 +223,8 @@ class GroundWorld(EpisodeWorld):
         T_true = camera_pose(
             np.array([tr.x_m, tr.y_m, r.camera_height_m]), tr.yaw_rad, sc.camera, r.camera_forward_m
         )
-        img = render(self._client, sc.camera, T_true)
-        labels = instance_image(img.segmentation, self._built)
+        img = self._camera.capture(sc.camera, T_true)
+        labels = img.labels
         self.scene_truth.record(t, labels, img.T_world_cam)
         tex, alias, alias_px = view_texture(
             labels, img.depth_m, self.texture_by_id, self.ambiguous_by_id, self.config.vo
