@@ -59,7 +59,7 @@ def test_floor_depth_per_row_and_an_object_wins_over_the_floor_under_it() -> Non
     np.testing.assert_allclose(frame.depth_m[v, 0], 1.5 * K[1, 1] / (v - K[1, 2]), rtol=1e-5)
     assert (frame.labels[v, 0] == 1).all()
     # the mat's centre, 4 m ahead on the floor: row where the floor is 4 m away
-    row = int(round(K[1, 2] + 1.5 * K[1, 1] / 4.0))
+    row = round(K[1, 2] + 1.5 * K[1, 1] / 4.0)
     assert frame.labels[row, 120] == 2
 
 
