@@ -29,12 +29,18 @@ from dfm2.sim.drone.scenario import (
 )
 from dfm2.sim.drone.world import DroneWorld
 from dfm2.sim.perception import bind_simulated_perception
+from dfm2.sim.perception.catalogue import appearance_class
 
 pytestmark = pytest.mark.slow
 
 AISLE_Y = 5.0
 FAN_Y = 3.9  # outlet of a fan whose housing stands against the rack face (y = 3.5)
 FAN = "industrial floor fan"
+# Realistic perception (the default) names a fan by a look-alike in some views
+# (dfm2.sim.perception: confusion grows with distance and obliquity); which name an
+# event settles on is a per-view draw, so these tests take any of them and pin the
+# cause by where it lies.
+FAN_NAMES = {FAN, *appearance_class(FAN).look_alikes}
 RACKS = (RackSpec((15.0, 3.0, 2.0), (30.0, 1.0, 4.0)), RackSpec((15.0, 7.0, 2.0), (30.0, 1.0, 4.0)))
 CLUTTER = (
     ClutterSpec("cardboard box", (6.0, 3.2, 0.3), (0.5, 0.5, 0.5)),
@@ -132,11 +138,11 @@ def test_dfm2_learns_the_fan_from_its_first_event(dfm2_run) -> None:
     first = s["events"][0]
     assert first["peak_nu"] > 3 * s["theta_m"]
     assert abs(first["onset_s"] - 5.5) < 1.5  # entering the first fan's jet
-    assert first["attribution"]["causes"][0]["description"] == FAN
+    assert first["attribution"]["causes"][0]["description"] in FAN_NAMES
     assert first["ok"] and first["applied_at_s"] >= first["closed_at_s"] + LATENCY_S - 1e-6
     (entry,) = s["library"]
     field = entry["field"]
-    assert entry["description"] == FAN and entry["n_voxels"] > 10
+    assert entry["description"] in FAN_NAMES and entry["n_voxels"] > 10
     assert np.isfinite(field["length_scale_xy_m"]) and np.isfinite(field["length_scale_z_m"])
     assert field["A"] > 0 and field["std_A"] > 0 and field["n_samples"] > 50
     lib_entry = next(iter(agent.library))
@@ -166,11 +172,11 @@ def test_the_carried_library_recognises_a_new_fan_in_the_next_mission(world, dfm
     n_before = agent.library.get(dfm2_run[4]["library"][0]["entry_id"]).field.n_samples
     _xs, _nus, obs = fly(world, agent, aisle([fan(14.0, 0.8, 6.0)], goal_x=22.0), seed=2)
     s = agent.summary()
-    assert len(s["library"]) >= 1 and s["library"][0]["description"] == FAN
+    assert len(s["library"]) >= 1 and s["library"][0]["description"] in FAN_NAMES
     reid = [i for i in s["reidentified"]["instances"] if abs(i["centroid_m"][0] - 14.0) < 1.5]
     assert reid and min(i["first_seen_s"] for i in reid) < 6.0  # before the robot gets there
     assert agent.library.get(s["library"][0]["entry_id"]).field.n_samples > n_before
-    assert obs.outcome in ("goal", "crash", "timeout")
+    assert obs.outcome == "goal", obs.outcome
 
 
 STRONG_FAN_AISLE = aisle([fan(14.0, 1.3, 7.5)], goal_x=24.0)  # one strong, large fan
@@ -229,7 +235,7 @@ def test_pro_active_lists_a_fan_in_view_and_passes_it_wider_than_droan_gl(world)
     xs, _nus, obs = fly(world, agent, still)
     assert geometry_obs.outcome == "goal" and obs.outcome == "goal", obs.outcome
     listed = agent.summary()["anticipative"]["listed"]
-    assert any("fan" in e["description"] for e in listed), listed
+    assert any(e["description"] in FAN_NAMES for e in listed), listed
     geometry_gap = face_distance_m(geometry_xs, 12.0, 1.0).min()
     gap = face_distance_m(xs, 12.0, 1.0).min()
     assert gap > geometry_gap + 0.3, (gap, geometry_gap)
