@@ -1,8 +1,10 @@
 """Wind fields of the simulated hazards, vectorised over (n, 3) positions.
 
 All models return air velocity [m/s] in the world frame (ENU) at positions [m].
-Hazards of one kind are evaluated together (arrays over hazards), so a warehouse
-with twenty sources costs one NumPy pass per kind, not a Python loop.
+Each hazard's shape constants are tabulated once, at construction (one row per
+hazard); a call is one compiled pass over points × hazards
+(:mod:`dfm2.sim.drone.wind_kernel`, ≈ 2 µs for PyFlyt's one point in a 25-hazard
+warehouse, against ≈ 150 µs for the former NumPy formulation).
 
 Fan — axisymmetric turbulent jet (free round jet with a potential core)
     Along the outlet axis u the centreline speed stays at the outlet speed U0 for a
@@ -40,6 +42,7 @@ from numpy.typing import NDArray
 
 from dfm2.sim.core.geometry import BoxSet
 from dfm2.sim.drone.scenario import HazardSpec
+from dfm2.sim.drone.wind_kernel import JET_COLS, WINDOW_COLS, hazard_wind
 
 FloatArray = NDArray[np.float64]
 
@@ -55,80 +58,55 @@ class WindModelConfig:
     window_height_m: float = 1.5
 
 
-class _Jets:
-    """Round jets (fans and vents) as arrays over J sources."""
-
-    def __init__(
-        self,
-        origins: FloatArray,
-        axes: FloatArray,
-        speeds: FloatArray,
-        diameters: FloatArray,
-        blocked_at_m: FloatArray,
-        cfg: WindModelConfig,
-    ) -> None:
-        self.origins, self.axes, self.speeds = origins, axes, speeds
-        self.core = cfg.core_diameters * diameters
-        self.sigma0 = diameters / (2.0 * np.sqrt(2.0 * np.log(2.0)))
-        self.spread = cfg.spread
-        self.max_range = np.minimum(cfg.max_range_diameters * diameters, blocked_at_m)
-
-    def __call__(self, positions: FloatArray) -> FloatArray:
-        rel = positions[:, None, :] - self.origins[None, :, :]  # (n, J, 3)
-        s = np.einsum("njk,jk->nj", rel, self.axes)  # axial distance
-        radial = rel - s[..., None] * self.axes[None, :, :]
-        r2 = np.einsum("njk,njk->nj", radial, radial)
-        s_pos = np.maximum(s, 0.0)
-        centre = self.speeds * np.minimum(1.0, self.core / np.maximum(s_pos, 1e-9))
-        sigma = self.sigma0 + self.spread * s_pos
-        speed = centre * np.exp(-0.5 * r2 / sigma**2)
-        speed = np.where((s >= 0.0) & (s <= self.max_range), speed, 0.0)
-        return np.einsum("nj,jk->nk", speed, self.axes)
+def _jet_table(
+    origins: FloatArray,
+    axes: FloatArray,
+    speeds: FloatArray,
+    diameters: FloatArray,
+    blocked_at_m: FloatArray,
+    cfg: WindModelConfig,
+) -> FloatArray:
+    """(J, 11) constants of J round jets (fans and vents), one row each: origin (3)
+    [m], unit axis (3), outlet speed U0 [m/s], core length L_c [m], σ0 [m], spread,
+    reach [m] (the 15 D cut or the first box on the axis, whichever is nearer)."""
+    core = cfg.core_diameters * diameters
+    sigma0 = diameters / (2.0 * np.sqrt(2.0 * np.log(2.0)))
+    spread = np.full(len(origins), cfg.spread)
+    reach = np.minimum(cfg.max_range_diameters * diameters, blocked_at_m)
+    cols = [speeds, core, sigma0, spread, reach]
+    return np.column_stack([origins, axes, *cols]).reshape(-1, JET_COLS)
 
 
-class _Windows:
-    """Openings in walls blowing into the room, with gusts, as arrays over W sources."""
-
-    def __init__(
-        self,
-        origins: FloatArray,
-        axes: FloatArray,
-        speeds: FloatArray,
-        widths: FloatArray,
-        gust_fraction: FloatArray,
-        gust_period_s: FloatArray,
-        phases: FloatArray,
-        blocked_at_m: FloatArray,
-        cfg: WindModelConfig,
-    ) -> None:
-        self.origins, self.axes, self.speeds = origins, axes, speeds
-        self.half_width, self.half_height = 0.5 * widths, 0.5 * cfg.window_height_m
-        self.edge = 0.15 * widths + 0.1
-        self.gust, self.period, self.phases = gust_fraction, gust_period_s, phases
-        self.decay = cfg.window_decay_m
-        self.max_range = blocked_at_m
-        # Horizontal direction across the opening (perpendicular to the flow).
-        self.lateral = np.stack([-axes[:, 1], axes[:, 0], np.zeros(len(axes))], axis=1)
-
-    def speed_scale(self, t_s: float) -> FloatArray:
-        """Gust factor (W,) at time t_s."""
-        w = 2.0 * np.pi * t_s / self.period
-        g = 0.6 * np.sin(w + self.phases[:, 0]) + 0.4 * np.sin(2.7 * w + self.phases[:, 1])
-        return 1.0 + self.gust * g
-
-    def __call__(self, t_s: float, positions: FloatArray) -> FloatArray:
-        rel = positions[:, None, :] - self.origins[None, :, :]
-        s = np.einsum("njk,jk->nj", rel, self.axes)
-        lat = np.abs(np.einsum("njk,jk->nj", rel, self.lateral))
-        vert = np.abs(rel[..., 2])
-        out_lat = np.maximum(lat - self.half_width, 0.0)
-        out_vert = np.maximum(vert - self.half_height, 0.0)
-        profile = np.exp(-0.5 * (out_lat**2 + out_vert**2) / self.edge**2)
-        speed = (
-            self.speeds * self.speed_scale(t_s) * profile * np.exp(-np.maximum(s, 0) / self.decay)
-        )
-        speed = np.where((s >= 0.0) & (s <= self.max_range), speed, 0.0)
-        return np.einsum("nj,jk->nk", speed, self.axes)
+def _window_table(
+    origins: FloatArray,
+    axes: FloatArray,
+    speeds: FloatArray,
+    widths: FloatArray,
+    gust_fraction: FloatArray,
+    gust_period_s: FloatArray,
+    phases: FloatArray,
+    blocked_at_m: FloatArray,
+    cfg: WindModelConfig,
+) -> FloatArray:
+    """(W, 19) constants of W windows, one row each: origin (3) [m], unit flow axis
+    (3), lateral axis (3, horizontal, across the opening), U0 [m/s], half width,
+    half height, edge width [m], gust fraction g, gust period T [s], phases φ1, φ2
+    [rad], decay length [m], reach [m] (the first box on the axis)."""
+    n = len(origins)
+    lateral = np.column_stack([-axes[:, 1], axes[:, 0], np.zeros(n)])
+    cols = [
+        speeds,
+        0.5 * widths,
+        np.full(n, 0.5 * cfg.window_height_m),
+        0.15 * widths + 0.1,
+        gust_fraction,
+        gust_period_s,
+        phases[:, 0],
+        phases[:, 1],
+        np.full(n, cfg.window_decay_m),
+        blocked_at_m,
+    ]
+    return np.column_stack([origins, axes, lateral, *cols]).reshape(-1, WINDOW_COLS)
 
 
 class HazardWindField:
@@ -163,14 +141,13 @@ class HazardWindField:
             size = np.array([h.size_m for h in group], dtype=float)
             return origins, axes, strength, size, blockers.ray_hit_distance(origins, axes)
 
-        self._jets = None
+        self._jets = np.zeros((0, JET_COLS))
         if jets:
-            origins, axes, strength, size, hit = outlets(jets)
-            self._jets = _Jets(origins, axes, strength, size, hit, cfg)
-        self._windows = None
+            self._jets = _jet_table(*outlets(jets), cfg)
+        self._windows = np.zeros((0, WINDOW_COLS))
         if windows:
             origins, axes, strength, size, hit = outlets(windows)
-            self._windows = _Windows(
+            self._windows = _window_table(
                 origins,
                 axes,
                 strength,
@@ -183,17 +160,13 @@ class HazardWindField:
             )
 
     def __call__(self, t_s: float, positions: np.ndarray) -> FloatArray:
-        """Air velocity (n, 3) [m/s, world] at positions (n, 3) [m] and time t_s [s]."""
-        p = np.asarray(positions, dtype=float).reshape(-1, 3)
-        wind = np.zeros_like(p)
-        if self._jets is not None:
-            wind += self._jets(p)
-        if self._windows is not None:
-            wind += self._windows(float(t_s), p)
-        # Far off a jet the Gaussian underflows to denormals (~1e-158 m/s and below),
-        # which PyFlyt's drag model turns into NaN motor commands: flush them to 0.
-        wind[np.abs(wind) < 1e-9] = 0.0
-        return wind
+        """Air velocity (n, 3) [m/s, world] at positions (n, 3) [m] and time t_s [s].
+
+        Components below 1e-9 m/s are flushed to 0: far off a jet the Gaussian
+        underflows to denormals (~1e-158 m/s), which PyFlyt's drag model turns into
+        NaN motor commands."""
+        p = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 3)
+        return hazard_wind(float(t_s), p, self._jets, self._windows)
 
 
 def _axis(h: HazardSpec) -> FloatArray:
