@@ -3,15 +3,23 @@
 Used for crash detection (collision envelope of the drone against racks, objects
 and walls), for scenario validation (a hazard inside a rack, a start in collision)
 and by the warehouse generator. Frames: world ENU, metres; a box is yawed about +z.
+
+The worlds ask for one point's distances several times per control step, so
+:meth:`BoxSet.signed_distance` and :meth:`BoxSet.nearest` run compiled
+(:mod:`dfm2.sim.core.box_kernels`, the same numbers as the NumPy formulation
+kept beside them) where numba is installed.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from dfm2.sim.core import box_kernels
 
 FloatArray = NDArray[np.float64]
 
@@ -42,11 +50,24 @@ class BoxSet:
         idx = np.asarray(indices, dtype=np.int64)
         return BoxSet(self.centers_m[idx], self.sizes_m[idx], self.yaws_rad[idx])
 
+    @cached_property
+    def _frames(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Contiguous centres (B, 3), cos and sin of the yaws (B,), half sizes (B, 3)."""
+        c = np.ascontiguousarray(self.centers_m, dtype=np.float64)
+        half = np.ascontiguousarray(0.5 * np.asarray(self.sizes_m, dtype=np.float64))
+        return c, np.cos(self.yaws_rad), np.sin(self.yaws_rad), half
+
     def signed_distance(self, points_m: ArrayLike) -> FloatArray:
         """Signed distance (N, B) [m] from each point to each box (< 0 inside)."""
         p = np.asarray(points_m, dtype=float).reshape(-1, 3)
         if len(self) == 0:
             return np.full((len(p), 0), np.inf)
+        if box_kernels.signed_distance is None:
+            return self._signed_distance_numpy(p)
+        return box_kernels.signed_distance(np.ascontiguousarray(p), *self._frames)
+
+    def _signed_distance_numpy(self, p: FloatArray) -> FloatArray:
+        """:meth:`signed_distance` as NumPy array operations over (N, B, 3)."""
         delta = p[:, None, :] - self.centers_m[None, :, :]  # (N, B, 3)
         c, s = np.cos(self.yaws_rad), np.sin(self.yaws_rad)
         local = np.stack(
@@ -102,9 +123,12 @@ class BoxSet:
 
     def nearest(self, points_m: ArrayLike) -> tuple[FloatArray, NDArray[np.int64]]:
         """Distance (N,) to the nearest box and its index (N,) (−1 and inf if B = 0)."""
-        d = self.signed_distance(points_m)
-        if d.shape[1] == 0:
-            return np.full(d.shape[0], np.inf), np.full(d.shape[0], -1, dtype=np.int64)
+        p = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        if len(self) == 0:
+            return np.full(len(p), np.inf), np.full(len(p), -1, dtype=np.int64)
+        if box_kernels.nearest is not None:
+            return box_kernels.nearest(np.ascontiguousarray(p), *self._frames)
+        d = self._signed_distance_numpy(p)
         idx = np.argmin(d, axis=1)
         return d[np.arange(len(d)), idx], idx
 
