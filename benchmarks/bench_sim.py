@@ -10,6 +10,7 @@ N times and reports medians. Importing PyFlyt and the first reset (numba's JIT
 compilation of PyFlyt's controllers) are timed separately from a warm reset.
 
 Run:  .venv/bin/python benchmarks/bench_sim.py [--sim-seconds 30] [--repeats 1] [--json]
+      [--case camera_off ...]
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ from dfm2.sim.drone.scenario import Scenario
 from dfm2.sim.drone.warehouse import generate
 from dfm2.sim.drone.world import DroneWorld
 from dfm2.types import VelocityCommand
+
+CASES = ("camera_240x180_10hz", "camera_480x360_10hz", "camera_off")
 
 
 def _towards_goal(pos: np.ndarray, goal: np.ndarray, speed_mps: float) -> VelocityCommand:
@@ -76,6 +79,12 @@ def main() -> None:
     parser.add_argument("--sim-seconds", type=float, default=30.0)
     parser.add_argument("--repeats", type=int, default=1, help="flights per case (median)")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument(
+        "--case",
+        action="append",
+        choices=CASES,
+        help="fly only this case (repeatable; default: all three)",
+    )
     args = parser.parse_args()
 
     base = generate(1)
@@ -102,6 +111,7 @@ def main() -> None:
         "camera_480x360_10hz": replace(base.camera, width_px=480, height_px=360, rate_hz=10.0),
         "camera_off": replace(base.camera, rate_hz=1e-3),
     }
+    cases = {name: cam for name, cam in cases.items() if name in (args.case or CASES)}
     runs: dict[str, list[dict[str, float]]] = {name: [] for name in cases}
     for _ in range(max(1, args.repeats)):  # interleaved, so load drift hits every case
         for name, camera in cases.items():

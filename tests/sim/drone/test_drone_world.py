@@ -138,6 +138,28 @@ def test_same_seed_same_trajectory_in_process_and_across_processes(
     np.testing.assert_array_equal(np.load(out), a)
 
 
+def test_binding_pybullet_calls_changes_nothing_in_the_physics(
+    world: DroneWorld, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import functools
+
+    import pybullet
+
+    import dfm2.sim.drone.world as world_module
+    from dfm2.sim.core.pybullet_client import bind_client_calls
+
+    bound = _trajectory(world, 7)
+    step = world._env.__dict__["stepSimulation"]  # an instance attribute, not __getattr__
+    assert isinstance(step, functools.partial) and step.func is pybullet.stepSimulation
+    assert step.keywords == {"physicsClientId": world._env._client}
+    assert world._env.LINK_FRAME == pybullet.LINK_FRAME
+    monkeypatch.setattr(world_module, "bind_client_calls", lambda client, names: None)
+    np.testing.assert_array_equal(_trajectory(world, 7), bound)
+    assert "stepSimulation" not in world._env.__dict__
+    with pytest.raises(ValueError, match="^names:"):
+        bind_client_calls(world._env, ("disconnect",))
+
+
 def test_bad_use_is_refused_with_clear_errors(world: DroneWorld) -> None:
     fresh = DroneWorld()
     with pytest.raises(ValueError, match="^world: call reset"):

@@ -2,7 +2,7 @@
 
 The drone world asks for one point's distance to every box each control step (the
 boxes that could be reached, then the crash check at every substep, then the
-clearance): a dozen NumPy operations over (1, B, 3) arrays, ≈ 60 µs of call
+clearance): a dozen NumPy operations over (1, B, 3) arrays, ≈ 35–80 µs of call
 overhead each time. These loops give the same numbers as the NumPy formulation
 (``BoxSet._signed_distance_numpy``) bit for bit: the same operations in the same
 order (the norm summed x, y, z as ``np.add.reduce`` sums), NaN propagated as

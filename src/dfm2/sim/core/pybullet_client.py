@@ -1,9 +1,12 @@
-"""pybullet plumbing both worlds share: silencing its C-level output and the
-render-only client that holds a world's static boxes."""
+"""pybullet plumbing both worlds share: silencing its C-level output, the
+render-only client that holds a world's static boxes, and direct binding of a
+client's hot calls."""
 
 from __future__ import annotations
 
 import contextlib
+import functools
+import inspect
 import io
 import os
 import sys
@@ -46,3 +49,26 @@ def render_client() -> object:
     client.setAdditionalSearchPath(pybullet_data.getDataPath())
     client.planeId = client.loadURDF("plane.urdf", useFixedBase=True)
     return client
+
+
+def bind_client_calls(client: object, names: tuple[str, ...]) -> None:
+    """Bind pybullet functions ``names`` to ``client`` (a ``pybullet_utils``
+    ``BulletClient``, e.g. PyFlyt's ``Aviary``) as instance attributes.
+
+    ``BulletClient.__getattr__`` resolves every ``client.fn(...)`` anew: a module
+    lookup, ``inspect.isbuiltin`` and a fresh ``functools.partial`` injecting the
+    client id (≈ 1 µs), and PyFlyt makes ≈ 8 such calls per 240 Hz physics step. The
+    attributes bound here are the very partials it would build (same function, same
+    ``physicsClientId``), found by ordinary attribute lookup, so the physics is
+    unchanged. Names that are constants (``LINK_FRAME``) are bound as their value;
+    ``disconnect`` must not be bound (``__getattr__`` marks the client closed).
+    """
+    import pybullet as pb
+
+    cid = client._client  # type: ignore[attr-defined]
+    for name in names:
+        if name == "disconnect":
+            raise ValueError("names: 'disconnect' must stay with BulletClient.__getattr__")
+        fn = getattr(pb, name)
+        bound = functools.partial(fn, physicsClientId=cid) if inspect.isbuiltin(fn) else fn
+        setattr(client, name, bound)

@@ -27,7 +27,11 @@ from numpy.typing import NDArray
 
 from dfm2.sim.core.camera import ViewCuller, camera_pose, render, take_over_floor
 from dfm2.sim.core.geometry import BoxSet
-from dfm2.sim.core.pybullet_client import quiet_native_output, render_client
+from dfm2.sim.core.pybullet_client import (
+    bind_client_calls,
+    quiet_native_output,
+    render_client,
+)
 from dfm2.sim.core.truth import SceneTruth
 from dfm2.sim.core.world import EpisodeWorld, check_seed
 from dfm2.sim.core.world_builder import BoxVisibility, build_world, instance_image
@@ -44,6 +48,22 @@ from dfm2.sim.drone.wind import HazardWindField
 from dfm2.types import Frame, Observation, RobotState, VelocityCommand
 
 _ALTITUDE_HOLD_MODE = 8  # PyFlyt custom controller id (must be > 7), on base mode 6
+# The pybullet calls (and constant) PyFlyt's Aviary makes on every physics step or
+# more often. Bound once per reset they skip BulletClient.__getattr__, which builds
+# a new functools.partial for each of ~150 k calls per 20 s flight: ≈ 10 % of a
+# camera-off flight's CPU time, physics unchanged (see bind_client_calls).
+_HOT_PYBULLET_CALLS = (
+    "LINK_FRAME",
+    "applyExternalForce",
+    "applyExternalTorque",
+    "getContactPoints",
+    "getBasePositionAndOrientation",
+    "getBaseVelocity",
+    "getMatrixFromQuaternion",
+    "getEulerFromQuaternion",
+    "getLinkStates",
+    "stepSimulation",
+)
 STALL_PROGRESS_M = 0.5
 """Progress toward the goal [m] that resets a scenario's ``stall_limit_s`` clock."""
 
@@ -108,6 +128,7 @@ class DroneWorld(EpisodeWorld):
                 ),
                 seed=int(seed),
             )
+            bind_client_calls(env, _HOT_PYBULLET_CALLS)
             self._scene = scene = render_client()  # the airframe sits behind its camera
             built = build_world(scene, scenario_box_groups(scenario))
         self._env = env
