@@ -17,6 +17,7 @@ the first reset (numba's JIT compilation of PyFlyt's controllers) are timed
 separately from a warm reset.
 
 Run:  .venv/bin/python benchmarks/bench_sim.py [--sim-seconds 30] [--repeats 1] [--json]
+      [--case camera_off ...]
 """
 
 from __future__ import annotations
@@ -37,6 +38,14 @@ from dfm2.sim.drone.scenario import Scenario
 from dfm2.sim.drone.warehouse import generate
 from dfm2.sim.drone.world import DroneWorld
 from dfm2.types import VelocityCommand
+
+CASES = (
+    "camera_off",
+    "raycast_240x180_10hz",
+    "tinyrenderer_240x180_10hz",
+    "raycast_480x360_10hz",
+    "tinyrenderer_480x360_10hz",
+)
 
 
 def _towards_goal(pos: np.ndarray, goal: np.ndarray, speed_mps: float) -> VelocityCommand:
@@ -110,6 +119,12 @@ def main() -> None:
     parser.add_argument("--sim-seconds", type=float, default=30.0)
     parser.add_argument("--repeats", type=int, default=1, help="flights per case (median)")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument(
+        "--case",
+        action="append",
+        choices=CASES,
+        help="fly only this case (repeatable; default: all three)",
+    )
     args = parser.parse_args()
 
     base = generate(1)
@@ -136,6 +151,7 @@ def main() -> None:
         for backend in CAMERA_BACKENDS:
             camera = replace(base.camera, width_px=w, height_px=h, rate_hz=10.0, backend=backend)
             cases[f"{backend}_{w}x{h}_10hz"] = camera
+    cases = {name: cam for name, cam in cases.items() if name in (args.case or CASES)}
     runs: dict[str, list[dict[str, float]]] = {name: [] for name in cases}
     poses: list = []
     for _ in range(max(1, args.repeats)):  # interleaved, so load drift hits every case
@@ -149,7 +165,8 @@ def main() -> None:
         results[f"cpu_rtf_{name}"] = float(np.median([s["cpu_rtf"] for s in stats]))
         results[f"frames_{name}"] = stats[0]["frames"]
         results[f"resets_{name}"] = stats[0]["resets"]
-    results.update(frame_times(world, base, poses))
+    if poses:  # the raycast 240×180 flight ran
+        results.update(frame_times(world, base, poses))
     world.close()
     if args.json:
         print(json.dumps(results, indent=2))
