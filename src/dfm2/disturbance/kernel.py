@@ -1,12 +1,18 @@
 """The shared voxel kernel φ_ker(x) = Σ_j exp(−½ Q_ℓ(x − c_j)) and its fast evaluation.
 
 Q_ℓ(δ) = (δx² + δy²)/ℓxy² + δz²/ℓz² (paper Eq. 4). Terms with Q_ℓ > cutoff² are
-dropped. :class:`KernelTemplate` finds the voxels within the cut-off through a
-``scipy.spatial.cKDTree`` built in the anisotropically scaled space where Q_ℓ is a
-Euclidean distance, after a bounding-box test, so queries far from a hazard cost
-almost nothing. :class:`KernelPairs` serves the shape fit, which evaluates φ_ker
-on the same samples for many ℓ: it keeps each pair's squared offsets, so a new ℓ
-costs one exp per pair. :func:`anisotropic_kernel_sum` is the dense O(N·V) reference.
+dropped. :class:`KernelTemplate` works in the anisotropically scaled space where Q_ℓ
+is a Euclidean distance. Its voxels are split once into compact blocks of at most
+``_BLOCK_VOXELS`` (median cuts along the widest axis); a query point meets a block
+only inside the block's box grown by the cut-off radius, tested one coordinate
+column at a time, so queries far from a hazard cost almost nothing. The pairs that
+survive are summed densely (block by block, in chunks); only when they are many
+(``_DENSE_PAIRS_MAX``: large voxel sets, where few of them lie within the cut-off)
+does a dual-tree ``scipy.spatial.cKDTree`` search find them instead. Both give the
+same values to rounding. :class:`KernelPairs` serves the shape fit, which
+evaluates φ_ker on the same samples for many ℓ: it keeps each pair's squared
+offsets, so a new ℓ costs one exp per pair. :func:`anisotropic_kernel_sum` is the
+dense O(N·V) reference.
 """
 
 from __future__ import annotations
@@ -20,12 +26,44 @@ from dfm2._checks import as_points
 FloatArray = NDArray[np.float64]
 
 DEFAULT_CUTOFF_SIGMAS = 4.0
-# Below this many (query point × voxel) pairs the kernel sum is evaluated directly;
-# above it through the dual-tree search. Both give identical values.
-_DIRECT_PAIRS_MAX = 20_000
+# Voxels per block of KernelTemplate (each block's box is tested against the points).
+_BLOCK_VOXELS = 64
+# Up to this many (point × voxel) pairs inside the blocks' boxes the kernel sum is
+# evaluated densely (≈ 15 ns a pair), beyond it through the dual-tree search (which
+# costs ≈ 8× more per pair it finds, but finds only those within the cut-off).
+_DENSE_PAIRS_MAX = 1 << 19
+# Dense evaluation works on (voxel × point) chunks of at most this many pairs, so its
+# temporaries stay in the CPU cache (≈ 2× faster than one pass over larger arrays).
+_CHUNK_PAIRS = 1 << 15
 # KernelPairs evaluates candidate length scales in blocks of at most this many
 # (candidate × pair) terms, so a batched grid never allocates more than a few MB.
 _BATCH_TERMS_MAX = 1 << 18
+
+
+def points_in_box(cols: FloatArray, lo: FloatArray, hi: FloatArray) -> NDArray[np.intp]:
+    """Indices of the points given as columns cols (3, N) inside the box [lo, hi] (3,)
+    (one coordinate row at a time: much faster than a test on (N, 3) rows)."""
+    m = cols[0] >= lo[0]
+    m &= cols[0] <= hi[0]
+    for k in (1, 2):
+        m &= cols[k] >= lo[k]
+        m &= cols[k] <= hi[k]
+    return np.flatnonzero(m)
+
+
+def _blocks(centers: FloatArray, size: int) -> list[NDArray[np.intp]]:
+    """Voxel indices split into compact blocks of at most ``size`` (median cuts along
+    the widest axis), in a fixed order."""
+    out, todo = [], [np.arange(len(centers))]
+    while todo:
+        ids = todo.pop()
+        if len(ids) <= size:
+            out.append(ids)
+            continue
+        c = centers[ids]
+        ids = ids[np.argsort(c[:, int(np.argmax(np.ptp(c, axis=0)))], kind="stable")]
+        todo += [ids[len(ids) // 2 :], ids[: len(ids) // 2]]
+    return out
 
 
 class KernelTemplate:
@@ -44,14 +82,33 @@ class KernelTemplate:
         self._scale = np.array([1.0, 1.0, self.length_scale_xy_m / self.length_scale_z_m])
         self._scaled_centers = self.centers_m * self._scale
         self._radius = self.cutoff_sigmas * self.length_scale_xy_m
-        self._lo = self._scaled_centers.min(axis=0) - self._radius
-        self._hi = self._scaled_centers.max(axis=0) + self._radius
+        lo = self._scaled_centers.min(axis=0) - self._radius
+        hi = self._scaled_centers.max(axis=0) + self._radius
+        box = np.stack([lo, hi]) / self._scale
+        self._support_box = box + np.array([[-1.0], [1.0]]) * 1e-9 * (1.0 + np.abs(box))
+        self._support_box.flags.writeable = False
+        # Unit space (what the dense sum works in): ½ Q_ℓ = ‖unit δ‖².
+        self._unit = self._scale * (np.sqrt(0.5) / self.length_scale_xy_m)
+        unit_centers = self.centers_m * self._unit
+        r = np.sqrt(0.5) * self.cutoff_sigmas
+        self._box = (unit_centers.min(axis=0) - r, unit_centers.max(axis=0) + r)
+        # per block: its unit-space centres as columns (3, B) and its box grown by r
+        self._blocks = []
+        for ids in _blocks(unit_centers, _BLOCK_VOXELS):
+            c = unit_centers[ids]
+            self._blocks.append((np.ascontiguousarray(c.T), c.min(axis=0) - r, c.max(axis=0) + r))
         self._tree: cKDTree | None = None
 
     @property
     def length_scales_m(self) -> tuple[float, float]:
         """(ℓxy, ℓz) [m]."""
         return (self.length_scale_xy_m, self.length_scale_z_m)
+
+    @property
+    def support_box_m(self) -> FloatArray:
+        """(2, 3) [lo, hi] corners [m, world] of a box outside which φ_ker is exactly 0
+        (the voxels' box grown by the cut-off, and by a hair for rounding)."""
+        return self._support_box
 
     def moved_to(self, centers_m: FloatArray) -> KernelTemplate:
         """The same kernel shape on other voxel centres."""
@@ -60,28 +117,49 @@ class KernelTemplate:
     def __call__(self, X: FloatArray) -> FloatArray:
         """φ_ker (N,) at validated positions X (N, 3) [m, world]."""
         phi = np.zeros(len(X))
-        Xs = X * self._scale
-        idx = np.flatnonzero(np.all((Xs >= self._lo) & (Xs <= self._hi), axis=1))
+        cols = np.ascontiguousarray((X * self._unit).T)  # (3, N) unit-space coordinates
+        idx = points_in_box(cols, *self._box)
         if idx.size == 0:
             return phi
-        inv_l2 = 1.0 / self.length_scale_xy_m**2
-        cut2 = self.cutoff_sigmas**2
-        if idx.size * len(self._scaled_centers) <= _DIRECT_PAIRS_MAX:
-            diff = Xs[idx, None, :] - self._scaled_centers[None, :, :]
-            q = np.einsum("nvk,nvk->nv", diff, diff) * inv_l2
-            # floored beyond the cut-off first: exp is ~30× slower where it underflows
-            k = np.exp(-0.5 * np.minimum(q, cut2 + 1.0))
-            phi[idx] = np.where(q <= cut2, k, 0.0).sum(axis=1)
+        if len(self._blocks) == 1:
+            hits = [idx]
+        else:
+            near = cols[:, idx]
+            hits = [idx[points_in_box(near, lo, hi)] for _, lo, hi in self._blocks]
+        blocks = list(zip(hits, (b[0] for b in self._blocks), strict=True))
+        if sum(rows.size * c.shape[1] for rows, c in blocks) > _DENSE_PAIRS_MAX:
+            phi[idx] = self._tree_sum(X[idx] * self._scale)
             return phi
+        half_cut2 = 0.5 * self.cutoff_sigmas**2
+        for rows, c in blocks:
+            step = max(1, _CHUNK_PAIRS // c.shape[1])
+            for a in range(0, rows.size, step):
+                r = rows[a : a + step]
+                q = np.subtract.outer(c[0], cols[0, r])  # (B, n): ½ Q_ℓ of every pair
+                q *= q
+                d = np.subtract.outer(c[1], cols[1, r])
+                d *= d
+                q += d
+                np.subtract.outer(c[2], cols[2, r], out=d)
+                d *= d
+                q += d
+                keep = q <= half_cut2
+                # floored beyond the cut-off first: exp is ~30× slower where it underflows
+                np.minimum(q, half_cut2 + 0.5, out=q)
+                np.negative(q, out=q)
+                np.exp(q, out=q)
+                q *= keep
+                phi[r] += q.sum(axis=0)
+        return phi
+
+    def _tree_sum(self, Xs: FloatArray) -> FloatArray:
+        """φ_ker (M,) at scaled positions Xs (M, 3) through the dual-tree search."""
         if self._tree is None:
             self._tree = cKDTree(self._scaled_centers)
-        pairs = cKDTree(Xs[idx]).sparse_distance_matrix(
-            self._tree, self._radius, output_type="ndarray"
-        )
-        q = pairs["v"] ** 2 * inv_l2
-        contrib = np.where(q <= cut2, np.exp(-0.5 * q), 0.0)
-        phi[idx] = np.bincount(pairs["i"], weights=contrib, minlength=idx.size)
-        return phi
+        pairs = cKDTree(Xs).sparse_distance_matrix(self._tree, self._radius, output_type="ndarray")
+        q = pairs["v"] ** 2 * (1.0 / self.length_scale_xy_m**2)
+        contrib = np.where(q <= self.cutoff_sigmas**2, np.exp(-0.5 * q), 0.0)
+        return np.bincount(pairs["i"], weights=contrib, minlength=len(Xs))
 
 
 class KernelPairs:

@@ -32,10 +32,9 @@ Uncertainty (:attr:`VoxelKernelField.weight_cov_`)
 
 Cut-off
     Kernel contributions with Q_ℓ > cutoff_sigmas² are dropped everywhere (fit and
-    predict alike, so both see the same model). Prediction finds the voxels within
-    the cut-off through a ``scipy.spatial.cKDTree`` built in the anisotropically
-    scaled space where Q_ℓ is a Euclidean distance, so queries far from a hazard
-    cost almost nothing.
+    predict alike, so both see the same model). Outside ``support_box_m`` φ_ker is
+    exactly 0 and the prediction is the field's floor; queries far from a hazard
+    cost almost nothing (:class:`~.kernel.KernelTemplate`).
 
 Estimator contract (scikit-learn's)
     The constructor only stores its arguments; ``get_params`` / ``set_params`` and
@@ -299,6 +298,13 @@ class VoxelKernelField(BaseEstimator):
         """(ℓxy, ℓz) [m] of the fitted field."""
         self._check_fitted("length_scales_m")
         return (self.length_scale_xy_, self.length_scale_z_)
+
+    @property
+    def support_box_m(self) -> FloatArray:
+        """(2, 3) [lo, hi] corners [m, world] of a box outside which φ_ker = 0 exactly:
+        there ``predict`` gives mean ``offset_`` and std √(σ_n² + Σ_w[b, b])."""
+        self._check_fitted("support_box_m")
+        return self._template.support_box_m
 
     @property
     def is_fitted(self) -> bool:

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dfm2._checks import as_float_array, as_points, check_positive
+from dfm2.disturbance.kernel import points_in_box
 from dfm2.disturbance.kernel_field import VoxelKernelField
 from dfm2.planning.base import KEEP_OUT_COST, HazardCost
 
@@ -72,7 +73,9 @@ class FieldHazardCost:
     terms. ``baseline=False`` gives the paper's literal (μ + κσ)⁺.
 
     The floors are read at every call, so fields updated by ``partial_fit`` stay
-    consistent. Values are in the monitored signal's unit per sample.
+    consistent. Values are in the monitored signal's unit per sample. Each field is
+    evaluated only at the points inside its ``support_box_m``: elsewhere it predicts
+    exactly its floor (cost 0, or the floor itself without the baseline).
     """
 
     def __init__(
@@ -95,13 +98,22 @@ class FieldHazardCost:
         """(...) non-negative cost of points (..., 3) [m, world]."""
         X, lead = _flat(points)
         total = np.zeros(len(X))
-        for f in self.fields:  # a handful of fields; each is evaluated on all points at once
-            mean, std = f.predict(X, return_std=True)
-            excess = mean + self.kappa * std
-            if self.baseline:
-                floor_std = np.sqrt(f.noise_var_ + f.weight_cov_[1, 1])
-                excess -= f.offset_ + self.kappa * floor_std
-            total += np.maximum(excess, 0.0)
+        cols = np.ascontiguousarray(X.T)  # (3, N): box tests one coordinate at a time
+        for f in self.fields:  # a handful of fields, each evaluated where it may reach
+            floor = f.offset_ + self.kappa * np.sqrt(f.noise_var_ + f.weight_cov_[1, 1])
+            rows = points_in_box(cols, *f.support_box_m)
+            excess = np.zeros(0)
+            if rows.size:
+                mean, std = f.predict(X[rows], return_std=True)
+                excess = mean + self.kappa * std
+                if self.baseline:
+                    excess -= floor
+            if self.baseline:  # exactly 0 outside the box
+                total[rows] += np.maximum(excess, 0.0)
+            else:  # the floor outside the box
+                contrib = np.full(len(X), max(floor, 0.0))
+                contrib[rows] = np.maximum(excess, 0.0)
+                total += contrib
         return total.reshape(lead)
 
     def __repr__(self) -> str:
