@@ -44,7 +44,13 @@ KEEP_OUT_COST = 100.0
 
 @runtime_checkable
 class ObstacleDistance(Protocol):
-    """Distance to the nearest obstacle; :class:`dfm2.mapping.OccupancyMap` satisfies it."""
+    """Distance to the nearest obstacle; :class:`dfm2.mapping.OccupancyMap` satisfies it.
+
+    An implementation may also offer ``distance_to_nearest_below(points, bound_m)``:
+    the same distances where they are below ``bound_m`` (> 0) [m], any value ≥ it
+    (e.g. ``inf``) elsewhere. The trajectory-library planner then bounds its
+    clearance queries by what each sample needs (:mod:`dfm2.planning.clearance`).
+    """
 
     def distance_to_nearest(self, points: ArrayLike) -> FloatArray:
         """(N,) Euclidean distance [m] from (N, 3) world points [m] to the nearest

@@ -16,6 +16,13 @@ open space most samples are cleared by (1)–(2); in clutter it costs at most
 1 + 1/stride times the brute-force query. KD-tree maps on regular voxel grids are
 slow per query when the nearest obstacle is far (many equidistant voxels), which
 is exactly when the bound prunes best.
+
+Obstacles that offer ``distance_to_nearest_below(points, bound_m)`` (exact below
+the bound, anything ≥ it elsewhere: :class:`~dfm2.mapping.OccupancyMap`,
+:class:`~dfm2.planning.PointObstacles`) are asked in rounds (2)–(3) only as far as
+each sample's limit — a bounded KD-tree search stops early — in a few groups of
+similar limits (each asked up to its largest). What is farther than that comes
+back as the bound, a lower bound ≥ the limit, as the module promises.
 """
 
 from __future__ import annotations
@@ -30,14 +37,51 @@ FloatArray = NDArray[np.float64]
 __all__ = ["sample_clearance"]
 
 
-def _query(obstacles: ObstacleDistance, points: FloatArray) -> FloatArray:
-    """Validated distances (N,) [m] for points (N, 3) (≤ 0 inside an obstacle)."""
-    d = np.asarray(obstacles.distance_to_nearest(points), dtype=float)
-    if d.shape != (len(points),):
-        raise ValueError(f"obstacles: returned shape {d.shape}, expected ({len(points)},)")
-    if np.any(np.isnan(d)):
+# Samples asked with a bound are grouped by limit: [b, 2b], (2b, 4b], (4b, 8b], > 8b
+# for the smallest limit b (each group asked up to its largest limit).
+_BOUND_GROUPS = 4
+
+
+def _checked(d: object, n: int) -> FloatArray:
+    a = np.asarray(d, dtype=float)
+    if a.shape != (n,):
+        raise ValueError(f"obstacles: returned shape {a.shape}, expected ({n},)")
+    if np.any(np.isnan(a)):
         raise ValueError("obstacles: returned NaN distances")
-    return d
+    return a
+
+
+def _query(
+    obstacles: ObstacleDistance, points: FloatArray, bound_m: FloatArray | None = None
+) -> FloatArray:
+    """Validated distances (N,) [m] for points (N, 3) (≤ 0 inside an obstacle).
+
+    With ``bound_m`` (N,) and obstacles that answer bounded queries: exact where the
+    distance is below each point's bound, a lower bound ≥ it elsewhere."""
+    below = getattr(obstacles, "distance_to_nearest_below", None)
+    if bound_m is None or below is None or not bound_m.min() > 0:
+        return _checked(obstacles.distance_to_nearest(points), len(points))
+    out = np.empty(len(points))
+    level = np.ceil(np.log2(bound_m / bound_m.min())).astype(int) - 1
+    group = np.clip(level, 0, _BOUND_GROUPS - 1)
+    for g in range(_BOUND_GROUPS):
+        rows = np.flatnonzero(group == g)
+        if rows.size:
+            top = float(bound_m[rows].max())
+            out[rows] = np.minimum(_checked(below(points[rows], top), rows.size), top)
+    return out
+
+
+def _norm(cols: FloatArray, to: FloatArray) -> FloatArray:
+    """‖x − to‖ (P, K) for points given as coordinate planes cols (3, P, K) (the same
+    values as ``np.linalg.norm`` over (P, K, 3) rows, several times faster)."""
+    d = cols[0] - to[0]
+    d *= d
+    for k in (1, 2):
+        e = cols[k] - to[k]
+        e *= e
+        d += e
+    return np.sqrt(d, out=d)
 
 
 def sample_clearance(
@@ -67,15 +111,17 @@ def sample_clearance(
         limit = np.minimum(limit, d0)
     if not np.isfinite(d0):  # nothing occupied anywhere
         return np.full((P, K), np.inf), d0
-    clear = d0 - np.linalg.norm(points_m - start_m, axis=2)  # (P, K) bound from the start
+    cols = np.ascontiguousarray(np.moveaxis(points_m, 2, 0))  # (3, P, K): fast norms
+    clear = d0 - _norm(cols, start_m[:, None, None])  # (P, K) bound from the start
     exact = np.zeros((P, K), bool)
     # Round 2: anchors.
     anchors = np.zeros(K, bool)
     anchors[stride - 1 :: stride] = True
     anchors[-1] = True
+    limits = np.broadcast_to(limit, (P, K))
     ask = anchors[None, :] & (clear < limit)
     if ask.any():
-        clear[ask] = _query(obstacles, points_m[ask])
+        clear[ask] = _query(obstacles, points_m[ask], limits[ask])
         exact |= ask
     # Round 3: samples between anchors, bounded by their neighbouring anchors.
     idx = np.arange(K)
@@ -84,10 +130,9 @@ def sample_clearance(
     prv = a_idx[np.maximum(np.searchsorted(a_idx, idx, side="right") - 1, 0)]
     bound = clear.copy()
     for nb in (prv, nxt):  # two neighbours, each a (P, K) array op
-        gap = np.linalg.norm(points_m - points_m[:, nb], axis=2)
-        bound = np.maximum(bound, clear[:, nb] - gap)
+        bound = np.maximum(bound, clear[:, nb] - _norm(cols, cols[:, :, nb]))
     ask = ~exact & (bound < limit)
     clear = np.where(exact, clear, bound)
     if ask.any():
-        clear[ask] = _query(obstacles, points_m[ask])
+        clear[ask] = _query(obstacles, points_m[ask], limits[ask])
     return clear, d0

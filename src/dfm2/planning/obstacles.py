@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from dfm2._checks import as_points
+from dfm2._checks import as_points, check_positive
 
 FloatArray = NDArray[np.float64]
 
@@ -51,3 +51,12 @@ class PointObstacles:
         if self._tree is None:
             return np.full(len(X), np.inf)
         return self._tree.query(X, k=1)[0]
+
+    def distance_to_nearest_below(self, points: ArrayLike, bound_m: float) -> FloatArray:
+        """(N,) the distance [m] to the nearest occupied point where it is below
+        ``bound_m`` [m] (> 0), ``inf`` elsewhere (a bounded, cheaper search)."""
+        X = as_points(points, "points", min_rows=0)
+        b = check_positive(bound_m, "bound_m")
+        if self._tree is None:
+            return np.full(len(X), np.inf)
+        return self._tree.query(X, k=1, distance_upper_bound=b)[0]
