@@ -152,16 +152,24 @@ class Feasibility:
 
 
 def check_feasibility(
-    points_m: FloatArray, start_m: FloatArray, weights: CostWeights, scene: PlanningScene
+    points_m: FloatArray,
+    start_m: FloatArray,
+    weights: CostWeights,
+    scene: PlanningScene,
+    *,
+    hazard_cost: FloatArray | None = None,
 ) -> Feasibility:
     """Hard constraints on future samples (P, K, 3) [m] of trajectories that start
     at the robot's position ``start_m`` (3,) among the scene's obstacles and hazard
-    (see module doc)."""
+    (see module doc). ``hazard_cost``: the scene's hazard term at the samples (P, K)
+    when the caller has evaluated it already (checked by ``check_points_cost``)."""
     obstacles, hazard = scene.obstacles, scene.hazard
     P, K, _ = points_m.shape
     h = None
     if hazard is not None:
-        h = check_points_cost(hazard.cost(points_m), (P, K), "hazard")
+        h = hazard_cost
+        if h is None:
+            h = check_points_cost(hazard.cost(points_m), (P, K), "hazard")
         if np.any(h < 0):
             raise ValueError("hazard: returned negative costs (must be >= 0)")
     push = None
@@ -189,6 +197,28 @@ def check_feasibility(
     return Feasibility(collision, altitude, np.any(np.isinf(h), axis=1), h, min_clear, squeeze)
 
 
+def _lookahead_line(
+    rollout: Rollout,
+    s_end_m: FloatArray,
+    scene: PlanningScene,
+    weights: CostWeights,
+    max_speed_mps: float,
+) -> FloatArray:
+    """(P, LOOKAHEAD_SAMPLES, 3) [m] points on the segment that continues from each
+    primitive's last sample parallel to the reference (module doc)."""
+    reference, future = scene.reference, rollout.positions_m[:, 1:]
+    step = reference.point_at(s_end_m + weights.hazard_lookahead_m)
+    step = step - reference.point_at(s_end_m)  # (P, 3) along the path from each end
+    # ... while keeping the primitive's climb rate (a climb over a jet goes on)
+    dt = float(rollout.times_s[-1] - rollout.times_s[-2])
+    vz = (future[:, -1, 2] - future[:, -2, 2]) / dt
+    step[:, 2] += vz * weights.hazard_lookahead_m / max_speed_mps
+    a = np.linspace(0.0, 1.0, LOOKAHEAD_SAMPLES + 1)[1:, None]  # (M, 1)
+    line = future[:, -1, None] + a[None] * step[:, None]
+    line[..., 2] = np.clip(line[..., 2], weights.min_altitude_m, weights.max_altitude_m)
+    return line
+
+
 def evaluate_rollout(
     rollout: Rollout,
     scene: PlanningScene,
@@ -200,14 +230,15 @@ def evaluate_rollout(
     ``scene`` (its reference, obstacles and hazard).
 
     u_prev_mps: (3,) setpoint being flown [m/s]; max_speed_mps: the library's largest
-    speed (normalises progress and smoothness).
+    speed (normalises progress and smoothness). The hazard term is evaluated once,
+    on the samples and the look-ahead segment together.
     """
     reference, hazard = scene.reference, scene.hazard
     X = rollout.positions_m
     P = X.shape[0]
     start, future = X[0, 0], X[:, 1:]  # future: (P, T-1, 3)
+    K = future.shape[1]
     horizon = float(rollout.times_s[-1])
-    f = check_feasibility(future, start, weights, scene)
     # Following the reference.
     s0 = float(reference.closest(start)[0])
     reach = float(np.sqrt(np.max(np.sum((future - start) ** 2, axis=2))))
@@ -215,24 +246,21 @@ def evaluate_rollout(
     deviation = dist_f.mean(axis=1)
     progress = -(s_f[:, -1] - s0) / (max_speed_mps * horizon)
     smoothness = np.linalg.norm(rollout.commands_mps[:, 0] - u_prev_mps, axis=1) / max_speed_mps
-    # The method-specific term.
-    if f.hazard is None:
+    # The method-specific term, at the samples (and the look-ahead points after them).
+    h_all = None
+    if hazard is not None:
+        points = future
+        if weights.hazard_lookahead_m > 0:
+            line = _lookahead_line(rollout, s_f[:, -1], scene, weights, max_speed_mps)
+            points = np.concatenate([future, line], axis=1)
+        h_all = check_points_cost(hazard.cost(points), points.shape[:2], "hazard")
+    f = check_feasibility(
+        future, start, weights, scene, hazard_cost=None if h_all is None else h_all[:, :K]
+    )
+    if h_all is None:
         haz = np.zeros(P)
     else:
-        h = np.where(np.isinf(f.hazard), 0.0, f.hazard)
-        if weights.hazard_lookahead_m > 0 and hazard is not None:
-            s_end = s_f[:, -1]
-            step = reference.point_at(s_end + weights.hazard_lookahead_m)
-            step = step - reference.point_at(s_end)  # (P, 3) along the path from each end
-            # ... while keeping the primitive's climb rate (a climb over a jet goes on)
-            dt = float(rollout.times_s[-1] - rollout.times_s[-2])
-            vz = (future[:, -1, 2] - future[:, -2, 2]) / dt
-            step[:, 2] += vz * weights.hazard_lookahead_m / max_speed_mps
-            a = np.linspace(0.0, 1.0, LOOKAHEAD_SAMPLES + 1)[1:, None]  # (M, 1)
-            line = future[:, -1, None] + a[None] * step[:, None]
-            line[..., 2] = np.clip(line[..., 2], weights.min_altitude_m, weights.max_altitude_m)
-            h_go = check_points_cost(hazard.cost(line), line.shape[:2], "hazard")
-            h = np.concatenate([h, np.where(np.isinf(h_go), 0.0, h_go)], axis=1)
+        h = np.where(np.isinf(h_all), 0.0, h_all)
         haz = np.where(f.forbidden, np.inf, h.mean(axis=1))
     total = (
         _weighted(weights.w_deviation, deviation)
