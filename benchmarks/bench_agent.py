@@ -4,8 +4,9 @@ Two figures:
 
 * **planner cycle** — one trajectory-library planning cycle with the default
   library (229 primitives) and 10 learned hazard fields, as in
-  ``bench_planner.py`` (target ≥ 50 Hz), with the geometry-only cycle measured in
-  the same process as the reference;
+  ``bench_planner.py`` (target ≥ 100 Hz), with the geometry-only cycle measured in
+  the same process as the reference, and the dfm2 cycle of the 3adf762 evaluation
+  (``planner_reference.py``) timed beside today's;
 * **agent share of wall time** — the ``dfm2`` agent flies the two-fan demo aisle
   (``dfm2 demo``'s scenario: calibration flight, then the mission, camera
   240×180 @ 10 Hz, 20 Hz control). Every control step is timed in two parts: the
@@ -95,6 +96,9 @@ def main() -> None:
         "planner_hazard_fields": planner["hazard_fields"],
         "planner_droan_gl_cycle_ms": planner["droan_gl_cycle_ms"],
         "planner_dfm2_cycle_ms": planner["dfm2_cycle_ms"],
+        "planner_ref_dfm2_cycle_ms": planner["ref_dfm2_cycle_ms"],
+        "planner_dfm2_cycle_speedup": planner["dfm2_cycle_speedup"],
+        "planner_same_choice": planner["same_choice"],
         "planner_dfm2_rate_hz": planner["dfm2_rate_hz"],
         "planner_dfm2_vs_droan_gl_ratio": planner["dfm2_cycle_ms"] / planner["droan_gl_cycle_ms"],
         **agent_share(),

@@ -1,4 +1,4 @@
-"""Cycle time of the trajectory-library planner (issue: planning / DROAN-GL).
+"""Cycle time of the trajectory-library planner (issue: planning / DROAN-GL; issue 21).
 
 One planning cycle = roll out the whole primitive library (default 229 primitives ×
 21 samples), query the obstacle distance of every sample, project every sample on
@@ -9,13 +9,19 @@ between two shelf walls with ~20 k occupied voxels in a real
   * ``droan-gl``: geometry only;
   * ``dfm2``: plus a :class:`FieldHazardCost` over 10 learned disturbance fields
     (a field fitted on the synthetic fan's passes, transferred to 10 places beside
-    the path) — target median ≤ 20 ms (≥ 50 Hz);
+    the path) — target median ≤ 10 ms (≥ 100 Hz);
   * ``pro-active-avoid``: plus 10 keep-out spheres;
 
 the dfm2 cycle 0.55 m from a shelf (where few samples can skip their distance
 query), and the split of the dfm2 cycle into its parts — the obstacle clearance
 both as the planner computes it (Lipschitz-pruned) and as one brute-force query of
 every sample.
+
+Every cycle and part is also timed for the planner's evaluation as it was at
+commit 3adf762 (``planner_reference.py``: ``ref_*``), interleaved call by call with
+today's so both see the same machine load; ``*_speedup`` = ref / today.
+``same_choice`` is 1 when both chose the same primitive with totals equal to 1e-9
+in every set-up.
 
 Run:  .venv/bin/python benchmarks/bench_planner.py [--repeats 50] [--json]
 """
@@ -43,6 +49,12 @@ from dfm2.planning import (
 )
 from dfm2.planning.clearance import sample_clearance
 from dfm2.types import RobotState
+from planner_reference import (
+    ReferenceObstacles,
+    ReferencePlanner,
+    reference_hazard,
+    reference_sample_clearance,
+)
 
 Z_M = 1.5
 
@@ -56,6 +68,21 @@ def median_time_s(fn: Callable[[], object], repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return float(np.median(times))
+
+
+def paired_median_s(
+    fn: Callable[[], object], ref: Callable[[], object], repeats: int
+) -> tuple[float, float]:
+    """Median wall times of ``fn`` and ``ref``, called alternately ``repeats`` times
+    each after one warm-up call each (so both see the same machine load)."""
+    fn(), ref()
+    times: tuple[list[float], list[float]] = ([], [])
+    for _ in range(repeats):
+        for f, out in ((fn, times[0]), (ref, times[1])):
+            t0 = time.perf_counter()
+            f()
+            out.append(time.perf_counter() - t0)
+    return float(np.median(times[0])), float(np.median(times[1]))
 
 
 def shelf_map(voxel_m: float = 0.2) -> OccupancyMap:
@@ -85,14 +112,15 @@ def ten_fields(rng: np.random.Generator) -> list[VoxelKernelField]:
 
 
 def measure(repeats: int) -> dict[str, float]:
-    """Median cycle times [ms] of the planner set-ups in the module docstring."""
+    """Median cycle times [ms] of the planner set-ups in the module docstring, today's
+    and (``ref_*``) the 3adf762 evaluation's."""
     rng = np.random.default_rng(0)
     occ = shelf_map()
     fields = ten_fields(rng)
     dfm2_cost = FieldHazardCost(fields, kappa=1.0, displaces=True)  # as the agent builds it
     spheres = SphereKeepOutCost(np.array([f.centers_.mean(axis=0) for f in fields]), 1.5)
     reference = ReferencePath([[0.0, 0.0, Z_M], [40.0, 0.0, Z_M]])
-    planner = TrajectoryLibraryPlanner()
+    planner, ref_planner = TrajectoryLibraryPlanner(), ReferencePlanner()
     state = RobotState(
         np.array([10.0, 0.2, Z_M]), np.array([1.0, 0.0, 0.0]), np.zeros(3), np.zeros(3)
     )
@@ -102,45 +130,71 @@ def measure(repeats: int) -> dict[str, float]:
     P = planner.library.n_primitives
     T = len(planner.library.times_s)
     occ.distance_to_nearest(state.position_m)  # build the KD tree once (map unchanged)
-
-    def cycle(hazard: object) -> Callable[[], object]:
-        return lambda: planner.plan(state, 0.0, PlanningScene(reference, occ, hazard))  # type: ignore[arg-type]
-
-    rollout = planner.library.rollout(state.position_m, state.velocity_mps, 0.0)
-    pts = rollout.positions_m[:, 1:]
+    ref_occ = ReferenceObstacles(occ)  # the same map, queried as at 3adf762
     res: dict[str, float] = {
         "primitives": float(P),
         "samples_per_primitive": float(T),
         "occupied_voxels": float(len(occ.occupied_centers())),
         "hazard_fields": float(len(fields)),
-        "droan_gl_cycle_ms": median_time_s(cycle(None), repeats) * 1e3,
-        "dfm2_cycle_ms": median_time_s(cycle(dfm2_cost), repeats) * 1e3,
-        "pro_active_avoid_cycle_ms": median_time_s(cycle(spheres), repeats) * 1e3,
-        "dfm2_near_shelf_cycle_ms": median_time_s(
-            lambda: planner.plan(near_shelf, 0.0, PlanningScene(reference, occ, dfm2_cost)), repeats
+    }
+    setups = {
+        "droan_gl_cycle": (state, None),
+        "dfm2_cycle": (state, dfm2_cost),
+        "pro_active_avoid_cycle": (state, spheres),
+        "dfm2_near_shelf_cycle": (near_shelf, dfm2_cost),
+    }
+    same = True
+    for name, (st, hazard) in setups.items():
+        scene = PlanningScene(reference, occ, hazard)
+        ref_scene = PlanningScene(reference, ref_occ, reference_hazard(hazard))  # type: ignore[arg-type]
+        new, old = planner.plan(st, 0.0, scene), ref_planner.plan(st, 0.0, ref_scene)
+        same &= (
+            new is not None
+            and old is not None
+            and new.primitive_index == old.primitive_index
+            and bool(np.isclose(new.costs["total"], old.costs["total"], rtol=1e-9, atol=0.0))
         )
-        * 1e3,
-        "part_rollout_ms": median_time_s(
-            lambda: planner.library.rollout(state.position_m, state.velocity_mps, 0.0),
+        t_new, t_ref = paired_median_s(
+            lambda st=st, sc=scene: planner.plan(st, 0.0, sc),
+            lambda st=st, sc=ref_scene: ref_planner.plan(st, 0.0, sc),
             repeats,
         )
-        * 1e3,
-        "part_clearance_pruned_ms": median_time_s(
-            lambda: sample_clearance(pts, state.position_m, occ, 0.4), repeats
+        res[f"{name}_ms"], res[f"ref_{name}_ms"] = t_new * 1e3, t_ref * 1e3
+        res[f"{name}_speedup"] = t_ref / t_new
+    res["same_choice"] = float(same)
+    rollout = planner.library.rollout(state.position_m, state.velocity_mps, 0.0)
+    pts = rollout.positions_m[:, 1:]
+    ref_cost = reference_hazard(dfm2_cost)
+    res["part_rollout_ms"] = (
+        median_time_s(
+            lambda: planner.library.rollout(state.position_m, state.velocity_mps, 0.0), repeats
         )
-        * 1e3,
-        "part_clearance_bruteforce_ms": median_time_s(
-            lambda: occ.distance_to_nearest(pts.reshape(-1, 3)), repeats
-        )
-        * 1e3,
-        "part_reference_ms": median_time_s(lambda: reference.closest(pts), repeats) * 1e3,
-        "part_field_cost_ms": median_time_s(lambda: dfm2_cost.cost(pts), repeats) * 1e3,
+        * 1e3
+    )
+    parts = {
+        "clearance_pruned": (
+            lambda: sample_clearance(pts, state.position_m, occ, 0.4),
+            lambda: reference_sample_clearance(pts, state.position_m, ref_occ, 0.4),
+        ),
+        "field_cost": (lambda: dfm2_cost.cost(pts), lambda: ref_cost.cost(pts)),  # type: ignore[attr-defined]
     }
+    for name, (fn, ref) in parts.items():
+        t_new, t_ref = paired_median_s(fn, ref, repeats)
+        res[f"part_{name}_ms"], res[f"ref_part_{name}_ms"] = t_new * 1e3, t_ref * 1e3
+    res["part_clearance_bruteforce_ms"] = (
+        median_time_s(lambda: occ.distance_to_nearest(pts.reshape(-1, 3)), repeats) * 1e3
+    )
+    res["part_reference_ms"] = median_time_s(lambda: reference.closest(pts), repeats) * 1e3
     res["dfm2_rate_hz"] = 1e3 / res["dfm2_cycle_ms"]
     return res
 
 
-TARGETS = {"dfm2_cycle_ms": ("<=", 20.0), "dfm2_rate_hz": (">=", 50.0), "primitives": (">=", 100)}
+TARGETS = {
+    "dfm2_cycle_ms": ("<=", 10.0),
+    "dfm2_rate_hz": (">=", 100.0),
+    "primitives": (">=", 100),
+    "same_choice": (">=", 1.0),
+}
 
 
 def target_text(key: str, value: float) -> str:

@@ -9,7 +9,9 @@ same primitive). It is the old code path, not a model of it:
 * :class:`ReferenceFieldHazardCost` — one full ``predict`` per field on every point;
 * :func:`reference_sample_clearance` — unbounded distance queries;
 * :func:`reference_evaluate_rollout` — the hazard term called separately on the
-  samples and on the look-ahead segment.
+  samples and on the look-ahead segment;
+* :class:`ReferenceObstacles` — an occupancy map's distance queries through a
+  KD tree with SciPy's default options (what ``OccupancyMap`` built then).
 
 :class:`ReferencePlanner` plans with these. Nothing in ``src`` uses this module.
 """
@@ -24,6 +26,7 @@ from scipy.spatial import cKDTree
 
 from dfm2._checks import as_float_array, as_points
 from dfm2.disturbance import KernelTemplate, VoxelKernelField
+from dfm2.mapping import OccupancyMap
 from dfm2.planning import FieldHazardCost, PlanningScene, TrajectoryLibraryPlanner
 from dfm2.planning.library_costs import (
     LOOKAHEAD_SAMPLES,
@@ -94,6 +97,18 @@ class ReferenceFieldHazardCost(FieldHazardCost):
                 excess -= f.offset_ + self.kappa * floor_std
             total += np.maximum(excess, 0.0)
         return total.reshape(lead)
+
+
+class ReferenceObstacles:
+    """The nearest-obstacle distance of a map's occupied voxel centres, answered as
+    ``OccupancyMap.distance_to_nearest`` did at 3adf762 (default ``cKDTree``)."""
+
+    def __init__(self, occupancy: OccupancyMap) -> None:
+        self._tree = cKDTree(occupancy.occupied_centers())
+
+    def distance_to_nearest(self, points: ArrayLike) -> FloatArray:
+        P = as_points(points, "points", min_rows=0)
+        return self._tree.query(P, k=1, distance_upper_bound=np.inf)[0]
 
 
 def _query(obstacles: object, points: FloatArray) -> FloatArray:
