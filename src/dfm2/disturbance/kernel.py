@@ -32,6 +32,8 @@ _BLOCK_VOXELS = 64
 # evaluated densely (≈ 15 ns a pair), beyond it through the dual-tree search (which
 # costs ≈ 8× more per pair it finds, but finds only those within the cut-off).
 _DENSE_PAIRS_MAX = 1 << 19
+# exp(−x) stays a normal float (no slow underflow) for x below this.
+_EXP_SAFE = 700.0
 # Dense evaluation works on (voxel × point) chunks of at most this many pairs, so its
 # temporaries stay in the CPU cache (≈ 2× faster than one pass over larger arrays).
 _CHUNK_PAIRS = 1 << 15
@@ -92,11 +94,14 @@ class KernelTemplate:
         unit_centers = self.centers_m * self._unit
         r = np.sqrt(0.5) * self.cutoff_sigmas
         self._box = (unit_centers.min(axis=0) - r, unit_centers.max(axis=0) + r)
-        # per block: its unit-space centres as columns (3, B) and its box grown by r
+        # per block: its unit-space centres as columns (3, B), its box grown by r, and
+        # whether exp could underflow inside it (½ Q_ℓ up to the box's squared diagonal)
         self._blocks = []
         for ids in _blocks(unit_centers, _BLOCK_VOXELS):
             c = unit_centers[ids]
-            self._blocks.append((np.ascontiguousarray(c.T), c.min(axis=0) - r, c.max(axis=0) + r))
+            lo, hi = c.min(axis=0) - r, c.max(axis=0) + r
+            deep = float(np.sum((hi - lo) ** 2)) > _EXP_SAFE
+            self._blocks.append((np.ascontiguousarray(c.T), lo, hi, deep))
         self._tree: cKDTree | None = None
 
     @property
@@ -125,13 +130,13 @@ class KernelTemplate:
             hits = [idx]
         else:
             near = cols[:, idx]
-            hits = [idx[points_in_box(near, lo, hi)] for _, lo, hi in self._blocks]
-        blocks = list(zip(hits, (b[0] for b in self._blocks), strict=True))
-        if sum(rows.size * c.shape[1] for rows, c in blocks) > _DENSE_PAIRS_MAX:
+            hits = [idx[points_in_box(near, lo, hi)] for _, lo, hi, _ in self._blocks]
+        pairs = sum(rows.size * b[0].shape[1] for rows, b in zip(hits, self._blocks, strict=True))
+        if pairs > _DENSE_PAIRS_MAX:
             phi[idx] = self._tree_sum(X[idx] * self._scale)
             return phi
         half_cut2 = 0.5 * self.cutoff_sigmas**2
-        for rows, c in blocks:
+        for rows, (c, _, _, deep) in zip(hits, self._blocks, strict=True):
             step = max(1, _CHUNK_PAIRS // c.shape[1])
             for a in range(0, rows.size, step):
                 r = rows[a : a + step]
@@ -144,8 +149,8 @@ class KernelTemplate:
                 d *= d
                 q += d
                 keep = q <= half_cut2
-                # floored beyond the cut-off first: exp is ~30× slower where it underflows
-                np.minimum(q, half_cut2 + 0.5, out=q)
+                if deep:  # floored beyond the cut-off: exp is ~30× slower where it underflows
+                    np.minimum(q, half_cut2 + 0.5, out=q)
                 np.negative(q, out=q)
                 np.exp(q, out=q)
                 q *= keep

@@ -99,9 +99,16 @@ class FieldHazardCost:
         X, lead = _flat(points)
         total = np.zeros(len(X))
         cols = np.ascontiguousarray(X.T)  # (3, N): box tests one coordinate at a time
+        lo, hi = (cols.min(axis=1), cols.max(axis=1)) if len(X) else (np.inf, -np.inf)
         for f in self.fields:  # a handful of fields, each evaluated where it may reach
+            box = f.support_box_m
+            if np.all(box[0] <= hi) and np.all(box[1] >= lo):
+                rows = points_in_box(cols, *box)
+            else:  # the box misses every point
+                rows = np.zeros(0, np.intp)
+            if self.baseline and rows.size == 0:
+                continue  # exactly 0 everywhere
             floor = f.offset_ + self.kappa * np.sqrt(f.noise_var_ + f.weight_cov_[1, 1])
-            rows = points_in_box(cols, *f.support_box_m)
             excess = np.zeros(0)
             if rows.size:
                 mean, std = f.predict(X[rows], return_std=True)
