@@ -63,19 +63,27 @@ class ReferencePath:
                 raise ValueError(f"s_range_m: need finite s_lo <= s_hi, got {s_range_m!r}")
             lo, hi = min(max(lo, 0.0), self.length_m), min(max(hi, 0.0), self.length_m)
         lead = X.shape[:-1]
-        X = X.reshape(-1, 3)
+        cols = np.ascontiguousarray(X.reshape(-1, 3).T)  # (3, N): one coordinate at a time
         # the part of each segment inside [lo, hi], as offsets along it (empty: u_hi < u_lo)
-        u_lo = np.clip(lo - self._s0, 0.0, self._seg_len)
-        u_hi = np.clip(hi - self._s0, 0.0, self._seg_len)
+        u_lo = np.clip(lo - self._s0, 0.0, self._seg_len)[:, None]
+        u_hi = np.clip(hi - self._s0, 0.0, self._seg_len)[:, None]
         outside = (self._s0 > hi) | (self._s0 + self._seg_len < lo)
-        rel = X[:, None, :] - self.waypoints_m[None, :-1, :]  # (N, S, 3)
-        u = np.clip(np.einsum("nsk,sk->ns", rel, self._dir), u_lo, u_hi)
-        foot = rel - u[..., None] * self._dir[None]
-        d2 = np.where(outside, np.inf, np.einsum("nsk,nsk->ns", foot, foot))
-        j = np.argmin(d2, axis=1)
-        rows = np.arange(len(X))
-        s = self._s0[j] + u[rows, j]
-        return s.reshape(lead), np.sqrt(d2[rows, j]).reshape(lead)
+        start, ax = self.waypoints_m[:-1], self._dir
+        rel = [cols[k] - start[:, k, None] for k in range(3)]  # (S, N) each
+        u = rel[0] * ax[:, 0, None]
+        for k in (1, 2):
+            u += rel[k] * ax[:, k, None]
+        np.clip(u, u_lo, u_hi, out=u)  # (S, N) offset of the foot along each segment
+        d2 = np.zeros_like(u)
+        for k in range(3):
+            foot = rel[k] - u * ax[:, k, None]
+            foot *= foot
+            d2 += foot
+        d2[outside] = np.inf
+        j = np.argmin(d2, axis=0)
+        rows = np.arange(cols.shape[1])
+        s = self._s0[j] + u[j, rows]
+        return s.reshape(lead), np.sqrt(d2[j, rows]).reshape(lead)
 
     def _segment_of(self, s_m: ArrayLike) -> tuple[NDArray[np.int64], FloatArray]:
         s = np.clip(as_float_array(s_m, "s_m"), 0.0, self.length_m)
