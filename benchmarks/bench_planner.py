@@ -52,6 +52,7 @@ from dfm2.types import RobotState
 from planner_reference import (
     ReferenceObstacles,
     ReferencePlanner,
+    reference_closest,
     reference_hazard,
     reference_sample_clearance,
 )
@@ -184,7 +185,10 @@ def measure(repeats: int) -> dict[str, float]:
     res["part_clearance_bruteforce_ms"] = (
         median_time_s(lambda: occ.distance_to_nearest(pts.reshape(-1, 3)), repeats) * 1e3
     )
-    res["part_reference_ms"] = median_time_s(lambda: reference.closest(pts), repeats) * 1e3
+    t_new, t_ref = paired_median_s(
+        lambda: reference.closest(pts), lambda: reference_closest(reference, pts), repeats
+    )
+    res["part_reference_ms"], res["ref_part_reference_ms"] = t_new * 1e3, t_ref * 1e3
     res["dfm2_rate_hz"] = 1e3 / res["dfm2_cycle_ms"]
     return res
 

@@ -11,7 +11,8 @@ same primitive). It is the old code path, not a model of it:
 * :func:`reference_evaluate_rollout` — the hazard term called separately on the
   samples and on the look-ahead segment;
 * :class:`ReferenceObstacles` — an occupancy map's distance queries through a
-  KD tree with SciPy's default options (what ``OccupancyMap`` built then).
+  KD tree with SciPy's default options (what ``OccupancyMap`` built then);
+* :func:`reference_closest` — ``ReferencePath.closest`` on (N, S, 3) offsets.
 
 :class:`ReferencePlanner` plans with these. Nothing in ``src`` uses this module.
 """
@@ -27,7 +28,12 @@ from scipy.spatial import cKDTree
 from dfm2._checks import as_float_array, as_points
 from dfm2.disturbance import KernelTemplate, VoxelKernelField
 from dfm2.mapping import OccupancyMap
-from dfm2.planning import FieldHazardCost, PlanningScene, TrajectoryLibraryPlanner
+from dfm2.planning import (
+    FieldHazardCost,
+    PlanningScene,
+    ReferencePath,
+    TrajectoryLibraryPlanner,
+)
 from dfm2.planning.library_costs import (
     LOOKAHEAD_SAMPLES,
     CostTable,
@@ -97,6 +103,30 @@ class ReferenceFieldHazardCost(FieldHazardCost):
                 excess -= f.offset_ + self.kappa * floor_std
             total += np.maximum(excess, 0.0)
         return total.reshape(lead)
+
+
+def reference_closest(
+    path: ReferencePath, points: ArrayLike, s_range_m: tuple[float, float] | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """``ReferencePath.closest`` as at 3adf762."""
+    X = as_float_array(points, "points", last_dim=3)
+    lo, hi = 0.0, path.length_m
+    if s_range_m is not None:
+        lo, hi = (float(v) for v in s_range_m)
+        lo, hi = min(max(lo, 0.0), path.length_m), min(max(hi, 0.0), path.length_m)
+    lead = X.shape[:-1]
+    X = X.reshape(-1, 3)
+    u_lo = np.clip(lo - path._s0, 0.0, path._seg_len)
+    u_hi = np.clip(hi - path._s0, 0.0, path._seg_len)
+    outside = (path._s0 > hi) | (path._s0 + path._seg_len < lo)
+    rel = X[:, None, :] - path.waypoints_m[None, :-1, :]
+    u = np.clip(np.einsum("nsk,sk->ns", rel, path._dir), u_lo, u_hi)
+    foot = rel - u[..., None] * path._dir[None]
+    d2 = np.where(outside, np.inf, np.einsum("nsk,nsk->ns", foot, foot))
+    j = np.argmin(d2, axis=1)
+    rows = np.arange(len(X))
+    s = path._s0[j] + u[rows, j]
+    return s.reshape(lead), np.sqrt(d2[rows, j]).reshape(lead)
 
 
 class ReferenceObstacles:
@@ -211,9 +241,9 @@ def reference_evaluate_rollout(
     start, future = X[0, 0], X[:, 1:]
     horizon = float(rollout.times_s[-1])
     f = reference_check_feasibility(future, start, weights, scene)
-    s0 = float(reference.closest(start)[0])
+    s0 = float(reference_closest(reference, start)[0])
     reach = float(np.sqrt(np.max(np.sum((future - start) ** 2, axis=2))))
-    s_f, dist_f = reference.closest(future, (s0 - reach, s0 + reach))
+    s_f, dist_f = reference_closest(reference, future, (s0 - reach, s0 + reach))
     deviation = dist_f.mean(axis=1)
     progress = -(s_f[:, -1] - s0) / (max_speed_mps * horizon)
     smoothness = np.linalg.norm(rollout.commands_mps[:, 0] - u_prev_mps, axis=1) / max_speed_mps
@@ -264,7 +294,7 @@ class ReferencePlanner(TrajectoryLibraryPlanner):
         p = as_float_array(state.position_m, "state.position_m", ndim=1, last_dim=3)
         v = as_float_array(state.velocity_mps, "state.velocity_mps", ndim=1, last_dim=3)
         t = float(t_s)
-        s0, _ = scene.reference.closest(p)
+        s0, _ = reference_closest(scene.reference, p)
         tangent = scene.reference.tangent_at(s0)
         heading = math.atan2(tangent[1], tangent[0])
         rollout = self.library.rollout(p, v, heading, self.history, t)
