@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from dfm2.disturbance import FieldParams, KernelFieldConfig, NotFittedError, VoxelKernelField
-from dfm2.disturbance.kernel import anisotropic_kernel_sum
+from dfm2.disturbance import kernel as kernel_module
+from dfm2.disturbance.kernel import KernelTemplate, anisotropic_kernel_sum
 from dfm2.eval.characterise.synthetic import SyntheticFanConfig, sample_passes, truth_mean
 
 ISSUE_CASE = SyntheticFanConfig(intensity=0.8, offset=0.05, noise_std=0.05)
@@ -124,6 +125,25 @@ def test_cutoff_index_matches_dense_reference_for_large_batches() -> None:
     np.testing.assert_allclose(field.kernel_features(X[:3]), ref[:3], rtol=1e-12, atol=1e-15)
     far = field.kernel_features(np.array([[100.0, 0.0, 1.5]]))
     assert far[0] == 0.0
+
+
+@pytest.mark.parametrize("tree", [False, True])
+@pytest.mark.parametrize(("n_voxels", "spread_m"), [(1, 0.1), (20, 0.4), (150, 1.0), (900, 6.0)])
+def test_block_and_tree_sums_match_the_dense_reference(
+    n_voxels: int, spread_m: float, tree: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """One block or several (summed densely), or the dual-tree search (forced)."""
+    if tree:
+        monkeypatch.setattr(kernel_module, "_DENSE_PAIRS_MAX", 0)
+    rng = np.random.default_rng(n_voxels)
+    C = rng.normal([0.0, 0.0, 1.5], spread_m, size=(n_voxels, 3))
+    pts = rng.uniform(-3 * spread_m - 4, 3 * spread_m + 4, size=(2000, 3)) + [0.0, 0.0, 1.5]
+    template = KernelTemplate(C, (0.6, 0.35))
+    ref = anisotropic_kernel_sum(pts, C, (0.6, 0.35))
+    np.testing.assert_allclose(template(pts), ref, rtol=1e-12, atol=1e-15)
+    lo, hi = template.support_box_m
+    outside = np.any((pts < lo) | (pts > hi), axis=1)
+    assert outside.any() and np.all(ref[outside] == 0.0)
 
 
 def test_shape_stays_within_bounds_with_few_samples() -> None:

@@ -99,6 +99,8 @@ def test_distance_queries_match_brute_force_and_refresh_lazily() -> None:
         near = occ.distance_to_nearest(q, max_distance_m=1.0)
         np.testing.assert_allclose(near, np.where(brute < 1.0, brute, np.inf), rtol=1e-12)
         np.testing.assert_array_equal(occ.is_free(q, 0.5), brute > 0.5)
+        below = occ.distance_to_nearest_below(q, 0.8)  # the planner's bounded query
+        np.testing.assert_allclose(below, np.where(brute < 0.8, brute, np.inf), rtol=1e-12)
     on_center = occ.occupied_centers()[:1]
     assert not occ.is_free(on_center + [0.29, 0.0, 0.0], 0.3)[0]
 
@@ -151,5 +153,7 @@ def test_bad_query_inputs() -> None:
         occ.is_free(np.zeros((3, 3)), -1.0)
     with pytest.raises(ValueError, match="^max_distance_m"):
         occ.distance_to_nearest(np.zeros((3, 3)), max_distance_m=np.nan)
+    with pytest.raises(ValueError, match="^bound_m"):
+        occ.distance_to_nearest_below(np.zeros((3, 3)), 0.0)
     with pytest.raises(ValueError, match="^is_hit"):
         occ.integrate_rays(np.zeros(3), np.ones((2, 3)), is_hit=np.ones(2))

@@ -37,6 +37,25 @@ def test_pruned_clearance_is_exact_below_the_limit_and_a_bound_above() -> None:
         np.testing.assert_array_equal(clear < limit, below)
 
 
+def test_bounded_queries_give_the_unbounded_result_up_to_each_samples_limit() -> None:
+    rng = np.random.default_rng(4)
+    lib = PrimitiveLibrary()
+    for trial in range(10):
+        points = PointObstacles(rng.uniform([-4, -4, 0], [4, 4, 3], size=(200 * trial + 5, 3)))
+        plain = Counting(points)  # no distance_to_nearest_below: every query unbounded
+        start = rng.uniform([-1, -1, 1], [1, 1, 2])
+        X = lib.rollout(start, rng.normal(0, 0.7, 3), rng.uniform(-3, 3)).positions_m[:, 1:]
+        limit = 0.4 + rng.exponential(0.8, X.shape[:2])  # one limit per sample (the squeeze)
+        clear, d0 = sample_clearance(X, start, points, limit, cap_at_start=False)
+        full, d0_full = sample_clearance(X, start, plain, limit, cap_at_start=False)
+        truth = points.distance_to_nearest(X.reshape(-1, 3)).reshape(X.shape[:2])
+        assert d0 == d0_full
+        np.testing.assert_array_equal(np.minimum(clear, limit), np.minimum(full, limit))
+        below = truth < limit
+        np.testing.assert_array_equal(clear[below], truth[below])
+        assert np.all(clear[~below] >= limit[~below]) and np.all(clear <= truth + 1e-12)
+
+
 def test_open_space_needs_few_queries() -> None:
     lib = PrimitiveLibrary()
     wall = np.stack(np.meshgrid(np.arange(-5, 5, 0.2), [3.0], np.arange(0, 3, 0.2)), -1)

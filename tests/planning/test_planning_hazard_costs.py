@@ -54,6 +54,29 @@ def test_field_cost_is_zero_away_from_the_hazard_only_with_the_floor_removed(
     np.testing.assert_allclose(FieldHazardCost([]).cost(far), 0.0)
 
 
+@pytest.mark.parametrize("baseline", [True, False])
+def test_fields_out_of_reach_are_skipped_without_changing_the_cost(
+    fan: VoxelKernelField, baseline: bool
+) -> None:
+    """Each field is evaluated only inside its support box; the result equals
+    predicting every field at every point."""
+    fields = [fan.transfer(fan.centers_ + [4.0 * i, 3.0 * (i % 2), 0.0]) for i in range(6)]
+    X = np.random.default_rng(5).uniform([-4, -4, 0], [12, 6, 3], size=(40, 30, 3))
+    cost = FieldHazardCost(fields, kappa=1.5, baseline=baseline).cost(X)
+    expect = np.zeros(X.shape[:2])
+    for f in fields:
+        mu, sd = f.predict(X.reshape(-1, 3), return_std=True)
+        excess = mu + 1.5 * sd
+        if baseline:
+            excess -= f.offset_ + 1.5 * np.sqrt(f.noise_var_ + f.weight_cov_[1, 1])
+        expect += np.maximum(excess, 0.0).reshape(X.shape[:2])
+    np.testing.assert_allclose(cost, expect, rtol=1e-12, atol=1e-15)
+    lo, hi = fields[0].support_box_m
+    alone = FieldHazardCost(fields[:1], baseline=baseline)
+    far = X.reshape(-1, 3)[np.any((X.reshape(-1, 3) < lo) | (X.reshape(-1, 3) > hi), axis=1)]
+    assert len(far) and np.all(alone.cost(far) == alone.cost(far[:1])[0])
+
+
 def test_field_cost_follows_online_updates(fan: VoxelKernelField) -> None:
     f = fan.transfer(fan.centers_)
     cost = FieldHazardCost([f])
