@@ -7,6 +7,7 @@ same primitive). It is the old code path, not a model of it:
 * :func:`reference_kernel` — φ_ker by a direct sum below 20 000 (point × voxel)
   pairs, else a dual-tree ``sparse_distance_matrix`` search, after an (N, 3) box test;
 * :class:`ReferenceFieldHazardCost` — one full ``predict`` per field on every point;
+* :class:`ReferenceSphereKeepOutCost` — sphere depths from (N, M, 3) offsets;
 * :func:`reference_sample_clearance` — unbounded distance queries;
 * :func:`reference_evaluate_rollout` — the hazard term called separately on the
   samples and on the look-ahead segment;
@@ -32,6 +33,7 @@ from dfm2.planning import (
     FieldHazardCost,
     PlanningScene,
     ReferencePath,
+    SphereKeepOutCost,
     TrajectoryLibraryPlanner,
 )
 from dfm2.planning.library_costs import (
@@ -139,6 +141,25 @@ class ReferenceObstacles:
     def distance_to_nearest(self, points: ArrayLike) -> FloatArray:
         P = as_points(points, "points", min_rows=0)
         return self._tree.query(P, k=1, distance_upper_bound=np.inf)[0]
+
+
+class ReferenceSphereKeepOutCost(SphereKeepOutCost):
+    """:class:`SphereKeepOutCost` evaluated as at 3adf762."""
+
+    def cost(self, points: ArrayLike) -> FloatArray:
+        X = as_float_array(points, "points", last_dim=3)
+        lead, X = X.shape[:-1], X.reshape(-1, 3)
+        if len(self.centers_m) == 0:
+            return np.zeros(lead)
+        d = np.linalg.norm(X[:, None, :] - self.centers_m[None], axis=2)
+        depth = np.max((self.radii_m - d) / self.radii_m, axis=1)
+        inside = depth > 0
+        out = np.zeros(len(X))
+        if np.isinf(self.inside_cost):
+            out[inside] = np.inf
+        else:
+            out[inside] = self.inside_cost * (1.0 + depth[inside])
+        return out.reshape(lead)
 
 
 def _query(obstacles: object, points: FloatArray) -> FloatArray:
@@ -306,10 +327,12 @@ class ReferencePlanner(TrajectoryLibraryPlanner):
 
 
 def reference_hazard(hazard: object) -> object:
-    """The reference counterpart of a hazard term (a FieldHazardCost is re-evaluated
-    the old way; other terms are unchanged)."""
+    """The reference counterpart of a hazard term (field and sphere terms are
+    re-evaluated the old way; other terms are unchanged)."""
     if isinstance(hazard, FieldHazardCost):
         return ReferenceFieldHazardCost(
             hazard.fields, hazard.kappa, hazard.baseline, hazard.displaces_m
         )
+    if isinstance(hazard, SphereKeepOutCost):
+        return ReferenceSphereKeepOutCost(hazard.centers_m, hazard.radii_m, hazard.inside_cost)
     return hazard

@@ -159,8 +159,13 @@ class SphereKeepOutCost:
         X, lead = _flat(points)
         if len(self.centers_m) == 0:
             return np.zeros(lead)
-        d = np.linalg.norm(X[:, None, :] - self.centers_m[None], axis=2)  # (N, M)
-        depth = np.max((self.radii_m - d) / self.radii_m, axis=1)  # > 0 inside
+        cols, r = np.ascontiguousarray(X.T), self.radii_m[:, None]
+        d2 = np.zeros((len(self.centers_m), len(X)))  # (M, N), one coordinate at a time
+        for k in range(3):
+            e = cols[k] - self.centers_m[:, k, None]
+            e *= e
+            d2 += e
+        depth = np.max((r - np.sqrt(d2)) / r, axis=0)  # > 0 inside
         inside = depth > 0
         out = np.zeros(len(X))
         if np.isinf(self.inside_cost):
