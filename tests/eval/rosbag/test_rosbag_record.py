@@ -236,7 +236,13 @@ def test_replaying_the_bag_gives_the_online_runs_events_causes_and_fits(recorded
             if a[key] is None:
                 assert b[key] is None
             else:
-                assert b[key] == pytest.approx(a[key], rel=0.05), key
+                # A field that barely rises above its floor is a fit to noise: the
+                # ray-cast depth is exact, so back-projected points can lie on voxel
+                # boundaries, where the replayed camera pose (odometry × extrinsics,
+                # last-bit rounding apart from the online pose) moves some to the
+                # neighbour. Amplitudes agree to 5 % or to 1 cm of tracking error.
+                tol = 0.01 if key == "A" else 0.0
+                assert b[key] == pytest.approx(a[key], rel=0.05, abs=tol), key
     assert replayed["theta_m"] == pytest.approx(report["theta_m"])
     assert replayed["library_entries"] == report["library_entries"]
     assert (out / "library.db").stat().st_size > 0 and (out / "config.json").exists()

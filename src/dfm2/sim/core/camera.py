@@ -145,28 +145,42 @@ def _composite_floor(
     segmentation: NDArray[np.int64],
 ) -> None:
     """Draw the plane z = 0 into the images (in place) where it is the nearest surface."""
+    t = floor_depth(K, T_world_cam, depth.shape, far_m, floor.half_extent_m)
+    wins = (t >= NEAR_M) & (t <= far_m) & (t * (1.0 + 1e-5) < depth)
+    depth[wins] = t[wins]
+    rgb[wins] = floor.rgb
+    segmentation[wins] = floor.body
+
+
+def floor_depth(
+    K: NDArray[np.float64],
+    T_world_cam: NDArray[np.float64],
+    shape_hw: tuple[int, int],
+    far_m: float,
+    half_extent_m: float,
+) -> NDArray[np.float64]:
+    """(H, W) depth along the optical axis [m] at which each pixel's ray meets the floor
+    z = 0 inside |x|, |y| ≤ half_extent_m; +inf where it does not (looking up, from
+    below the plane, or past its edge)."""
+    h, w = shape_hw
     height = float(T_world_cam[2, 3])
     if height <= 0.0:  # the plane is one-sided: nothing of it shows from below
-        return
-    h, w = depth.shape
+        return np.full((h, w), np.inf)
     xn = (np.arange(w) - K[0, 2]) / K[0, 0]  # (W,) ray x / z in the camera frame
     yn = (np.arange(h) - K[1, 2]) / K[1, 1]  # (H,)
     R = T_world_cam[:3, :3]
     # world z of the ray (xn, yn, 1): separable in columns and rows
     dz = R[2, 0] * xn[None, :] + (R[2, 1] * yn + R[2, 2])[:, None]  # (H, W)
     with np.errstate(divide="ignore"):
-        t = np.where(dz < 0.0, -height / dz, np.inf)  # depth along the optical axis
+        t = np.where(dz < 0.0, -height / dz, np.inf)
     reach = far_m * np.sqrt(1.0 + np.abs(xn).max() ** 2 + np.abs(yn).max() ** 2)
-    if np.abs(T_world_cam[:2, 3]).max() + reach > floor.half_extent_m:  # near the plane's edge
+    if np.abs(T_world_cam[:2, 3]).max() + reach > half_extent_m:  # near the plane's edge
         for axis in range(2):
             coord = T_world_cam[axis, 3] + t * (
                 R[axis, 0] * xn[None, :] + (R[axis, 1] * yn + R[axis, 2])[:, None]
             )
-            t = np.where(np.abs(coord) <= floor.half_extent_m, t, np.inf)
-    wins = (t >= NEAR_M) & (t <= far_m) & (t * (1.0 + 1e-5) < depth)
-    depth[wins] = t[wins]
-    rgb[wins] = floor.rgb
-    segmentation[wins] = floor.body
+            t = np.where(np.abs(coord) <= half_extent_m, t, np.inf)
+    return t
 
 
 def take_over_floor(

@@ -21,24 +21,24 @@ culling, pixel by pixel). The result has the conventions of the pybullet TinyRen
   dfm2's loop reads colour for a decision; the VLM reasoners and the recordings
   see it.
 
-The pixel loops are compiled with numba (``cache=True``; the first process of an
-installation compiles them in a few seconds).
+The pixel loops are compiled with numba (:mod:`dfm2.sim.core.raycast_kernels`;
+cached on disk, the first process of an installation compiles them in a few
+seconds).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from dfm2.sim.core.camera import NEAR_M, intrinsics
+from dfm2.sim.core.camera import NEAR_M, floor_depth, intrinsics
 from dfm2.sim.core.geometry import BoxSet
+from dfm2.sim.core.raycast_kernels import cast_boxes, compose
 from dfm2.sim.core.specs import CameraSpec
 
 FloatArray = NDArray[np.float64]
-TIE = 1e-5  # hits this close (relative depth) are a tie, won by the box drawn first
 MIN_HALF_EXTENT_M = 5e-4  # build_world gives a zero-thickness box 1 mm of visual depth
 
 
@@ -141,7 +141,7 @@ class BoxRayCaster:
         box = np.full((h, w), -1, dtype=np.int64)
         face = np.zeros((h, w), dtype=np.int64)
         R, eye = np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3])
-        _cast_boxes(
+        cast_boxes(
             self._rank,
             self.boxes.centers_m,
             self._half,
@@ -161,7 +161,7 @@ class BoxRayCaster:
         rgb = np.empty((h, w, 3), dtype=np.uint8)
         labels = np.empty((h, w), dtype=np.int32)
         depth32 = np.empty((h, w), dtype=np.float32)
-        _compose(
+        compose(
             depth,
             box,
             face,
@@ -179,240 +179,6 @@ class BoxRayCaster:
         return CastFrame(rgb, depth32, labels, K, T)
 
 
-def floor_depth(
-    K: FloatArray,
-    T_world_cam: FloatArray,
-    shape_hw: tuple[int, int],
-    far_m: float,
-    half_extent_m: float,
-) -> FloatArray:
-    """(H, W) depth along the optical axis [m] at which each pixel's ray meets the floor
-    z = 0 inside |x|, |y| ≤ half_extent_m; +inf where it does not (looking up, from
-    below the plane, or past its edge)."""
-    h, w = shape_hw
-    height = float(T_world_cam[2, 3])
-    if height <= 0.0:  # the plane is one-sided: nothing of it shows from below
-        return np.full((h, w), np.inf)
-    xn = (np.arange(w) - K[0, 2]) / K[0, 0]  # (W,) ray x / z in the camera frame
-    yn = (np.arange(h) - K[1, 2]) / K[1, 1]  # (H,)
-    R = T_world_cam[:3, :3]
-    # world z of the ray (xn, yn, 1): separable in columns and rows
-    dz = R[2, 0] * xn[None, :] + (R[2, 1] * yn + R[2, 2])[:, None]  # (H, W)
-    with np.errstate(divide="ignore"):
-        t = np.where(dz < 0.0, -height / dz, np.inf)
-    reach = far_m * np.sqrt(1.0 + np.abs(xn).max() ** 2 + np.abs(yn).max() ** 2)
-    if np.abs(T_world_cam[:2, 3]).max() + reach > half_extent_m:  # near the plane's edge
-        for axis in range(2):
-            coord = T_world_cam[axis, 3] + t * (
-                R[axis, 0] * xn[None, :] + (R[axis, 1] * yn + R[axis, 2])[:, None]
-            )
-            t = np.where(np.abs(coord) <= half_extent_m, t, np.inf)
-    return t
-
-
-_EDGES = np.array([(a, a | bit) for a in range(8) for bit in (1, 2, 4) if not a & bit])
-MAX_OUTLINE = 14  # 8 corners + at most 6 points where the near plane cuts the edges
-
-
-@numba.njit(cache=True, nogil=True)
-def _outline(
-    b: int,
-    centers: FloatArray,
-    half: FloatArray,
-    cos_yaw: FloatArray,
-    sin_yaw: FloatArray,
-    R: FloatArray,
-    eye: FloatArray,
-    K: FloatArray,
-    near: float,
-    far: float,
-    H: int,
-    W: int,
-    hull: FloatArray,
-) -> tuple[int, float, bool]:
-    """Projected outline of box ``b``, clipped at the near plane.
-
-    Writes the outline's convex hull (pixel u, v per vertex, in order) to ``hull``
-    (MAX_OUTLINE, 2) and returns its number of vertices, the least camera-frame z of
-    the box's corners [m] (no point of the box is nearer along the optical axis), and
-    whether the box lies wholly outside one plane of the view frustum (near, far, the
-    four sides through the outermost pixel centres)."""
-    c, s = cos_yaw[b], sin_yaw[b]
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    tx, ty = cx / fx, (H - cy) / fy  # |x/z|, |y/z| of the outermost pixel centres (≥)
-    cam = np.empty((8, 3))
-    left = right = top = bottom = True  # every corner outside that side so far
-    for k in range(8):  # corner k has signs (k >> 2, k >> 1, k) & 1 along x, y, z
-        lx = half[b, 0] * (1.0 if k & 4 else -1.0)
-        ly = half[b, 1] * (1.0 if k & 2 else -1.0)
-        wx = centers[b, 0] + c * lx - s * ly - eye[0]
-        wy = centers[b, 1] + s * lx + c * ly - eye[1]
-        wz = centers[b, 2] + half[b, 2] * (1.0 if k & 1 else -1.0) - eye[2]
-        for j in range(3):
-            cam[k, j] = R[0, j] * wx + R[1, j] * wy + R[2, j] * wz
-        xc, yc, zc = cam[k, 0], cam[k, 1], cam[k, 2]
-        left &= xc < -tx * zc
-        right &= xc > tx * zc
-        top &= yc < -ty * zc
-        bottom &= yc > ty * zc
-    z_min, z_max = cam[:, 2].min(), cam[:, 2].max()
-    if z_max < near or z_min > far or left or right or top or bottom:
-        return 0, z_min, True
-    pts = np.empty((MAX_OUTLINE, 2))
-    m = 0
-    for k in range(8):
-        if cam[k, 2] >= near:
-            pts[m, 0] = fx * cam[k, 0] / cam[k, 2] + cx
-            pts[m, 1] = fy * cam[k, 1] / cam[k, 2] + cy
-            m += 1
-    for e in range(12):  # where an edge crosses the near plane
-        i, j = _EDGES[e, 0], _EDGES[e, 1]
-        zi, zj = cam[i, 2], cam[j, 2]
-        if (zi < near) != (zj < near):
-            f = (near - zi) / (zj - zi)
-            pts[m, 0] = fx * (cam[i, 0] + f * (cam[j, 0] - cam[i, 0])) / near + cx
-            pts[m, 1] = fy * (cam[i, 1] + f * (cam[j, 1] - cam[i, 1])) / near + cy
-            m += 1
-    return _convex_hull(pts[:m], hull), z_min, False
-
-
-@numba.njit(cache=True, nogil=True)
-def _convex_hull(pts: FloatArray, hull: FloatArray) -> int:
-    """Convex hull of points (m, 2) (monotone chain), written to ``hull`` in
-    counter-clockwise order; returns its number of vertices."""
-    order = np.argsort(pts[:, 0] + 1e-9 * pts[:, 1])
-    m = len(order)
-    if m < 3:
-        for i in range(m):
-            hull[i] = pts[order[i]]
-        return m
-    chain = np.empty((2 * m, 2))
-    n = 0
-    for sweep in range(2):  # lower hull left to right, then upper right to left
-        start = n
-        for r in range(m):
-            p = pts[order[r] if sweep == 0 else order[m - 1 - r]]
-            while n - start >= 2:
-                o, a = chain[n - 2], chain[n - 1]
-                if (a[0] - o[0]) * (p[1] - o[1]) - (a[1] - o[1]) * (p[0] - o[0]) > 0.0:
-                    break
-                n -= 1
-            chain[n] = p
-            n += 1
-        n -= 1  # the last point starts the other chain
-    for i in range(n):
-        hull[i] = chain[i]
-    return n
-
-
-@numba.njit(cache=True, nogil=True)
-def _row_span(hull: FloatArray, m: int, v: int, W: int) -> tuple[int, int]:
-    """Columns (lo, hi) of pixel row ``v`` inside the outline ``hull[:m]``, widened by a
-    pixel on each side and clipped to the image; lo > hi if the row misses it."""
-    lo, hi = np.inf, -np.inf
-    for e in range(m):
-        ua, va = hull[e, 0], hull[e, 1]
-        ub, vb = hull[(e + 1) % m, 0], hull[(e + 1) % m, 1]
-        if va > vb:
-            ua, va, ub, vb = ub, vb, ua, va
-        if v < va - 1.0 or v > vb + 1.0:
-            continue
-        if vb - va < 1e-9:
-            lo, hi = min(lo, ua, ub), max(hi, ua, ub)
-            continue
-        f = min(max((v - va) / (vb - va), 0.0), 1.0)
-        u = ua + f * (ub - ua)
-        lo, hi = min(lo, u), max(hi, u)
-    if lo > hi:
-        return 0, -1
-    return max(0, int(np.floor(lo)) - 1), min(W - 1, int(np.ceil(hi)) + 1)
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")  # 1/0 = inf, as IEEE says
-def _cast_boxes(
-    rank: NDArray[np.int64],
-    centers: FloatArray,
-    half: FloatArray,
-    cos_yaw: FloatArray,
-    sin_yaw: FloatArray,
-    R: FloatArray,
-    eye: FloatArray,
-    K: FloatArray,
-    near: float,
-    far: float,
-    depth: FloatArray,
-    box: NDArray[np.int64],
-    face: NDArray[np.int64],
-) -> None:
-    """Nearest hit of every pixel's ray among all boxes, written in place: depth (H, W)
-    [m along the optical axis], box index (−1: none), face 0–5 (−x, +x, −y, +y, −z,
-    +z of the box frame). On equal depth (within ``TIE``) the box of lower
-    ``rank`` (drawn first) wins. A box outside the view frustum is skipped; the
-    others are tested, nearest first, on the pixels of their projected outline
-    where nothing already hit is nearer than all of the box."""
-    H, W = depth.shape
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    n_boxes = len(centers)
-    boxes = np.empty(n_boxes, np.int64)
-    z_min = np.empty(n_boxes)
-    hulls = np.empty((n_boxes, MAX_OUTLINE, 2))
-    hull_size = np.empty(n_boxes, np.int64)
-    n = 0
-    for b in range(n_boxes):
-        m, z, culled = _outline(
-            b, centers, half, cos_yaw, sin_yaw, R, eye, K, near, far, H, W, hulls[n]
-        )
-        if not culled:
-            boxes[n], z_min[n], hull_size[n] = b, z, m
-            n += 1
-    for i in np.argsort(z_min[:n]):
-        b, zb, hull, m = boxes[i], z_min[i], hulls[i], hull_size[i]
-        v0 = max(0, int(np.floor(hull[:m, 1].min())) - 1)
-        v1 = min(H - 1, int(np.ceil(hull[:m, 1].max())) + 1)
-        c, s = cos_yaw[b], sin_yaw[b]
-        hx, hy, hz = half[b, 0], half[b, 1], half[b, 2]
-        ex, ey, ez = eye[0] - centers[b, 0], eye[1] - centers[b, 1], eye[2] - centers[b, 2]
-        ox, oy, oz = c * ex + s * ey, -s * ex + c * ey, ez  # camera origin, box frame
-        # ray direction in the box frame is affine in (xn, yn): d = A·xn + B·yn + Q
-        ax, ay, az = c * R[0, 0] + s * R[1, 0], -s * R[0, 0] + c * R[1, 0], R[2, 0]
-        bx, by, bz = c * R[0, 1] + s * R[1, 1], -s * R[0, 1] + c * R[1, 1], R[2, 1]
-        qx, qy, qz = c * R[0, 2] + s * R[1, 2], -s * R[0, 2] + c * R[1, 2], R[2, 2]
-        for v in range(v0, v1 + 1):
-            yn = (v - cy) / fy
-            rx, ry, rz = bx * yn + qx, by * yn + qy, bz * yn + qz  # row-constant part
-            lo, hi = _row_span(hull, m, v, W)
-            for u in range(lo, hi + 1):
-                d_now = depth[v, u]
-                if d_now < zb:  # something nearer than all of this box
-                    continue
-                xn = (u - cx) / fx
-                # slab test; 1/0 = ±inf makes a ray parallel to a slab miss or span it
-                ix, iy, iz = 1.0 / (ax * xn + rx), 1.0 / (ay * xn + ry), 1.0 / (az * xn + rz)
-                x1, x2 = (-hx - ox) * ix, (hx - ox) * ix
-                y1, y2 = (-hy - oy) * iy, (hy - oy) * iy
-                z1, z2 = (-hz - oz) * iz, (hz - oz) * iz
-                t_in, t_out = min(x1, x2), max(x1, x2)
-                t_in = max(t_in, min(y1, y2))
-                t_out = min(t_out, max(y1, y2))
-                t_in = max(t_in, min(z1, z2))
-                t_out = min(t_out, max(z1, z2))
-                if t_in > t_out or t_in < near or t_in > far:
-                    continue
-                if t_in >= d_now * (1.0 - TIE) and (
-                    t_in > d_now * (1.0 + TIE) or rank[b] > rank[box[v, u]]
-                ):
-                    continue  # farther, or a tie lost to the box drawn first
-                depth[v, u] = t_in
-                box[v, u] = b
-                # the face entered: that of the slab entered last
-                if t_in == min(x1, x2):
-                    face[v, u] = 0 if x1 < x2 else 1
-                elif t_in == min(y1, y2):
-                    face[v, u] = 2 if y1 < y2 else 3
-                else:
-                    face[v, u] = 4 if z1 < z2 else 5
-
-
 def _ranks(order: NDArray[np.integer], n: int) -> NDArray[np.int64]:
     """rank[i] = position of box i in ``order`` (a permutation of range(n))."""
     order = np.asarray(order, dtype=np.int64)
@@ -421,44 +187,3 @@ def _ranks(order: NDArray[np.integer], n: int) -> NDArray[np.int64]:
     rank = np.empty(n, dtype=np.int64)
     rank[order] = np.arange(n)
     return rank
-
-
-@numba.njit(cache=True, nogil=True)
-def _compose(
-    depth: FloatArray,
-    box: NDArray[np.int64],
-    face: NDArray[np.int64],
-    t_floor: FloatArray,
-    floor: bool,
-    face_rgb: NDArray[np.uint8],
-    floor_rgb: NDArray[np.uint8],
-    background_rgb: NDArray[np.uint8],
-    near: float,
-    far: float,
-    rgb: NDArray[np.uint8],
-    labels: NDArray[np.int32],
-    depth32: NDArray[np.float32],
-) -> None:
-    """Colour, instance id and float32 depth of every pixel from its nearest box hit,
-    with the floor drawn where it is nearer (an object on the floor wins the tie)."""
-    H, W = depth.shape
-    for v in range(H):
-        for u in range(W):
-            d, b = depth[v, u], box[v, u]
-            if floor:
-                t = t_floor[v, u]
-                if t >= near and t <= far and t * (1.0 + 1e-5) < d:
-                    depth32[v, u] = t
-                    labels[v, u] = 1
-                    for k in range(3):
-                        rgb[v, u, k] = floor_rgb[k]
-                    continue
-            depth32[v, u] = d
-            if b >= 0:
-                labels[v, u] = b + 2
-                for k in range(3):
-                    rgb[v, u, k] = face_rgb[b, face[v, u], k]
-            else:
-                labels[v, u] = 0
-                for k in range(3):
-                    rgb[v, u, k] = background_rgb[k]
