@@ -17,6 +17,7 @@ from dfm2.eval.common.run_config import RunConfig
 from dfm2.eval.corridor.cli import run_corridor_cli
 from dfm2.eval.warehouse.bench import BenchConfig
 from dfm2.eval.warehouse.cli import run_warehouse_cli
+from dfm2.sim.core.specs import CAMERA_BACKENDS
 from dfm2.sim.core.splits import SPLITS
 
 SUITES: dict[str, Callable[[argparse.Namespace], int]] = {
@@ -52,6 +53,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--scenario", default=None, help="fly this scenario file in every trial")
     p.add_argument(
         "--resolution", default=None, help="camera WIDTHxHEIGHT (240x180; corridor 160x120)"
+    )
+    p.add_argument(
+        "--camera-backend",
+        choices=CAMERA_BACKENDS,
+        default=None,
+        help="draw the frames by ray casting (raycast, the default) or with pybullet's "
+        "TinyRenderer (tinyrenderer, the reference; docs/simulator.md, Camera)",
     )
     p.add_argument(
         "--library-mode",

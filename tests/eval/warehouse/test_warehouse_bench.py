@@ -10,7 +10,14 @@ import pytest
 
 from dfm2.cli import main
 from dfm2.eval.common.suite import read_trials
-from dfm2.eval.warehouse.bench import BenchConfig, TrialResult, markdown_table, summarise
+from dfm2.eval.warehouse.bench import (
+    BenchConfig,
+    TrialResult,
+    markdown_table,
+    run_config,
+    summarise,
+    trial_scenario,
+)
 
 
 def _trial(method: str, trial: int, outcome: str, t: float, d: float) -> TrialResult:
@@ -66,6 +73,8 @@ def test_bad_configs_name_the_field() -> None:
     for bad in (0.0, -1.0, float("nan"), "1"):
         with pytest.raises(ValueError, match="^cruise_speed_mps:"):
             BenchConfig(cruise_speed_mps=bad)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="^camera_backend: one of raycast, tinyrenderer"):
+        BenchConfig(camera_backend="povray")
     assert BenchConfig().agent_overrides == {}
     assert BenchConfig(cruise_speed_mps=1.0).agent_overrides == {"cruise_speed_mps": 1.0}
 
@@ -107,6 +116,13 @@ def test_tiny_end_to_end_bench_gives_finite_metrics_and_a_table(tmp_path: Path, 
     assert (out / "metrics.png").stat().st_size > 1000
     # the default: learning methods carry their library over the trials
     assert json.loads((out / "summary.json").read_text())["config"]["library_mode"] == "carry"
+
+
+def test_the_camera_backend_reaches_every_trial_and_the_run_config(tmp_path: Path) -> None:
+    config = BenchConfig(trials=2, camera_backend="tinyrenderer", resolution=(64, 48))
+    assert {trial_scenario(config, k)[0].camera.backend for k in (0, 1)} == {"tinyrenderer"}
+    assert trial_scenario(BenchConfig(), 0)[0].camera.backend == "raycast"
+    assert run_config(config).settings["camera_backend"] == "tinyrenderer"
 
 
 def _sleep_after_watchdog(fake_parent: int) -> None:

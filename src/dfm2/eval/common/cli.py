@@ -97,6 +97,7 @@ def suite_settings(
         "scenario_file": pick(args.scenario, "scenario_file", None),
         "library_mode": pick(args.library_mode, "library_mode", "carry"),
         "perception": pick(getattr(args, "perception", None), "perception", None),
+        "camera_backend": pick(getattr(args, "camera_backend", None), "camera_backend", None),
     }
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from dfm2.eval.common.workers import collect, spawn_pool
+from dfm2.sim.core.specs import CAMERA_BACKENDS
 from dfm2.sim.core.splits import check_seed_range, check_split, first_seed
 
 R = TypeVar("R")
@@ -48,12 +49,20 @@ def check_suite_config(config: Any) -> None:
         raise ValueError(f"library_mode: 'fresh' or 'carry', got {config.library_mode!r}")
     if not config.methods:
         raise ValueError("methods: need at least one method")
+    backend = getattr(config, "camera_backend", None)
+    if backend is not None and backend not in CAMERA_BACKENDS:
+        raise ValueError(
+            f"camera_backend: one of {', '.join(CAMERA_BACKENDS)} or None, got {backend!r}"
+        )
 
 
-def at_resolution(scenario: R, resolution: tuple[int, int]) -> R:
-    """``scenario`` with its camera at ``resolution`` (width, height) [px]."""
+def at_resolution(scenario: R, resolution: tuple[int, int], backend: str | None = None) -> R:
+    """``scenario`` with its camera at ``resolution`` (width, height) [px] and, if given,
+    drawn by camera ``backend`` (``CameraSpec.backend``)."""
     w, h = resolution
     camera = dataclasses.replace(scenario.camera, width_px=w, height_px=h)  # type: ignore[attr-defined]
+    if backend is not None:
+        camera = dataclasses.replace(camera, backend=backend)
     return dataclasses.replace(scenario, camera=camera)  # type: ignore[type-var]
 
 

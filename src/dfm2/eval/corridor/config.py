@@ -20,7 +20,8 @@ class CorridorBenchConfig:
     """trials: corridors; methods: ground-agent names; split: ``"test"`` or ``"tune"``
     (docs/bench.md "Protocol"); first_seed: seed of trial 0 (None: the split's first;
     every trial's seed must lie in the split); workers: processes; resolution:
-    camera (width, height) [px];
+    camera (width, height) [px]; camera_backend: draw every trial's frames with this
+    ``CameraSpec.backend`` (None: the scenarios' own, ``raycast`` by default);
     scenario_file: drive this corridor file in every trial; calibration_s: length of
     the calibration run [s]; library_mode: ``"carry"`` or ``"fresh"``
     (:mod:`dfm2.eval.corridor.bench`); perception: every agent's simulated perception
@@ -34,6 +35,7 @@ class CorridorBenchConfig:
     first_seed: int | None = None
     workers: int = max(1, os.cpu_count() or 1)
     resolution: tuple[int, int] = (160, 120)
+    camera_backend: str | None = None
     scenario_file: str | None = None
     calibration_s: float = 10.0
     library_mode: str = "carry"
@@ -103,4 +105,4 @@ def trial_scenario(config: CorridorBenchConfig, trial: int) -> tuple[Any, int]:
 
     seed = config.first_seed + trial
     sc = load_corridor(config.scenario_file) if config.scenario_file else generate_corridor(seed)
-    return at_resolution(sc, config.resolution), seed
+    return at_resolution(sc, config.resolution, config.camera_backend), seed

@@ -58,7 +58,8 @@ class BenchConfig:
     split, ``"test"`` (reported results) or ``"tune"`` (development; docs/bench.md
     "Protocol"); first_seed: seed of trial 0 (None: the split's first, 1 or 100 001;
     every trial's seed must lie in the split); workers: processes; resolution:
-    camera (width, height) [px];
+    camera (width, height) [px]; camera_backend: draw every trial's frames with this
+    ``CameraSpec.backend`` (None: the scenarios' own, ``raycast`` by default);
     scenario_file: fly this scenario instead of generated warehouses (its seed
     varies per trial); calibration_s: calibration flight length; library_mode:
     "carry" (default: a learning method's library carries over its trials in
@@ -79,6 +80,7 @@ class BenchConfig:
     first_seed: int | None = None
     workers: int = max(1, os.cpu_count() or 1)
     resolution: tuple[int, int] = (240, 180)
+    camera_backend: str | None = None
     scenario_file: str | None = None
     calibration_s: float = 10.0
     library_mode: str = "carry"
@@ -143,7 +145,7 @@ def trial_scenario(config: BenchConfig, trial: int):
 
     seed = config.first_seed + trial
     scenario = load_scenario(config.scenario_file) if config.scenario_file else generate(seed)
-    return at_resolution(scenario, config.resolution), seed
+    return at_resolution(scenario, config.resolution, config.camera_backend), seed
 
 
 def run_trial(
