@@ -4,6 +4,13 @@ summary of a metric.
 
 "spawn", not fork: the parent may already hold torch / OpenMP threads (the MiniLM
 encoder), and a forked child of a threaded process can deadlock.
+
+Each worker gets its share of the cores for its math libraries' thread pools
+(OpenBLAS / MKL / OpenMP / torch: cores // workers, at least 1). Left alone, every
+worker starts one thread per core, and on a fully loaded machine their spinning
+threads fight over the cores: two workers on two cores ran a dfm2 trial in 25 s of
+wall time each against 15 s with one thread each, with identical results (tested
+on seeded trials; docs/bench.md).
 """
 
 from __future__ import annotations
@@ -18,6 +25,27 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from typing import Any
 
 import numpy as np
+
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def limit_threads(n_threads: int) -> None:
+    """Cap this process's math-library thread pools at ``n_threads``: the environment
+    for libraries loaded later (torch reads ``OMP_NUM_THREADS`` on import) and, via
+    threadpoolctl, the BLAS / OpenMP pools already loaded (NumPy's)."""
+    from threadpoolctl import threadpool_limits
+
+    n = max(1, int(n_threads))
+    for name in THREAD_VARIABLES:
+        os.environ[name] = str(n)
+    threadpool_limits(n)
+
+
+def init_worker(parent_pid: int, n_threads: int) -> None:
+    """Worker initializer: exit with the parent (:func:`exit_with_parent`) and use
+    ``n_threads`` math-library threads (:func:`limit_threads`)."""
+    limit_threads(n_threads)
+    exit_with_parent(parent_pid)
 
 
 def exit_with_parent(parent_pid: int, poll_s: float = 2.0) -> None:
@@ -35,16 +63,18 @@ def exit_with_parent(parent_pid: int, poll_s: float = 2.0) -> None:
 
 @contextlib.contextmanager
 def spawn_pool(workers: int) -> Iterator[tuple[ProcessPoolExecutor, Any]]:
-    """(pool, queue): ``workers`` spawned processes that exit with this one, and a
-    manager queue the jobs put their per-trial progress reports on."""
+    """(pool, queue): ``workers`` spawned processes that exit with this one, each with
+    its share of the cores for math-library threads, and a manager queue the jobs put
+    their per-trial progress reports on."""
     context = multiprocessing.get_context("spawn")
+    n_threads = max(1, (os.cpu_count() or 1) // max(1, workers))
     with (
         context.Manager() as manager,
         ProcessPoolExecutor(
             max_workers=workers,
             mp_context=context,
-            initializer=exit_with_parent,
-            initargs=(os.getpid(),),
+            initializer=init_worker,
+            initargs=(os.getpid(), n_threads),
         ) as pool,
     ):
         yield pool, manager.Queue()
