@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -39,6 +40,9 @@ def limit_threads(n_threads: int) -> None:
     for name in THREAD_VARIABLES:
         os.environ[name] = str(n)
     threadpool_limits(n)
+    torch = sys.modules.get("torch")
+    if torch is not None:  # imported already: its own pool ignores the environment now
+        torch.set_num_threads(n)
 
 
 def init_worker(parent_pid: int, n_threads: int) -> None:
