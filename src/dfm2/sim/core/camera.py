@@ -57,6 +57,18 @@ class CameraImages:
 
 
 @dataclass(frozen=True)
+class LabelledFrame:
+    """One frame with its instance ids: rgb (H, W, 3) uint8; depth_m (H, W) float32
+    (+inf: no return); labels (H, W) int32; K (3, 3); T_world_cam (4, 4)."""
+
+    rgb: NDArray[np.uint8]
+    depth_m: NDArray[np.float32]
+    labels: NDArray[np.int32]
+    K: NDArray[np.float64]
+    T_world_cam: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
 class FloorPlane:
     """The floor z = 0, drawn by :func:`render` in closed form instead of by pybullet.
 

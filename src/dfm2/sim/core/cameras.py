@@ -15,13 +15,12 @@ show in either.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from dfm2.sim.core.camera import ViewCuller, render, take_over_floor
+from dfm2.sim.core.camera import LabelledFrame, ViewCuller, render, take_over_floor
 from dfm2.sim.core.raycast import BoxRayCaster
 from dfm2.sim.core.specs import CAMERA_BACKENDS, CameraSpec
 from dfm2.sim.core.world_builder import (
@@ -30,20 +29,7 @@ from dfm2.sim.core.world_builder import (
     box_rgba,
     draw_order,
     instance_image,
-    label_color,
 )
-
-
-@dataclass(frozen=True)
-class LabelledFrame:
-    """One frame with its instance ids: rgb (H, W, 3) uint8; depth_m (H, W) float32
-    (+inf: no return); labels (H, W) int32; K (3, 3); T_world_cam (4, 4)."""
-
-    rgb: NDArray[np.uint8]
-    depth_m: NDArray[np.float32]
-    labels: NDArray[np.int32]
-    K: NDArray[np.float64]
-    T_world_cam: NDArray[np.float64]
 
 
 class WorldCamera(Protocol):
@@ -58,17 +44,12 @@ class RayCastCamera:
     """The ``"raycast"`` backend over a built world (colours read from ``client``)."""
 
     def __init__(self, client: object, world: BuiltWorld) -> None:
-        floor = label_color("floor")[:3]
         self.caster = BoxRayCaster(
-            world.obstacles,
-            box_rgba(client, world)[:, :3],
-            floor_rgb=floor,
-            draw_order=draw_order(world),
+            world.obstacles, box_rgba(client, world)[:, :3], draw_order=draw_order(world)
         )
 
     def capture(self, spec: CameraSpec, T_world_cam: NDArray[np.float64]) -> LabelledFrame:
-        f = self.caster.render(spec, T_world_cam)
-        return LabelledFrame(f.rgb, f.depth_m, f.labels, f.K, f.T_world_cam)
+        return self.caster.render(spec, T_world_cam)
 
 
 class TinyRendererCamera:

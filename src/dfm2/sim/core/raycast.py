@@ -33,10 +33,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from dfm2.sim.core.camera import NEAR_M, floor_depth, intrinsics
+from dfm2.sim.core.camera import NEAR_M, LabelledFrame, floor_depth, intrinsics
 from dfm2.sim.core.geometry import BoxSet
 from dfm2.sim.core.raycast_kernels import cast_boxes, compose
 from dfm2.sim.core.specs import CameraSpec
+from dfm2.sim.core.world_builder import label_color
 
 FloatArray = NDArray[np.float64]
 MIN_HALF_EXTENT_M = 5e-4  # build_world gives a zero-thickness box 1 mm of visual depth
@@ -81,33 +82,23 @@ class Shading:
         return self.ambient + self.diffuse * max(self.light[2], 0.0)
 
 
-@dataclass(frozen=True)
-class CastFrame:
-    """One ray-cast frame: rgb (H, W, 3) uint8, depth_m (H, W) float32 (+inf: no
-    return), labels (H, W) int32 instance ids, K (3, 3), T_world_cam (4, 4)."""
-
-    rgb: NDArray[np.uint8]
-    depth_m: NDArray[np.float32]
-    labels: NDArray[np.int32]
-    K: FloatArray
-    T_world_cam: FloatArray
-
-
 class BoxRayCaster:
     """Renders RGB-D + instance ids of a box world by ray casting (module docstring).
 
     boxes: the world's boxes (box i has instance id i + 2); rgb: (B, 3) colour of each
-    box in [0, 1]; floor_rgb: the floor's colour in [0, 1] (None: no floor);
+    box in [0, 1]; floor_rgb: the floor's colour in [0, 1] (default: the worlds' floor
+    colour; None: no floor);
     floor_half_extent_m: the floor spans |x|, |y| ≤ this; background_rgb: colour of
-    pixels that hit nothing (0–255); shading: see :class:`Shading`; culler: the view
-    culler (default: :class:`ViewCuller` of ``boxes``).
+    pixels that hit nothing (0–255); shading: see :class:`Shading`; draw_order: (B,) box
+    indices in TinyRenderer's drawing order (:func:`~dfm2.sim.core.world_builder.draw_order`;
+    it decides ties of equal depth; default: index order).
     """
 
     def __init__(
         self,
         boxes: BoxSet,
         rgb: NDArray[np.floating],
-        floor_rgb: tuple[float, float, float] | None = (0.55, 0.55, 0.52),
+        floor_rgb: tuple[float, float, float] | None = label_color("floor")[:3],
         floor_half_extent_m: float = 100.0,
         background_rgb: tuple[int, int, int] = (255, 255, 255),
         shading: Shading | None = None,
@@ -131,7 +122,7 @@ class BoxRayCaster:
         self.background_rgb = np.asarray(background_rgb, dtype=np.uint8)
         self._rank = np.arange(len(boxes)) if draw_order is None else _ranks(draw_order, len(boxes))
 
-    def render(self, spec: CameraSpec, T_world_cam: FloatArray) -> CastFrame:
+    def render(self, spec: CameraSpec, T_world_cam: FloatArray) -> LabelledFrame:
         """The frame of camera ``spec`` at pose T_world_cam (camera-to-world, OpenCV RDF)."""
         T = np.asarray(T_world_cam, dtype=float)
         K = intrinsics(spec)
@@ -176,7 +167,7 @@ class BoxRayCaster:
             labels,
             depth32,
         )
-        return CastFrame(rgb, depth32, labels, K, T)
+        return LabelledFrame(rgb, depth32, labels, K, T)
 
 
 def _ranks(order: NDArray[np.integer], n: int) -> NDArray[np.int64]:
