@@ -33,7 +33,7 @@ def test_compiled_walk_equals_numpy(count: int, max_len_m: float) -> None:
     vs = 0.2
     origin, dirs, n = _rays(rng, count, max_len_m, 0.5 * vs)
     got = rt.traverse(origin, dirs, n, 0.5 * vs, vs)
-    want = rt.traverse_numpy(origin, dirs, n, 0.5 * vs, vs)
+    want = rt.traverse(origin, dirs, n, 0.5 * vs, vs, compiled=False)
     np.testing.assert_array_equal(got, want)
     assert got.dtype == np.int64 and np.all(np.diff(got) > 0)
 
@@ -48,9 +48,9 @@ def test_both_paths_of_the_walk_give_sorted_unique_voxels() -> None:
     ijk, distinct = rt._walk(origin, dirs, n, 0.1, 5.0)
     keys = pack_keys(ijk)
     assert distinct and np.all(np.diff(keys) > 0)
-    np.testing.assert_array_equal(keys, rt.traverse_numpy(origin, dirs, n, 0.1, 0.2))
-    for fn in (rt.traverse, rt.traverse_numpy):
-        assert fn(origin, dirs, np.zeros_like(n), 0.1, 0.2).size == 0
+    np.testing.assert_array_equal(keys, rt.traverse(origin, dirs, n, 0.1, 0.2, compiled=False))
+    for compiled in (True, False):
+        assert rt.traverse(origin, dirs, np.zeros_like(n), 0.1, 0.2, compiled=compiled).size == 0
 
 
 # -- the map, against the integration as it was written before the compiled walk -----------

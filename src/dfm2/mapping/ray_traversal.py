@@ -10,10 +10,10 @@ ray once, drops repeats of the previous voxel on the fly and, when the rays'
 bounding box is small (the usual camera frustum), collects the distinct voxels in
 a bitmap read out in key order, so nothing is sorted; and the NumPy formulation
 (every sample as an array row, then ``np.unique``), used where numba is not
-installed (it comes with the ``sim`` extra). Both compute a sample's coordinates
-with the same operations (``origin + dir · (j · step)``, then ``· (1 / voxel)``),
-so they find the same voxels bit for bit; ``tests/mapping/test_mapping_ray_traversal.py``
-checks it.
+installed (it comes with the ``sim`` extra) or when asked (``compiled=False``).
+Both compute a sample's coordinates with the same operations (``origin + dir ·
+(j · step)``, then ``· (1 / voxel)``), so they find the same voxels bit for bit;
+``tests/mapping/test_mapping_ray_traversal.py`` checks it.
 """
 
 from __future__ import annotations
@@ -41,35 +41,26 @@ def traverse(
     n: NDArray[np.int64],
     step_m: float,
     voxel_size_m: float,
+    *,
+    compiled: bool = True,
 ) -> NDArray[np.int64]:
     """Sorted unique keys of the voxels holding the samples of rays from ``origin``
-    (3,) [m] along unit ``dirs`` (R, 3), ``n`` (R,) samples each, ``step_m`` apart
-    (compiled where numba is installed, else :func:`traverse_numpy`)."""
+    (3,) [m] along unit ``dirs`` (R, 3), ``n`` (R,) samples each, ``step_m`` apart:
+    walked by the compiled loop where numba is installed and ``compiled``, else as
+    NumPy array operations over all samples at once."""
     if int(n.sum()) == 0:
         return np.zeros(0, np.int64)
-    if _walk is None:
-        return traverse_numpy(origin, dirs, n, step_m, voxel_size_m)
-    o = np.ascontiguousarray(origin, dtype=np.float64)
-    d = np.ascontiguousarray(dirs, dtype=np.float64)
-    ijk, distinct = _walk(o, d, n.astype(np.int64), float(step_m), 1.0 / voxel_size_m)
-    keys = pack_keys(ijk)
-    return keys if distinct else np.unique(keys)
-
-
-def traverse_numpy(
-    origin: NDArray[np.float64],
-    dirs: NDArray[np.float64],
-    n: NDArray[np.int64],
-    step_m: float,
-    voxel_size_m: float,
-) -> NDArray[np.int64]:
-    """:func:`traverse` as NumPy array operations over all samples at once."""
-    if int(n.sum()) == 0:
-        return np.zeros(0, np.int64)
+    inv_voxel = 1.0 / voxel_size_m
+    if compiled and _walk is not None:
+        o = np.ascontiguousarray(origin, dtype=np.float64)
+        d = np.ascontiguousarray(dirs, dtype=np.float64)
+        ijk, distinct = _walk(o, d, n.astype(np.int64), float(step_m), inv_voxel)
+        keys = pack_keys(ijk)
+        return keys if distinct else np.unique(keys)
     ray = np.repeat(np.arange(n.size), n)
     j = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
     pts = origin + dirs[ray] * (j * step_m)[:, None]
-    k = pack_keys(np.floor(pts * (1.0 / voxel_size_m)).astype(np.int64))
+    k = pack_keys(np.floor(pts * inv_voxel).astype(np.int64))
     k = k[np.r_[True, k[1:] != k[:-1]]]  # ~2 samples per voxel along a ray
     return np.unique(k)
 

@@ -109,8 +109,10 @@ class BoxRayCaster:
             raise ValueError(f"rgb: expected shape ({len(boxes)}, 3), got {rgb.shape}")
         self.boxes = boxes
         self.shading = shading or Shading()
-        self._half = np.maximum(0.5 * boxes.sizes_m, MIN_HALF_EXTENT_M)
-        self._cos, self._sin = np.cos(boxes.yaws_rad), np.sin(boxes.yaws_rad)
+        half = np.maximum(0.5 * boxes.sizes_m, MIN_HALF_EXTENT_M)
+        yaw = boxes.yaws_rad
+        # (B, 8) centre, half extents, cos and sin of yaw: cast_boxes' ``geometry``
+        self._geometry = np.column_stack([boxes.centers_m, half, np.cos(yaw), np.sin(yaw)])
         # (B, 6, 3) uint8 colour of each face, as TinyRenderer quantises (truncation)
         shaded = rgb[:, None, :] * self.shading.face_factors(boxes.yaws_rad)[:, :, None]
         self._face_rgb = (np.clip(shaded, 0.0, 1.0) * 255.0).astype(np.uint8)
@@ -131,22 +133,9 @@ class BoxRayCaster:
         depth = np.full((h, w), np.inf)
         box = np.full((h, w), -1, dtype=np.int64)
         face = np.zeros((h, w), dtype=np.int64)
-        R, eye = np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3])
-        cast_boxes(
-            self._rank,
-            self.boxes.centers_m,
-            self._half,
-            self._cos,
-            self._sin,
-            R,
-            eye,
-            K,
-            NEAR_M,
-            far,
-            depth,
-            box,
-            face,
-        )
+        pose = np.ascontiguousarray(T[:3, :4])
+        lens = np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2], NEAR_M, far])
+        cast_boxes(self._rank, self._geometry, pose, lens, depth, box, face)
         floor = self._floor_rgb is not None
         t_floor = floor_depth(K, T, (h, w), far, self.floor_half_extent_m) if floor else depth
         rgb = np.empty((h, w, 3), dtype=np.uint8)
@@ -161,8 +150,7 @@ class BoxRayCaster:
             self._face_rgb,
             self._floor_rgb if floor else self.background_rgb,
             self.background_rgb,
-            NEAR_M,
-            far,
+            lens,
             rgb,
             labels,
             depth32,

@@ -24,39 +24,34 @@ MAX_OUTLINE = 14  # 8 corners + at most 6 points where the near plane cuts the e
 @numba.njit(cache=True, nogil=True)
 def outline(
     b: int,
-    centers: FloatArray,
-    half: FloatArray,
-    cos_yaw: FloatArray,
-    sin_yaw: FloatArray,
-    R: FloatArray,
-    eye: FloatArray,
-    K: FloatArray,
-    near: float,
-    far: float,
+    geometry: FloatArray,
+    pose: FloatArray,
+    lens: FloatArray,
     H: int,
     W: int,
     hull: FloatArray,
 ) -> tuple[int, float, bool]:
-    """Projected outline of box ``b``, clipped at the near plane.
+    """Projected outline of box ``b``, clipped at the near plane (arguments as
+    :func:`cast_boxes`'s; H, W: the frame's size [px]).
 
     Writes the outline's convex hull (pixel u, v per vertex, in order) to ``hull``
     (MAX_OUTLINE, 2) and returns its number of vertices, the least camera-frame z of
     the box's corners [m] (no point of the box is nearer along the optical axis), and
     whether the box lies wholly outside one plane of the view frustum (near, far, the
     four sides through the outermost pixel centres)."""
-    c, s = cos_yaw[b], sin_yaw[b]
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    c, s = geometry[b, 6], geometry[b, 7]
+    fx, fy, cx, cy, near, far = lens[0], lens[1], lens[2], lens[3], lens[4], lens[5]
     tx, ty = cx / fx, (H - cy) / fy  # |x/z|, |y/z| of the outermost pixel centres (≥)
     cam = np.empty((8, 3))
     left = right = top = bottom = True  # every corner outside that side so far
     for k in range(8):  # corner k has signs (k >> 2, k >> 1, k) & 1 along x, y, z
-        lx = half[b, 0] * (1.0 if k & 4 else -1.0)
-        ly = half[b, 1] * (1.0 if k & 2 else -1.0)
-        wx = centers[b, 0] + c * lx - s * ly - eye[0]
-        wy = centers[b, 1] + s * lx + c * ly - eye[1]
-        wz = centers[b, 2] + half[b, 2] * (1.0 if k & 1 else -1.0) - eye[2]
+        lx = geometry[b, 3] * (1.0 if k & 4 else -1.0)
+        ly = geometry[b, 4] * (1.0 if k & 2 else -1.0)
+        wx = geometry[b, 0] + c * lx - s * ly - pose[0, 3]
+        wy = geometry[b, 1] + s * lx + c * ly - pose[1, 3]
+        wz = geometry[b, 2] + geometry[b, 5] * (1.0 if k & 1 else -1.0) - pose[2, 3]
         for j in range(3):
-            cam[k, j] = R[0, j] * wx + R[1, j] * wy + R[2, j] * wz
+            cam[k, j] = pose[0, j] * wx + pose[1, j] * wy + pose[2, j] * wz
         xc, yc, zc = cam[k, 0], cam[k, 1], cam[k, 2]
         left &= xc < -tx * zc
         right &= xc > tx * zc
@@ -138,15 +133,9 @@ def row_span(hull: FloatArray, m: int, v: int, W: int) -> tuple[int, int]:
 @numba.njit(cache=True, nogil=True, error_model="numpy")  # 1/0 = inf, as IEEE says
 def cast_boxes(
     rank: NDArray[np.int64],
-    centers: FloatArray,
-    half: FloatArray,
-    cos_yaw: FloatArray,
-    sin_yaw: FloatArray,
-    R: FloatArray,
-    eye: FloatArray,
-    K: FloatArray,
-    near: float,
-    far: float,
+    geometry: FloatArray,
+    pose: FloatArray,
+    lens: FloatArray,
     depth: FloatArray,
     box: NDArray[np.int64],
     face: NDArray[np.int64],
@@ -156,19 +145,22 @@ def cast_boxes(
     +z of the box frame). On equal depth (within ``TIE``) the box of lower
     ``rank`` (drawn first) wins. A box outside the view frustum is skipped; the
     others are tested, nearest first, on the pixels of their projected outline
-    where nothing already hit is nearer than all of the box."""
+    where nothing already hit is nearer than all of the box.
+
+    geometry: (B, 8) per box its centre x, y, z [m, world], half extents x, y, z [m,
+    box frame] and cos, sin of its yaw. pose: (3, 4) camera-to-world [R | eye]
+    (OpenCV RDF camera). lens: (6,) fx, fy, cx, cy [px], near, far [m]."""
     H, W = depth.shape
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    n_boxes = len(centers)
+    fx, fy, cx, cy, near, far = lens[0], lens[1], lens[2], lens[3], lens[4], lens[5]
+    R = pose[:, :3]
+    n_boxes = len(geometry)
     boxes = np.empty(n_boxes, np.int64)
     z_min = np.empty(n_boxes)
     hulls = np.empty((n_boxes, MAX_OUTLINE, 2))
     hull_size = np.empty(n_boxes, np.int64)
     n = 0
     for b in range(n_boxes):
-        m, z, culled = outline(
-            b, centers, half, cos_yaw, sin_yaw, R, eye, K, near, far, H, W, hulls[n]
-        )
+        m, z, culled = outline(b, geometry, pose, lens, H, W, hulls[n])
         if not culled:
             boxes[n], z_min[n], hull_size[n] = b, z, m
             n += 1
@@ -176,9 +168,13 @@ def cast_boxes(
         b, zb, hull, m = boxes[i], z_min[i], hulls[i], hull_size[i]
         v0 = max(0, int(np.floor(hull[:m, 1].min())) - 1)
         v1 = min(H - 1, int(np.ceil(hull[:m, 1].max())) + 1)
-        c, s = cos_yaw[b], sin_yaw[b]
-        hx, hy, hz = half[b, 0], half[b, 1], half[b, 2]
-        ex, ey, ez = eye[0] - centers[b, 0], eye[1] - centers[b, 1], eye[2] - centers[b, 2]
+        c, s = geometry[b, 6], geometry[b, 7]
+        hx, hy, hz = geometry[b, 3], geometry[b, 4], geometry[b, 5]
+        ex, ey, ez = (
+            pose[0, 3] - geometry[b, 0],
+            pose[1, 3] - geometry[b, 1],
+            pose[2, 3] - geometry[b, 2],
+        )
         ox, oy, oz = c * ex + s * ey, -s * ex + c * ey, ez  # camera origin, box frame
         # ray direction in the box frame is affine in (xn, yn): d = A·xn + B·yn + Q
         ax, ay, az = c * R[0, 0] + s * R[1, 0], -s * R[0, 0] + c * R[1, 0], R[2, 0]
@@ -230,15 +226,16 @@ def compose(
     face_rgb: NDArray[np.uint8],
     floor_rgb: NDArray[np.uint8],
     background_rgb: NDArray[np.uint8],
-    near: float,
-    far: float,
+    lens: FloatArray,
     rgb: NDArray[np.uint8],
     labels: NDArray[np.int32],
     depth32: NDArray[np.float32],
 ) -> None:
     """Colour, instance id and float32 depth of every pixel from its nearest box hit,
-    with the floor drawn where it is nearer (an object on the floor wins the tie)."""
+    with the floor drawn where it is nearer (an object on the floor wins the tie);
+    ``lens`` as :func:`cast_boxes`'s (only near and far are read)."""
     H, W = depth.shape
+    near, far = lens[4], lens[5]
     for v in range(H):
         for u in range(W):
             d, b = depth[v, u], box[v, u]
