@@ -146,6 +146,28 @@ def per_method(results: Sequence[R], methods: Sequence[str]) -> list[tuple[str, 
     return out
 
 
+def suite_summary(
+    suite: str,
+    results: Sequence[R],
+    config: Any,
+    wall_time_s: float,
+    method_stats: Callable[[list[R], list[R]], dict[str, Any]],
+    **extra: Any,
+) -> dict[str, Any]:
+    """A suite's JSON summary: ``{"suite", "trials", "wall_time_s", "methods": {method:
+    method_stats(its trials, its successful trials)}, **extra, "config"}`` for the
+    methods of ``config`` (a suite's config dataclass) in order."""
+    methods = {m: method_stats(rs, ok) for m, rs, ok in per_method(results, config.methods)}
+    return {
+        "suite": suite,
+        "trials": config.trials,
+        "wall_time_s": wall_time_s,
+        "methods": methods,
+        **extra,
+        "config": dataclasses.asdict(config),
+    }
+
+
 def outcome_counts(results: Sequence[Any]) -> dict[str, int]:
     """{outcome: trials} in alphabetical order."""
     return {o: sum(r.outcome == o for r in results) for o in sorted({r.outcome for r in results})}

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +30,7 @@ from dfm2.eval.common.suite import (
     failed_trial,
     in_method_order,
     outcome_counts,
-    per_method,
+    suite_summary,
     write_suite_run,
 )
 from dfm2.eval.common.workers import finite_stat
@@ -141,28 +140,24 @@ def run_corridor_bench(
 def summarise_corridor(
     results: Sequence[CorridorTrialResult], config: CorridorBenchConfig, wall_time_s: float
 ) -> dict[str, Any]:
-    """The JSON summary: per method the Table IV metrics on successful trials."""
-    methods: dict[str, Any] = {}
-    for m, rs, ok in per_method(results, config.methods):
-        methods[m] = {k: finite_stat([getattr(r, k) for r in ok]) for k in METRIC_KEYS}
-        methods[m].update(
-            success_pct=100.0 * len(ok) / max(len(rs), 1),
-            trials=len(rs),
-            outcomes=outcome_counts(rs),
-            events=finite_stat([r.events for r in ok]),
-            max_pose_error_m=finite_stat([r.max_pose_error_m for r in ok]),
-            duration_s=finite_stat([r.duration_s for r in ok]),
-            errors=sum(r.outcome == "error" for r in rs),
-        )
+    """The JSON summary: per method the Table IV metrics on successful trials, and the
+    paired per-trial differences (:func:`_paired`)."""
     paired = _paired(results, config)
-    return {
-        "suite": "corridor",
-        "trials": config.trials,
-        "wall_time_s": wall_time_s,
-        "methods": methods,
-        "paired": paired,
-        "config": asdict(config),
-    }
+    return suite_summary("corridor", results, config, wall_time_s, _method_stats, paired=paired)
+
+
+def _method_stats(rs: list[CorridorTrialResult], ok: list[CorridorTrialResult]) -> dict[str, Any]:
+    stats = {k: finite_stat([getattr(r, k) for r in ok]) for k in METRIC_KEYS}
+    stats.update(
+        success_pct=100.0 * len(ok) / max(len(rs), 1),
+        trials=len(rs),
+        outcomes=outcome_counts(rs),
+        events=finite_stat([r.events for r in ok]),
+        max_pose_error_m=finite_stat([r.max_pose_error_m for r in ok]),
+        duration_s=finite_stat([r.duration_s for r in ok]),
+        errors=sum(r.outcome == "error" for r in rs),
+    )
+    return stats
 
 
 def _paired(results: Sequence[CorridorTrialResult], config: CorridorBenchConfig) -> dict[str, Any]:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +35,7 @@ from dfm2.eval.common.suite import (
     check_suite_config,
     failed_trial,
     in_method_order,
-    per_method,
+    suite_summary,
     write_suite_run,
 )
 from dfm2.eval.common.workers import finite_stat
@@ -354,26 +354,21 @@ def summarise(
     results: Sequence[TrialResult], config: BenchConfig, wall_time_s: float
 ) -> dict[str, Any]:
     """The JSON summary: per method survival and metrics on successful trials."""
-    methods: dict[str, Any] = {}
-    for m, rs, ok in per_method(results, config.methods):
-        methods[m] = {
-            "survival_pct": 100.0 * len(ok) / max(len(rs), 1),
-            "arrival_time_s": finite_stat([r.arrival_time_s for r in ok]),
-            "path_length_m": finite_stat([r.path_length_m for r in ok]),
-            "cum_disturbance_m": finite_stat([r.cum_disturbance_m for r in ok]),
-            "norm_cum_disturbance_cm": finite_stat([r.norm_cum_disturbance_cm for r in ok]),
-            "cum_tracking_error_m": finite_stat([r.cum_tracking_error_m for r in ok]),
-            "trials": len(rs),
-            "crashes": sum(r.outcome == "crash" for r in rs),
-            "errors": sum(r.outcome == "error" for r in rs),
-            **outcome_breakdown(rs),
-        }
+    return suite_summary("warehouse", results, config, wall_time_s, _method_stats)
+
+
+def _method_stats(rs: list[TrialResult], ok: list[TrialResult]) -> dict[str, Any]:
     return {
-        "suite": "warehouse",
-        "trials": config.trials,
-        "wall_time_s": wall_time_s,
-        "methods": methods,
-        "config": asdict(config),
+        "survival_pct": 100.0 * len(ok) / max(len(rs), 1),
+        "arrival_time_s": finite_stat([r.arrival_time_s for r in ok]),
+        "path_length_m": finite_stat([r.path_length_m for r in ok]),
+        "cum_disturbance_m": finite_stat([r.cum_disturbance_m for r in ok]),
+        "norm_cum_disturbance_cm": finite_stat([r.norm_cum_disturbance_cm for r in ok]),
+        "cum_tracking_error_m": finite_stat([r.cum_tracking_error_m for r in ok]),
+        "trials": len(rs),
+        "crashes": sum(r.outcome == "crash" for r in rs),
+        "errors": sum(r.outcome == "error" for r in rs),
+        **outcome_breakdown(rs),
     }
 
 
