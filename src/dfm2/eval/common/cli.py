@@ -13,7 +13,7 @@ from typing import Any, TypeVar
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from dfm2.eval.common.run_config import RunConfig
+from dfm2.eval.common.run_config import RunConfig, suite_config
 
 R = TypeVar("R")
 
@@ -101,31 +101,54 @@ def suite_settings(
     }
 
 
+@dataclass(frozen=True)
+class SuiteCommand:
+    """One suite of ``dfm2 bench``: the name its config.json goes by (``kind``, e.g.
+    ``"bench warehouse"``), its run folder's prefix, its defaults and config class, and
+    the functions that run it (``run(config, progress=...)``), summarise its results
+    (``summarise(results, config, wall_time_s)``), write its run folder
+    (``write(folder, results, summary, agent_configs)``) and resolve its config.json
+    (``run_config(config)``)."""
+
+    kind: str
+    folder: str
+    defaults: SuiteDefaults
+    config_type: type
+    run: Callable[..., Sequence[Any]]
+    summarise: Callable[[Sequence[Any], Any, float], dict[str, Any]]
+    write: Callable[[Path, Sequence[Any], dict[str, Any], dict[str, Any]], Any]
+    run_config: Callable[[Any], RunConfig]
+
+    def saved_run(self, args: argparse.Namespace) -> RunConfig | None:
+        """The run folder's config.json that ``--config`` names, if any."""
+        return RunConfig.read(args.config, self.kind) if args.config else None
+
+    def config(self, settings: dict[str, Any], saved: RunConfig | None) -> Any:
+        """The suite config of ``settings``, over the ``saved`` run's when there is one."""
+        return (
+            suite_config(self.config_type, saved, **settings)
+            if saved
+            else self.config_type(**settings)
+        )
+
+
 def run_suite(
-    config: Any,
-    run: Callable[..., Sequence[Any]],
-    summarise: Callable[[Sequence[Any], Any, float], dict[str, Any]],
-    write: Callable[[Path, Sequence[Any], dict[str, Any], dict[str, Any]], Any],
-    run_config: Callable[[Any], RunConfig],
-    *,
-    out: Path,
-    console: Console,
-    quiet: bool,
+    config: Any, suite: SuiteCommand, *, out: Path, console: Console, quiet: bool
 ) -> dict[str, Any]:
-    """``run(config, progress=...)`` under a progress bar, then its summary (with the
-    wall time) written by ``write`` (with every method's resolved agent config) into
-    the run folder ``out`` beside the run's config.json (``run_config(config)``);
-    returns the summary."""
+    """``suite.run(config, progress=...)`` under a progress bar, then its summary (with
+    the wall time) written by ``suite.write`` (with every method's resolved agent
+    config) into the run folder ``out`` beside the run's config.json
+    (``suite.run_config(config)``); returns the summary."""
     t0 = time.perf_counter()
     results = run_with_progress(
         config.trials * len(config.methods),
-        lambda advance: run(config, progress=advance),
+        lambda advance: suite.run(config, progress=advance),
         console,
         quiet=quiet,
     )
-    summary = summarise(results, config, time.perf_counter() - t0)
-    resolved = run_config(config)
-    write(out, results, summary, resolved.agents)
+    summary = suite.summarise(results, config, time.perf_counter() - t0)
+    resolved = suite.run_config(config)
+    suite.write(out, results, summary, resolved.agents)
     resolved.write(out)
     return summary
 

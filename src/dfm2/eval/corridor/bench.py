@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from dfm2.eval.common.run_config import RunConfig, suite_config, suite_run_config
+from dfm2.eval.common.run_config import RunConfig, suite_run_config
 from dfm2.eval.common.suite import (
     JobRunner,
     failed_trial,
@@ -212,11 +212,6 @@ def run_config(config: CorridorBenchConfig) -> RunConfig:
     """The run folder's config.json: the bench settings and every method's resolved
     agent config (``dfm2 bench --suite corridor --config`` reads it back)."""
     return suite_run_config("bench corridor", config, ground_agent_config)
-
-
-def config_from_file(saved: RunConfig, **settings: Any) -> CorridorBenchConfig:
-    """The :class:`CorridorBenchConfig` of a saved run, ``settings`` replacing its own."""
-    return suite_config(CorridorBenchConfig, saved, **settings)
 
 
 def write_corridor_run(

@@ -14,23 +14,26 @@ from rich.console import Console
 from rich.table import Table
 
 from dfm2.eval.common.cli import (
+    SuiteCommand,
     SuiteDefaults,
     print_footer,
     run_folder,
     run_suite,
     suite_settings,
 )
-from dfm2.eval.common.run_config import RunConfig
-from dfm2.eval.corridor.bench import (
-    config_from_file,
-    run_config,
-    run_corridor_bench,
-    summarise_corridor,
-    write_corridor_run,
-)
+from dfm2.eval.corridor import bench
 from dfm2.eval.corridor.config import CORRIDOR_METHODS, METRIC_KEYS, CorridorBenchConfig
 
-CORRIDOR_DEFAULTS = SuiteDefaults(trials=40, methods=CORRIDOR_METHODS, resolution="160x120")
+CORRIDOR_SUITE = SuiteCommand(
+    kind="bench corridor",
+    folder="bench-corridor",
+    defaults=SuiteDefaults(trials=40, methods=CORRIDOR_METHODS, resolution="160x120"),
+    config_type=CorridorBenchConfig,
+    run=bench.run_corridor_bench,
+    summarise=bench.summarise_corridor,
+    write=bench.write_corridor_run,
+    run_config=bench.run_config,
+)
 
 
 def run_corridor_cli(args: argparse.Namespace) -> int:
@@ -39,21 +42,13 @@ def run_corridor_cli(args: argparse.Namespace) -> int:
 
     if args.cruise_speed is not None:
         raise ValueError("--cruise-speed: only the warehouse suite takes it")
-    saved = RunConfig.read(args.config, "bench corridor") if args.config else None
-    settings = suite_settings(args, CORRIDOR_DEFAULTS, GROUND_METHODS, saved)
-    config = config_from_file(saved, **settings) if saved else CorridorBenchConfig(**settings)
+    suite = CORRIDOR_SUITE
+    saved = suite.saved_run(args)
+    settings = suite_settings(args, suite.defaults, GROUND_METHODS, saved)
+    config = suite.config(settings, saved)
     console = Console(stderr=True)
-    out = run_folder(args.out, "bench-corridor")
-    summary = run_suite(
-        config,
-        run_corridor_bench,
-        summarise_corridor,
-        write_corridor_run,
-        run_config,
-        out=out,
-        console=console,
-        quiet=args.json,
-    )
+    out = run_folder(args.out, suite.folder)
+    summary = run_suite(config, suite, out=out, console=console, quiet=args.json)
     if args.json:
         keep = ("suite", "trials", "wall_time_s", "methods", "paired")
         doc = {k: summary[k] for k in keep}

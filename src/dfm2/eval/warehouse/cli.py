@@ -10,50 +10,42 @@ from rich.console import Console
 from rich.table import Table
 
 from dfm2.eval.common.cli import (
+    SuiteCommand,
     SuiteDefaults,
     print_footer,
     run_folder,
     run_suite,
     suite_settings,
 )
-from dfm2.eval.common.run_config import RunConfig
-from dfm2.eval.warehouse.bench import (
-    DEFAULT_METHODS,
-    BenchConfig,
-    config_from_file,
-    mean_std,
-    run_bench,
-    run_config,
-    summarise,
-    write_run,
-)
+from dfm2.eval.warehouse import bench
 from dfm2.eval.warehouse.outcomes import OUTCOME_COLUMNS, outcome_cells
 
-WAREHOUSE_DEFAULTS = SuiteDefaults(trials=25, methods=DEFAULT_METHODS, resolution="240x180")
+WAREHOUSE_SUITE = SuiteCommand(
+    kind="bench warehouse",
+    folder="bench",
+    defaults=SuiteDefaults(trials=25, methods=bench.DEFAULT_METHODS, resolution="240x180"),
+    config_type=bench.BenchConfig,
+    run=bench.run_bench,
+    summarise=bench.summarise,
+    write=bench.write_run,
+    run_config=bench.run_config,
+)
 
 
 def run_warehouse_cli(args: argparse.Namespace) -> int:
     """Run the warehouse suite from parsed ``dfm2 bench`` arguments."""
     from dfm2.agent.methods import METHODS
 
-    saved = RunConfig.read(args.config, "bench warehouse") if args.config else None
-    settings = suite_settings(args, WAREHOUSE_DEFAULTS, METHODS, saved)
+    suite = WAREHOUSE_SUITE
+    saved = suite.saved_run(args)
+    settings = suite_settings(args, suite.defaults, METHODS, saved)
     if args.cruise_speed is not None or saved is None:
         settings["cruise_speed_mps"] = args.cruise_speed
     settings["record_dir"] = None if args.record is None else str(args.record)
-    config = config_from_file(saved, **settings) if saved else BenchConfig(**settings)
+    config = suite.config(settings, saved)
     console = Console(stderr=True)
-    out = run_folder(args.out, "bench")
-    summary = run_suite(
-        config,
-        run_bench,
-        summarise,
-        write_run,
-        run_config,
-        out=out,
-        console=console,
-        quiet=args.json,
-    )
+    out = run_folder(args.out, suite.folder)
+    summary = run_suite(config, suite, out=out, console=console, quiet=args.json)
     if args.json:
         print(json.dumps({k: v for k, v in summary.items() if k != "config"}, indent=2))
         return 0
@@ -73,11 +65,11 @@ def run_warehouse_cli(args: argparse.Namespace) -> int:
     for m, s in summary["methods"].items():
         table.add_row(
             m,
-            mean_std(s, "arrival_time_s"),
-            mean_std(s, "path_length_m"),
+            bench.mean_std(s, "arrival_time_s"),
+            bench.mean_std(s, "path_length_m"),
             f"{s['survival_pct']:.1f}",
-            mean_std(s, "cum_disturbance_m"),
-            mean_std(s, "norm_cum_disturbance_cm"),
+            bench.mean_std(s, "cum_disturbance_m"),
+            bench.mean_std(s, "norm_cum_disturbance_cm"),
         )
     Console().print(table)
     Console().print(outcome_rich_table(summary))
