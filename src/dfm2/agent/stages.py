@@ -138,22 +138,27 @@ def localise_event(
     V = loc.voxel_centers_m
     extent = float(np.max(np.ptp(V[:, :2], axis=0)))
     info["extent_m"] = round(extent, 3)
-    if extent > c.slow.max_cause_extent_m:
-        raise StageError(
-            "localise",
-            f"the {description!r} found spans {extent:.1f} m (> max_cause_extent_m="
-            f"{c.slow.max_cause_extent_m}): structure, not a localisable hazard",
-        )
+    found = f"the {description!r} found"
+    _at_most(
+        extent,
+        c.slow,
+        "max_cause_extent_m",
+        f"{found} spans {extent:.1f} m",
+        ": structure, not a localisable hazard",
+    )
     path = x_obs if x_obs is not None else np.asarray(onset, dtype=float)[None]
     gap = float(np.min(np.linalg.norm(V[:, None] - path[None], axis=2)))
     info["distance_m"] = round(gap, 3)
-    if gap > c.slow.max_cause_distance_m:
-        raise StageError(
-            "localise",
-            f"the {description!r} found is {gap:.1f} m from the event "
-            f"(> max_cause_distance_m={c.slow.max_cause_distance_m})",
-        )
+    _at_most(gap, c.slow, "max_cause_distance_m", f"{found} is {gap:.1f} m from the event")
     return loc
+
+
+def _at_most(value: float, settings: Any, limit: str, what: str, why: str = "") -> None:
+    """A localise-stage error ``"{what} (> {limit}=…){why}"`` when ``value`` exceeds
+    the setting named ``limit``."""
+    bound = getattr(settings, limit)
+    if value > bound:
+        raise StageError("localise", f"{what} (> {limit}={bound}){why}")
 
 
 def check_field(
