@@ -65,16 +65,12 @@ def traverse(
     return np.unique(k)
 
 
-def _walk_rays(
-    origin: NDArray[np.float64],
-    dirs: NDArray[np.float64],
-    n: NDArray[np.int64],
-    step_m: float,
-    inv_voxel: float,
-) -> tuple[NDArray[np.int64], bool]:
-    """(M, 3) voxel indices of the samples and whether they are distinct and in
-    lexicographic (= key) order; if not, only repeats of the previous sample's
-    voxel are dropped and the caller sorts."""
+def _walk_rays(origin, dirs, n, step_m, inv_voxel):  # typed in the docstring (numba infers)
+    """The compiled walk: origin (3,), dirs (R, 3) float64, n (R,) int64 as
+    :func:`traverse`'s, inv_voxel = 1 / voxel size [1/m]. Returns the (M, 3) int64
+    voxel indices of the samples and whether they are distinct and in lexicographic
+    (= key) order; if not, only repeats of the previous sample's voxel are dropped
+    and the caller sorts."""
     total = 0
     for r in range(n.size):
         total += n[r]

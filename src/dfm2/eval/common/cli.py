@@ -131,6 +131,14 @@ class SuiteCommand:
             else self.config_type(**settings)
         )
 
+    def execute(
+        self, config: Any, args: argparse.Namespace, console: Console
+    ) -> tuple[dict[str, Any], Path]:
+        """:func:`run_suite` into the run folder ``--out`` names (else a new one):
+        the summary and the folder."""
+        out = run_folder(args.out, self.folder)
+        return run_suite(config, self, out=out, console=console, quiet=args.json), out
+
 
 def run_suite(
     config: Any, suite: SuiteCommand, *, out: Path, console: Console, quiet: bool

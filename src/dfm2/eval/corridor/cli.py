@@ -13,14 +13,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from dfm2.eval.common.cli import (
-    SuiteCommand,
-    SuiteDefaults,
-    print_footer,
-    run_folder,
-    run_suite,
-    suite_settings,
-)
+from dfm2.eval.common.cli import SuiteCommand, SuiteDefaults, print_footer, suite_settings
 from dfm2.eval.corridor import bench
 from dfm2.eval.corridor.config import CORRIDOR_METHODS, METRIC_KEYS, CorridorBenchConfig
 
@@ -47,8 +40,7 @@ def run_corridor_cli(args: argparse.Namespace) -> int:
     settings = suite_settings(args, suite.defaults, GROUND_METHODS, saved)
     config = suite.config(settings, saved)
     console = Console(stderr=True)
-    out = run_folder(args.out, suite.folder)
-    summary = run_suite(config, suite, out=out, console=console, quiet=args.json)
+    summary, out = suite.execute(config, args, console)
     if args.json:
         keep = ("suite", "trials", "wall_time_s", "methods", "paired")
         doc = {k: summary[k] for k in keep}

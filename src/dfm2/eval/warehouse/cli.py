@@ -9,14 +9,7 @@ import json
 from rich.console import Console
 from rich.table import Table
 
-from dfm2.eval.common.cli import (
-    SuiteCommand,
-    SuiteDefaults,
-    print_footer,
-    run_folder,
-    run_suite,
-    suite_settings,
-)
+from dfm2.eval.common.cli import SuiteCommand, SuiteDefaults, print_footer, suite_settings
 from dfm2.eval.warehouse import bench
 from dfm2.eval.warehouse.outcomes import OUTCOME_COLUMNS, outcome_cells
 
@@ -44,8 +37,7 @@ def run_warehouse_cli(args: argparse.Namespace) -> int:
     settings["record_dir"] = None if args.record is None else str(args.record)
     config = suite.config(settings, saved)
     console = Console(stderr=True)
-    out = run_folder(args.out, suite.folder)
-    summary = run_suite(config, suite, out=out, console=console, quiet=args.json)
+    summary, out = suite.execute(config, args, console)
     if args.json:
         print(json.dumps({k: v for k, v in summary.items() if k != "config"}, indent=2))
         return 0
