@@ -7,6 +7,7 @@ from dfm2.library.base import (
     LibraryMismatchError,
     LibrarySchemaError,
     LibraryStore,
+    LibraryTransaction,
     check_feature_space,
 )
 from dfm2.library.danger_library import DangerLibrary, Match
@@ -31,6 +32,7 @@ __all__ = [
     "LibraryMismatchError",
     "LibrarySchemaError",
     "LibraryStore",
+    "LibraryTransaction",
     "Match",
     "SqliteLibraryStore",
     "check_feature_space",

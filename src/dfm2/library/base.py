@@ -7,8 +7,9 @@ spaces would make cosine similarities meaningless, so stores refuse it.
 
 from __future__ import annotations
 
-from abc import abstractmethod
+from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from contextlib import AbstractContextManager
 from types import TracebackType
 
 import numpy as np
@@ -29,12 +30,42 @@ class LibrarySchemaError(ValueError):
     """A library file was written with a schema version this code does not know."""
 
 
+class LibraryTransaction(ABC):
+    """One atomic read-modify-write on a :class:`LibraryStore` (see
+    :meth:`LibraryStore.transaction`).
+
+    While it is open no other writer can commit, so what :meth:`load_all` returns is
+    the current state and stays current until the writes made here commit together.
+    """
+
+    @property
+    @abstractmethod
+    def others_committed(self) -> bool:
+        """Whether another connection (another process, or another store object on the
+        same file) committed changes since this store last read or wrote: a cache built
+        from the store's earlier reads is stale and must be re-read with :meth:`load_all`."""
+
+    @abstractmethod
+    def load_all(self) -> list[DangerEntry]:
+        """Every stored entry, in first-insertion order, as of now."""
+
+    @abstractmethod
+    def upsert(self, entries: Sequence[DangerEntry]) -> None:
+        """Insert or replace (by ``entry_id``) entries; commits with the transaction."""
+
+    @abstractmethod
+    def delete(self, entry_id: str) -> bool:
+        """Remove one entry (commits with the transaction); returns whether it existed."""
+
+
 class LibraryStore(FeatureSpace):
     """Persistent storage of :class:`DangerEntry` objects, all in the feature space
     ``encoder_id`` with embeddings of length ``embedding_dim``.
 
-    Implementations must make :meth:`upsert` atomic for the whole batch: after a
-    crash either every entry of the batch is stored or none is.
+    Implementations must make a :meth:`transaction` (and so :meth:`upsert` of a whole
+    batch) atomic: after a crash either all of its writes are stored or none is; and
+    several writers (threads, processes) on one store must be serialised so that a
+    read-modify-write inside one transaction never loses another writer's update.
     """
 
     @abstractmethod
@@ -42,12 +73,20 @@ class LibraryStore(FeatureSpace):
         """Every stored entry, in first-insertion order."""
 
     @abstractmethod
+    def transaction(self) -> AbstractContextManager[LibraryTransaction]:
+        """An exclusive write transaction: ``with store.transaction() as tx: ...``
+        commits the writes made through ``tx`` when the block ends, and rolls all of
+        them back if it raises."""
+
     def upsert(self, entries: Sequence[DangerEntry]) -> None:
         """Insert or replace (by ``entry_id``) a batch of entries, atomically."""
+        with self.transaction() as tx:
+            tx.upsert(entries)
 
-    @abstractmethod
     def delete(self, entry_id: str) -> bool:
         """Remove one entry; returns whether it existed."""
+        with self.transaction() as tx:
+            return tx.delete(entry_id)
 
     @abstractmethod
     def close(self) -> None:

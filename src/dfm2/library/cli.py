@@ -166,22 +166,37 @@ def _cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
-def _same_file(a: Path, b: Path) -> bool:
-    """Whether two paths name one file (through links and relative paths too)."""
-    try:
-        return a.exists() and b.exists() and a.samefile(b)
-    except OSError:
-        return False
+_SQLITE_SIDECARS = ("-wal", "-shm", "-journal")  # files SQLite keeps beside a database
+
+
+def _is_library_file(path: Path, db: Path) -> bool:
+    """Whether ``path`` names the library ``db`` or one of its SQLite sidecar files,
+    existing or not: the same path once links and relative parts are resolved (SQLite
+    keeps the sidecars beside the resolved file), or the same file by a hard link."""
+    real = db.resolve()
+    names = [real, *(real.with_name(real.name + s) for s in _SQLITE_SIDECARS)]
+    target = path.resolve()
+    for name in names:
+        if target == name:
+            return True
+        try:
+            if name.exists() and path.exists() and path.samefile(name):
+                return True
+        except OSError:
+            continue
+    return False
+
+
+def _refuse_the_library(file: Path, db: Path, verb: str) -> None:
+    if _is_library_file(file, db):
+        raise ValueError(
+            f"FILE.json: {file} is the library itself ({db}); {verb} would "
+            "overwrite it — name another file"
+        )
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    db = Path(args.db)
-    sidecars = [db, db.with_name(db.name + "-wal"), db.with_name(db.name + "-shm")]
-    if any(_same_file(Path(args.file), f) for f in sidecars) or Path(args.file) == db:
-        raise ValueError(
-            f"FILE.json: {args.file} is the library itself ({args.db}); exporting there would "
-            "overwrite it — name another file"
-        )
+    _refuse_the_library(Path(args.file), Path(args.db), "exporting there")
     with SqliteLibraryStore.open_existing(args.db, read_only=True) as store:
         entries = store.load_all()
         path = write_library_json(args.file, store.encoder_id, store.embedding_dim, entries)
@@ -190,6 +205,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_import(args: argparse.Namespace) -> int:
+    _refuse_the_library(Path(args.file), Path(args.db), "importing it into itself")
     dump = read_library_json(args.file)
     try:
         store = SqliteLibraryStore(args.db, dump.encoder_id, dump.embedding_dim)

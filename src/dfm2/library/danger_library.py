@@ -4,6 +4,11 @@ The library keeps its entries in memory, stacked as a (K, D) float32 matrix of
 unit embeddings so that matching Q queries is one (Q, D)·(D, K) product, and
 writes every change through to an optional persistent :class:`LibraryStore`
 *before* changing memory (if the store refuses, the library is unchanged).
+
+Several processes may share one store: each write is decided and written inside one
+exclusive store transaction, on the store's current rows (the cache re-reads first if
+another writer committed), so no writer's update is lost. Between writes, reads see
+this process's cache; :meth:`DangerLibrary.refresh` takes in the others' writes.
 """
 
 from __future__ import annotations
@@ -11,7 +16,8 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,6 +28,7 @@ from dfm2.disturbance.base import FieldParams
 from dfm2.library.base import (
     LibraryMismatchError,
     LibraryStore,
+    LibraryTransaction,
     check_feature_space,
     checked_space,
 )
@@ -81,9 +88,7 @@ class DangerLibrary(FixedFeatureSpace):
                     f"{store.embedding_dim} but the library was asked for encoder_id="
                     f"{encoder_id!r}, embedding_dim={self._dim}"
                 )
-            for i, entry in enumerate(store.load_all()):
-                check_feature_space(entry, encoder_id, self._dim, f"store entry {i}")
-                self._append(entry)
+            self._load(store.load_all())
 
     # -- properties and container protocol ------------------------------------------------
 
@@ -124,6 +129,24 @@ class DangerLibrary(FixedFeatureSpace):
             raise KeyError(f"entry_id: no danger entry {entry_id!r} in the library") from None
 
     # -- mutation --------------------------------------------------------------------------
+    #
+    # Every write runs ``decide`` inside one exclusive store transaction, after the cache
+    # has been brought up to date with what other writers committed: the decision (is
+    # the id free, which entry is the near-duplicate, what is its encounter count) is
+    # made on the store's current rows, never on a stale copy, and the cache changes
+    # only once the store has committed.
+
+    def _load(self, entries: Sequence[DangerEntry]) -> None:
+        """Rebuild the cache from the store's entries; unchanged entries keep their
+        objects. A fresh matrix, so earlier :meth:`embeddings` snapshots stay valid."""
+        for i, entry in enumerate(entries):
+            check_feature_space(entry, self._encoder_id, self._dim, f"store entry {i}")
+        old = self._entries
+        self._entries, self._ids, self._row = {}, [], {}
+        self._buf = np.empty((0, self._dim), dtype=np.float32)
+        for entry in entries:
+            kept = old.get(entry.entry_id)
+            self._append(kept if kept is not None and kept == entry else entry)
 
     def _append(self, entry: DangerEntry) -> None:
         n = len(self._ids)
@@ -136,6 +159,58 @@ class DangerLibrary(FixedFeatureSpace):
         self._row[entry.entry_id] = n
         self._ids.append(entry.entry_id)
 
+    def _put(self, new: DangerEntry) -> None:
+        """Put a committed entry into the cache, replacing the one with its id if any."""
+        row = self._row.get(new.entry_id)
+        if row is None:
+            self._append(new)
+            return
+        old = self._entries[new.entry_id]
+        self._entries[new.entry_id] = new
+        if new.embedding.tobytes() != old.embedding.tobytes():
+            self._buf = self._buf.copy()  # copy-on-write keeps earlier snapshots valid
+            self._buf[row] = new.embedding
+
+    @contextmanager
+    def _writing(self) -> Iterator[LibraryTransaction | None]:
+        """One store write transaction (``None`` without a store) with the cache made
+        current first; the caller holds ``self._lock``."""
+        if self._store is None:
+            yield None
+            return
+        with self._store.transaction() as tx:
+            if tx.others_committed:
+                self._load(tx.load_all())
+            yield tx
+
+    def _commit(self, decide: Callable[[], DangerEntry]) -> DangerEntry:
+        """Write the entry ``decide()`` returns (deciding on current rows) and cache it."""
+        with self._lock:
+            with self._writing() as tx:
+                new = decide()
+                if tx is not None:
+                    tx.upsert([new])
+            self._put(new)
+        return new
+
+    def _new(self, entry: DangerEntry) -> DangerEntry:
+        if entry.entry_id in self._entries:
+            raise ValueError(f"entry.entry_id: {entry.entry_id!r} is already in the library")
+        return entry
+
+    def _replaced(self, old: DangerEntry, changes: Mapping[str, Any]) -> DangerEntry:
+        new = dataclasses.replace(old, updated_at_s=float(self._clock()), **changes)
+        if new.embedding_dim != self._dim:
+            raise ValueError(f"embedding: expected dimension {self._dim}, got {new.embedding_dim}")
+        return new
+
+    def refresh(self) -> None:
+        """Re-read the store, taking in what other writers committed since this library
+        last wrote (reads — :meth:`match`, :meth:`get`, iteration — see the cache)."""
+        if self._store is not None:
+            with self._lock:
+                self._load(self._store.load_all())
+
     def add(self, entry: DangerEntry) -> DangerEntry:
         """Add a new entry (written to the store first); returns it.
 
@@ -144,13 +219,24 @@ class DangerLibrary(FixedFeatureSpace):
         ``entry.entry_id`` if that id is already present.
         """
         check_feature_space(entry, self._encoder_id, self._dim, "entry")
-        with self._lock:
-            if entry.entry_id in self._entries:
-                raise ValueError(f"entry.entry_id: {entry.entry_id!r} is already in the library")
-            if self._store is not None:
-                self._store.upsert([entry])
-            self._append(entry)
-        return entry
+        return self._commit(lambda: self._new(entry))
+
+    def modify(
+        self, entry_id: str, change: Callable[[DangerEntry], Mapping[str, Any]]
+    ) -> DangerEntry:
+        """Replace attributes of an entry by values computed from its current state.
+
+        ``change(entry)`` gets the entry as the store holds it now (inside the write
+        transaction, so no other writer can commit meanwhile) and returns the new
+        values by :class:`DangerEntry` attribute name, e.g. ``{"field": f}``. Bumps
+        ``updated_at_s`` to ``clock()``; returns the new entry. Unknown id -> ``KeyError``.
+        """
+
+        def decide() -> DangerEntry:
+            current = self.get(entry_id)
+            return self._replaced(current, change(current))
+
+        return self._commit(decide)
 
     def update(
         self,
@@ -165,41 +251,30 @@ class DangerLibrary(FixedFeatureSpace):
         """Replace the given attributes of an entry (``None`` = keep); returns the new entry.
 
         Bumps ``updated_at_s`` to ``clock()`` and, if ``increment_encounter``, the
-        encounter count. Unknown ``entry_id`` -> ``KeyError``.
+        encounter count (of the entry as stored now). Unknown ``entry_id`` -> ``KeyError``.
         """
-        changes: dict[str, Any] = {}
-        if field is not None:
-            changes["field"] = field
-        if cause_centers_m is not None:
-            changes["cause_centers_m"] = cause_centers_m
-        if embedding is not None:
-            changes["embedding"] = embedding
-        if description is not None:
-            changes["description"] = description
-        with self._lock:
-            old = self.get(entry_id)
-            if increment_encounter:
-                changes["encounter_count"] = old.encounter_count + 1
-            return self._replace(old, changes)
+        given = {
+            "field": field,
+            "cause_centers_m": cause_centers_m,
+            "embedding": embedding,
+            "description": description,
+        }
+        changes = {k: v for k, v in given.items() if v is not None}
 
-    def _replace(self, old: DangerEntry, changes: dict[str, Any]) -> DangerEntry:
-        new = dataclasses.replace(old, updated_at_s=float(self._clock()), **changes)
-        if new.embedding_dim != self._dim:
-            raise ValueError(f"embedding: expected dimension {self._dim}, got {new.embedding_dim}")
-        if self._store is not None:
-            self._store.upsert([new])
-        self._entries[new.entry_id] = new
-        if "embedding" in changes:  # copy-on-write keeps earlier snapshots valid
-            self._buf = self._buf.copy()
-            self._buf[self._row[new.entry_id]] = new.embedding
-        return new
+        def change(current: DangerEntry) -> dict[str, Any]:
+            if increment_encounter:
+                return {**changes, "encounter_count": current.encounter_count + 1}
+            return changes
+
+        return self.modify(entry_id, change)
 
     def remove(self, entry_id: str) -> DangerEntry:
         """Remove an entry (from the store first); returns it. Unknown id -> ``KeyError``."""
         with self._lock:
-            entry = self.get(entry_id)
-            if self._store is not None:
-                self._store.delete(entry_id)
+            with self._writing() as tx:
+                entry = self.get(entry_id)
+                if tx is not None:
+                    tx.delete(entry_id)
             row = self._row.pop(entry_id)
             del self._entries[entry_id]
             self._ids.pop(row)
@@ -216,15 +291,18 @@ class DangerLibrary(FixedFeatureSpace):
         (field, cause centres) pair of whichever of the two has the field with more
         samples (a field is defined on its voxels, so the two travel together). The
         returned entry's id differs from ``entry.entry_id`` exactly when it merged.
+        The match and the merge see the store's current rows, so merges from several
+        processes into one entry all count.
         """
         sim_bound = float(merge_similarity)
         if not -1.0 <= sim_bound <= 1.0:
             raise ValueError(f"merge_similarity: must be in [-1, 1], got {merge_similarity!r}")
         check_feature_space(entry, self._encoder_id, self._dim, "entry")
-        with self._lock:
+
+        def decide() -> DangerEntry:
             hits = self.match(entry.embedding, k=1, signal_kind=entry.signal_kind)[0]
             if not hits or hits[0].similarity < sim_bound:
-                return self.add(entry)
+                return self._new(entry)
             old = hits[0].entry
             changes: dict[str, Any] = {"encounter_count": old.encounter_count + 1}
             old_n = 0 if old.field is None else old.field.n_samples
@@ -232,7 +310,9 @@ class DangerLibrary(FixedFeatureSpace):
             if new_n > old_n:
                 changes["field"] = entry.field
                 changes["cause_centers_m"] = entry.cause_centers_m
-            return self._replace(old, changes)
+            return self._replaced(old, changes)
+
+        return self._commit(decide)
 
     # -- matching --------------------------------------------------------------------------
 

@@ -8,8 +8,10 @@ that signal (the fitted field parameters (A, b, ℓxy, ℓz) with their cause vo
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+import numbers
 import time
 import uuid
 from dataclasses import dataclass
@@ -35,9 +37,60 @@ _REQUIRED_KEYS = (
     "created_at_s",
     "updated_at_s",
 )
+_OPTIONAL_KEYS = ("field", "cause_centers_m", "encounter_count", "label", "metadata")
+_FIELD_KEYS = tuple(f.name for f in dataclasses.fields(FieldParams))
+
+# Timestamps are unix seconds from 1970-01-01 to 9999-12-31T23:59:59Z (the last
+# second a datetime can show, so every stored time can be printed).
+_MAX_UNIX_S = 253_402_300_799.0
+
+
+def _numbers_only(value: Any, name: str) -> None:
+    """Refuse anything but a number or (nested) lists of numbers: ``np.asarray`` would
+    quietly read ``"1.5"`` as 1.5 and ``true`` as 1.0."""
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "iuf":
+            raise ValueError(f"{name}: must hold numbers, got an array of dtype {value.dtype}")
+        return
+    pending = [value]
+    while pending:
+        item = pending.pop()
+        if isinstance(item, list | tuple):
+            pending.extend(item)
+        elif isinstance(item, bool) or not isinstance(item, numbers.Real):
+            raise ValueError(f"{name}: must hold numbers only, got {item!r}")
+
+
+def _unknown_keys(data: dict[str, Any], known: tuple[str, ...], what: str) -> None:
+    unknown = sorted(str(k) for k in data if k not in known)
+    if unknown:
+        raise ValueError(
+            f"{unknown[0]}: unknown key in {what} (unknown: {unknown}; known: {list(known)})"
+        )
+
+
+def _field_params(data: Any) -> FieldParams:
+    """:meth:`FieldParams.from_dict` after refusing unknown keys and non-numbers."""
+    if not isinstance(data, dict):
+        raise ValueError(f"field: expected a dict or null, got {type(data).__name__}")
+    try:
+        _unknown_keys(data, _FIELD_KEYS, "field params")
+        for key, value in data.items():
+            if key != "config":
+                _numbers_only(value, key)
+                as_float_array(value, key)  # finite
+        n = data.get("n_samples")
+        if isinstance(n, float) or (isinstance(n, int) and n < 0):
+            raise ValueError(f"n_samples: must be an int >= 0, got {n!r}")
+        if not isinstance(data.get("config", {}), dict):
+            raise ValueError(f"config: must be a dict, got {type(data['config']).__name__}")
+        return FieldParams.from_dict(data)
+    except ValueError as exc:
+        raise ValueError(f"field: {exc}") from None
 
 
 def _normalised_embedding(value: Any) -> NDArray[np.float32]:
+    _numbers_only(value, "embedding")
     arr = as_float_array(value, "embedding", ndim=1, min_rows=1)
     emb32 = arr.astype(np.float32)
     norm = float(np.linalg.norm(emb32.astype(np.float64)))
@@ -49,6 +102,7 @@ def _normalised_embedding(value: Any) -> NDArray[np.float32]:
 
 
 def _centers(value: Any) -> NDArray[np.float64]:
+    _numbers_only(value, "cause_centers_m")
     arr = as_float_array(value, "cause_centers_m")
     if arr.size == 0:
         return np.empty((0, 3), dtype=np.float64)
@@ -61,13 +115,16 @@ def _nonempty_str(value: Any, name: str) -> str:
     return value
 
 
-def _finite_time(value: Any, name: str) -> float:
-    try:
-        t = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: must be a number of seconds, got {value!r}") from None
+def _unix_time(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name}: must be a number of unix seconds, got {value!r}")
+    t = float(value)
     if not math.isfinite(t):
         raise ValueError(f"{name}: must be finite, got {value!r}")
+    if not 0.0 <= t <= _MAX_UNIX_S:
+        raise ValueError(
+            f"{name}: {t!r} s is outside 1970-01-01 … 9999-12-31 (0 … {_MAX_UNIX_S:.0f} unix s)"
+        )
     return t
 
 
@@ -124,10 +181,10 @@ class DangerEntry:
         self.cause_centers_m = centers
         if self.field is not None and not isinstance(self.field, FieldParams):
             raise ValueError(f"field: expected FieldParams or None, got {type(self.field)}")
-        self.created_at_s = _finite_time(self.created_at_s, "created_at_s")
+        self.created_at_s = _unix_time(self.created_at_s, "created_at_s")
         if self.updated_at_s is None:
             self.updated_at_s = self.created_at_s
-        self.updated_at_s = _finite_time(self.updated_at_s, "updated_at_s")
+        self.updated_at_s = _unix_time(self.updated_at_s, "updated_at_s")
         if isinstance(self.encounter_count, bool) or not isinstance(
             self.encounter_count, int | np.integer
         ):
@@ -204,30 +261,21 @@ class DangerEntry:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> DangerEntry:
-        """Inverse of :meth:`to_dict`; raises ``ValueError`` naming a missing or bad key."""
+        """Inverse of :meth:`to_dict`; raises ``ValueError`` naming a missing, unknown
+        or bad key (``field`` holds :meth:`FieldParams.to_dict`'s keys, or null)."""
         if not isinstance(data, dict):
             raise ValueError(f"entry: expected a dict, got {type(data).__name__}")
         missing = [k for k in _REQUIRED_KEYS if k not in data]
         if missing:
             raise ValueError(f"{missing[0]}: missing key in danger entry (missing: {missing})")
+        _unknown_keys(data, _REQUIRED_KEYS + _OPTIONAL_KEYS, "danger entry")
         field_data = data.get("field")
-        params: FieldParams | None = None
-        if field_data is not None:
-            try:
-                params = FieldParams.from_dict(field_data)
-            except ValueError as exc:
-                raise ValueError(f"field: {exc}") from None
+        metadata = data.get("metadata")
         return cls(
-            entry_id=data["entry_id"],
-            description=data["description"],
-            embedding=data["embedding"],
-            encoder_id=data["encoder_id"],
-            signal_kind=data["signal_kind"],
-            field=params,
+            **{k: data[k] for k in _REQUIRED_KEYS},
+            field=None if field_data is None else _field_params(field_data),
             cause_centers_m=data.get("cause_centers_m", []),
-            created_at_s=data["created_at_s"],
-            updated_at_s=data["updated_at_s"],
             encounter_count=data.get("encounter_count", 1),
             label=data.get("label"),
-            metadata=data.get("metadata") or {},
+            metadata={} if metadata is None else metadata,
         )

@@ -24,6 +24,7 @@ from dfm2.library.base import LibraryMismatchError, LibrarySchemaError, check_fe
 from dfm2.library.entry import DangerEntry
 
 JSON_SCHEMA_VERSION = 1
+_TOP_KEYS = ("schema_version", "encoder_id", "embedding_dim", "entries")
 
 
 @dataclass(frozen=True)
@@ -92,11 +93,16 @@ def read_library_json(path: str | PathLike[str]) -> LibraryDump:
         raise ValueError(f"{source}: malformed JSON (nested too deeply to read)") from None
     if not isinstance(data, dict):
         raise ValueError(f"{source}: expected a JSON object, got {type(data).__name__}")
-    for key in ("schema_version", "encoder_id", "embedding_dim", "entries"):
+    for key in _TOP_KEYS:
         if key not in data:
             raise ValueError(f"{source}: missing key {key!r}")
+    unknown = sorted(str(k) for k in data if k not in _TOP_KEYS)
+    if unknown:
+        raise ValueError(
+            f"{source}: unknown key {unknown[0]!r} (unknown: {unknown}; known: {list(_TOP_KEYS)})"
+        )
     version = data["schema_version"]
-    if version != JSON_SCHEMA_VERSION:
+    if isinstance(version, bool) or not isinstance(version, int) or version != JSON_SCHEMA_VERSION:
         raise LibrarySchemaError(
             f"{source}: schema_version {version!r} is not supported "
             f"(this dfm2 reads {JSON_SCHEMA_VERSION})"

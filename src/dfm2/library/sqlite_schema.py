@@ -12,7 +12,6 @@ from typing import Any
 
 import numpy as np
 
-from dfm2.disturbance.base import FieldParams
 from dfm2.library.entry import DangerEntry
 
 SCHEMA_VERSION = 1
@@ -31,6 +30,18 @@ COLUMNS = (
     "updated_at_s",
     "encounter_count",
     "metadata_json",
+)
+
+# columns read back as they are; the others are decoded (BLOBs, JSON text)
+_PLAIN_COLUMNS = (
+    "entry_id",
+    "description",
+    "label",
+    "encoder_id",
+    "signal_kind",
+    "created_at_s",
+    "updated_at_s",
+    "encounter_count",
 )
 
 CREATE_SQL = (
@@ -85,17 +96,12 @@ def row_to_entry(row: sqlite3.Row, embedding_dim: int) -> DangerEntry:
     if n_centers < 0 or len(centers_blob) != 24 * n_centers:
         raise ValueError(f"centers: blob has {len(centers_blob)} bytes for {n_centers} centres")
     field_json = row["field_json"]
-    return DangerEntry(
-        entry_id=row["entry_id"],
-        description=row["description"],
-        label=row["label"],
-        encoder_id=row["encoder_id"],
-        signal_kind=row["signal_kind"],
-        embedding=np.frombuffer(emb_blob, dtype="<f4").astype(np.float32),
-        cause_centers_m=np.frombuffer(centers_blob, dtype="<f8").reshape(n_centers, 3),
-        field=None if field_json is None else FieldParams.from_dict(json.loads(field_json)),
-        created_at_s=row["created_at_s"],
-        updated_at_s=row["updated_at_s"],
-        encounter_count=row["encounter_count"],
-        metadata=json.loads(row["metadata_json"]),
+    return DangerEntry.from_dict(
+        {k: row[k] for k in _PLAIN_COLUMNS}
+        | {
+            "embedding": np.frombuffer(emb_blob, dtype="<f4").astype(np.float32),
+            "cause_centers_m": np.frombuffer(centers_blob, dtype="<f8").reshape(n_centers, 3),
+            "field": None if field_json is None else json.loads(field_json),
+            "metadata": json.loads(row["metadata_json"]),
+        }
     )

@@ -14,6 +14,15 @@ at every commit, so a committed batch survives even power loss; library writes
 happen once per anomaly event, so the cost is irrelevant. Every write runs in one
 explicit ``BEGIN IMMEDIATE … COMMIT`` transaction (rolled back on any error), so a
 batch is atomic and a crash mid-batch leaves the previous state intact.
+
+Several writers: ``BEGIN IMMEDIATE`` takes SQLite's write lock before anything is
+read, so a read-modify-write inside one :meth:`SqliteLibraryStore.transaction` sees
+every other writer's committed rows and no one commits until it is done (the others
+wait up to ``timeout_s`` for the lock). ``PRAGMA data_version`` tells a transaction
+whether another connection committed since this store last read or wrote
+(:attr:`LibraryTransaction.others_committed`), so a cache over the store re-reads
+only when it must. A store opened ``read_only`` uses a ``mode=ro`` connection and
+never writes a byte of the file.
 """
 
 from __future__ import annotations
@@ -30,6 +39,7 @@ from dfm2.library.base import (
     LibraryMismatchError,
     LibrarySchemaError,
     LibraryStore,
+    LibraryTransaction,
     checked_space,
 )
 from dfm2.library.entry import DangerEntry
@@ -99,6 +109,7 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
         self._path = path
         self._lock = threading.Lock()
         self._conn: sqlite3.Connection | None = None
+        self._seen_version: int | None = None  # data_version at the last read or write
         if path.is_dir():
             raise ValueError(f"path: {path} is a directory, expected a library file")
         if not path.parent.is_dir():
@@ -213,32 +224,31 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
         return self._conn
 
     @contextmanager
-    def _transaction(self) -> Iterator[sqlite3.Connection]:
-        """``BEGIN IMMEDIATE … COMMIT``, rolled back on any exception; SQLite errors mapped."""
+    def _transaction(self, begin: str = "BEGIN IMMEDIATE") -> Iterator[sqlite3.Connection]:
+        """``begin … COMMIT``, rolled back on any exception; SQLite errors mapped."""
         with self._lock:
             conn = self._live_conn()
             try:
-                conn.execute("BEGIN IMMEDIATE")
+                conn.execute(begin)
                 try:
                     yield conn
                 except BaseException:
-                    conn.execute("ROLLBACK")
+                    if conn.in_transaction:  # SQLite may have rolled back already
+                        conn.execute("ROLLBACK")
                     raise
                 conn.execute("COMMIT")
             except sqlite3.OperationalError as exc:
-                raise ValueError(f"path: cannot write library {self._path} ({exc})") from None
+                what = "read" if begin == "BEGIN" else "write"
+                raise ValueError(f"path: cannot {what} library {self._path} ({exc})") from None
             except sqlite3.DatabaseError as exc:
                 raise LibraryCorruptError(f"path: {self._path} is damaged ({exc})") from None
 
-    def load_all(self) -> list[DangerEntry]:
-        with self._lock:
-            conn = self._live_conn()
-            try:
-                rows = conn.execute(
-                    f"SELECT {', '.join(COLUMNS)} FROM entries ORDER BY rowid"
-                ).fetchall()
-            except sqlite3.DatabaseError as exc:
-                raise LibraryCorruptError(f"path: {self._path} is damaged ({exc})") from None
+    @staticmethod
+    def _data_version(conn: sqlite3.Connection) -> int:
+        return int(conn.execute("PRAGMA data_version").fetchone()[0])
+
+    def _select_all(self, conn: sqlite3.Connection) -> list[DangerEntry]:
+        rows = conn.execute(f"SELECT {', '.join(COLUMNS)} FROM entries ORDER BY rowid").fetchall()
         entries = []
         for row in rows:
             try:
@@ -249,19 +259,22 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
                 ) from None
         return entries
 
-    def upsert(self, entries: Sequence[DangerEntry]) -> None:
-        if isinstance(entries, DangerEntry) or not isinstance(entries, Sequence):
-            raise ValueError("entries: expected a sequence of DangerEntry")
-        for i, entry in enumerate(entries):
-            self.check_entry(entry, f"entries[{i}]")
-        with self._transaction() as conn:
-            for entry in entries:
-                conn.execute(UPSERT_SQL, entry_to_row(entry))
+    def load_all(self) -> list[DangerEntry]:
+        with self._transaction("BEGIN") as conn:  # one read snapshot: rows and version
+            entries = self._select_all(conn)
+            self._seen_version = self._data_version(conn)
+        return entries
 
-    def delete(self, entry_id: str) -> bool:
+    @contextmanager
+    def transaction(self) -> Iterator[LibraryTransaction]:
+        """One ``BEGIN IMMEDIATE`` transaction: it waits (up to ``timeout_s``) until no
+        other writer holds the file, reads and writes through the yielded handle, and
+        commits when the block ends (rolls back if it raises). A read-only store
+        refuses with ``ValueError`` naming the path."""
         with self._transaction() as conn:
-            cur = conn.execute("DELETE FROM entries WHERE entry_id = ?", (entry_id,))
-        return cur.rowcount > 0
+            version = self._data_version(conn)
+            yield _SqliteTransaction(self, conn, others_committed=version != self._seen_version)
+            self._seen_version = version  # own commits do not change data_version
 
     def close(self) -> None:
         with self._lock:
@@ -277,3 +290,33 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
             f"SqliteLibraryStore({str(self._path)!r}, encoder_id={self._encoder_id!r}, "
             f"embedding_dim={self._dim})"
         )
+
+
+class _SqliteTransaction(LibraryTransaction):
+    """The handle :meth:`SqliteLibraryStore.transaction` yields (valid inside its block)."""
+
+    def __init__(
+        self, store: SqliteLibraryStore, conn: sqlite3.Connection, *, others_committed: bool
+    ) -> None:
+        self._store = store
+        self._conn = conn
+        self._others_committed = others_committed
+
+    @property
+    def others_committed(self) -> bool:
+        return self._others_committed
+
+    def load_all(self) -> list[DangerEntry]:
+        return self._store._select_all(self._conn)
+
+    def upsert(self, entries: Sequence[DangerEntry]) -> None:
+        if isinstance(entries, DangerEntry) or not isinstance(entries, Sequence):
+            raise ValueError("entries: expected a sequence of DangerEntry")
+        for i, entry in enumerate(entries):
+            self._store.check_entry(entry, f"entries[{i}]")
+        for entry in entries:
+            self._conn.execute(UPSERT_SQL, entry_to_row(entry))
+
+    def delete(self, entry_id: str) -> bool:
+        cur = self._conn.execute("DELETE FROM entries WHERE entry_id = ?", (entry_id,))
+        return cur.rowcount > 0
