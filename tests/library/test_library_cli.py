@@ -183,3 +183,49 @@ def test_an_output_path_that_cannot_be_used_is_an_error_naming_it(tmp_path, caps
         err = " ".join(capsys.readouterr().err.split())
         assert (why in err or "does not exist" in err) and "Traceback" not in err, err
         assert str(target.parent) in err  # the path is named
+
+
+def test_export_onto_a_sidecar_or_import_from_the_library_is_refused(tmp_path, capsys) -> None:
+    db = tmp_path / "a.db"
+    _db_with(db)
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "shm-link.json").symlink_to(tmp_path / "a.db-shm")  # dangling: no -shm now
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
+    for target in (
+        tmp_path / "a.db-wal",  # does not exist while no connection is open
+        tmp_path / "shm-link.json",
+        tmp_path / "sub" / ".." / "a.db",
+    ):
+        assert dfm2.cli.main(["library", "export", "--db", str(db), str(target)]) == 2
+        assert "is the library itself" in " ".join(capsys.readouterr().err.split())
+    assert dfm2.cli.main(["library", "import", "--db", str(db), str(db)]) == 2
+    assert "is the library itself" in " ".join(capsys.readouterr().err.split())
+    after = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
+    assert after == before  # nothing written, no file created
+    assert not (tmp_path / "a.db-wal").exists()
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"comment": "hand edited"}, "unknown key 'comment'"),
+        ({"schema_version": True}, "schema_version True is not supported"),
+        ({"schema_version": 1.0}, "schema_version 1.0 is not supported"),
+    ],
+)
+def test_import_refuses_unknown_top_level_keys_and_odd_versions(
+    tmp_path: Path, capsys: pytest.CaptureFixture, change: dict, message: str
+) -> None:
+    doc = {
+        "schema_version": JSON_SCHEMA_VERSION,
+        "encoder_id": ENCODER_ID,
+        "embedding_dim": DIM,
+        "entries": [e.to_dict() for e in make_entries(1, seed=2)],
+    } | change
+    src = tmp_path / "lib.json"
+    src.write_text(json.dumps(doc))
+    db = tmp_path / "x.db"
+    assert dfm2.cli.main(["library", "import", "--db", str(db), str(src)]) == 2
+    err = " ".join(capsys.readouterr().err.split())
+    assert "lib.json" in err and message in err
+    assert not db.exists()

@@ -111,3 +111,53 @@ def test_from_dict_bad_field_names_field() -> None:
 def test_from_dict_refuses_non_dict() -> None:
     with pytest.raises(ValueError, match=r"^entry"):
         DangerEntry.from_dict([1, 2])  # type: ignore[arg-type]
+
+
+def _entry_dict() -> dict:
+    return make_entry(np.random.default_rng(4), 1, n_voxels=2).to_dict()
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "message"),
+    [
+        (("colour",), "red", r"^colour: unknown key in danger entry"),
+        (("field", "lengthscale"), 1.0, r"^field: lengthscale: unknown key in field params"),
+        (("created_at_s",), "1700000000", r"^created_at_s: must be a number of unix seconds"),
+        (("updated_at_s",), True, r"^updated_at_s: must be a number of unix seconds"),
+        (("created_at_s",), -1.0, r"^created_at_s: -1.0 s is outside 1970-01-01"),
+        (("updated_at_s",), 1e300, r"^updated_at_s: 1e\+300 s is outside"),
+        (("created_at_s",), float("inf"), r"^created_at_s: must be finite"),
+        (("embedding", 3), "0.5", r"^embedding: must hold numbers only, got '0.5'"),
+        (("embedding", 0), True, r"^embedding: must hold numbers only, got True"),
+        (("cause_centers_m", 1, 2), None, r"^cause_centers_m: must hold numbers only, got None"),
+        (("encounter_count",), 2.0, r"^encounter_count: must be an int"),
+        (("metadata",), [], r"^metadata: must be a dict"),
+        (("label",), 7, r"^label: must be a string"),
+        (("field",), [1.0], r"^field: expected a dict or null, got list"),
+        (("field", "n_samples"), 2.5, r"^field: n_samples: must be an int >= 0"),
+        (("field", "n_samples"), -3, r"^field: n_samples: must be an int >= 0"),
+        (("field", "sum_sq"), float("nan"), r"^field: sum_sq: contains 1 non-finite"),
+        (("field", "weight_mean", 1), "2", r"^field: weight_mean: must hold numbers only"),
+        (("field", "config"), "fast", r"^field: config: must be a dict"),
+    ],
+)
+def test_from_dict_refuses_unknown_keys_and_bad_types(
+    path: tuple, value: object, message: str
+) -> None:
+    data = _entry_dict()
+    *parents, last = path
+    target = data
+    for key in parents:
+        target = target[key]
+    target[last] = value
+    with pytest.raises(ValueError, match=message):
+        DangerEntry.from_dict(data)
+
+
+def test_from_dict_accepts_the_optional_keys_left_out() -> None:
+    data = _entry_dict()
+    for key in ("field", "cause_centers_m", "encounter_count", "label", "metadata"):
+        del data[key]
+    entry = DangerEntry.from_dict(data)
+    assert (entry.field, entry.n_voxels, entry.encounter_count) == (None, 0, 1)
+    assert (entry.label, entry.metadata) == (None, {})

@@ -177,6 +177,30 @@ def test_damaged_row_is_reported_corrupt(tmp_path: Path) -> None:
         store.load_all()
 
 
+@pytest.mark.parametrize(
+    ("sql", "name"),
+    [
+        ("created_at_s = -5.0", "created_at_s"),
+        ("metadata_json = '{\"a\": 1, '", "Expecting"),  # truncated JSON text
+        ("field_json = '{\"extra\": 1}'", "extra: unknown key in field params"),
+    ],
+)
+def test_a_row_is_validated_like_an_import(tmp_path: Path, sql: str, name: str) -> None:
+    db = tmp_path / "lib.db"
+    entries = make_entries(2, seed=5)
+    with SqliteLibraryStore(db, ENCODER_ID, DIM) as store:
+        store.upsert(entries)
+    with sqlite3.connect(db) as conn:
+        conn.execute(f"UPDATE entries SET {sql} WHERE rowid = 2")
+    conn.close()
+    damaged = rf"entry '{entries[1].entry_id}' is damaged.*{name}"
+    with (
+        SqliteLibraryStore(db, ENCODER_ID, DIM) as store,
+        pytest.raises(LibraryCorruptError, match=damaged),
+    ):
+        store.load_all()
+
+
 def test_open_existing_reads_meta(tmp_path: Path) -> None:
     db = tmp_path / "lib.db"
     entries = make_entries(3, seed=6)
