@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from dfm2.disturbance.base import FieldParams
-from dfm2.library import DangerEntry
+from dfm2.library import JSON_SCHEMA_VERSION, DangerEntry, SqliteLibraryStore
 
 ENCODER_ID = "test-encoder/v1"
 DIM = 16
@@ -64,3 +66,20 @@ def make_entries(n: int, seed: int, *, dim: int = DIM) -> list[DangerEntry]:
     """``n`` entries, identical for the same (n, seed, dim)."""
     rng = np.random.default_rng(seed)
     return [make_entry(rng, i, dim=dim) for i in range(n)]
+
+
+def stored(path: Path, entries: list[DangerEntry]) -> list[DangerEntry]:
+    """Write ``entries`` into a new library file at ``path``; returns them."""
+    with SqliteLibraryStore(path, ENCODER_ID, DIM) as store:
+        store.upsert(entries)
+    return entries
+
+
+def export_doc(entries: list[DangerEntry], dim: int = DIM) -> dict:
+    """A library JSON export (as ``dfm2 library export`` writes it) of ``entries``."""
+    return {
+        "schema_version": JSON_SCHEMA_VERSION,
+        "encoder_id": ENCODER_ID,
+        "embedding_dim": dim,
+        "entries": [e.to_dict() for e in entries],
+    }

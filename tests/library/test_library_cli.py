@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from library_factories import DIM, ENCODER_ID, make_entries, make_entry
+from library_factories import DIM, ENCODER_ID, export_doc, make_entries, make_entry, stored
 
 import dfm2.cli
 from dfm2.library import JSON_SCHEMA_VERSION, SqliteLibraryStore
@@ -21,10 +21,7 @@ def _only_library_commands(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def _db_with(path: Path, n: int = 5, seed: int = 11) -> list:
-    entries = make_entries(n, seed=seed)
-    with SqliteLibraryStore(path, ENCODER_ID, DIM) as store:
-        store.upsert(entries)
-    return entries
+    return stored(path, make_entries(n, seed=seed))
 
 
 def test_export_import_round_trip_is_exact(tmp_path: Path) -> None:
@@ -92,12 +89,7 @@ def test_import_malformed_json_names_the_file(
 def test_import_bad_entry_names_file_and_index(
     tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
-    doc = {
-        "schema_version": JSON_SCHEMA_VERSION,
-        "encoder_id": ENCODER_ID,
-        "embedding_dim": DIM,
-        "entries": [e.to_dict() for e in make_entries(2, seed=1)],
-    }
+    doc = export_doc(make_entries(2, seed=1))
     del doc["entries"][1]["signal_kind"]
     src = tmp_path / "lib.json"
     src.write_text(json.dumps(doc))
@@ -112,12 +104,7 @@ def test_import_into_mismatched_db_is_refused(
     db = tmp_path / "a.db"
     original = _db_with(db, n=2)
     other = make_entry(np.random.default_rng(0), 0, dim=DIM + 4)
-    doc = {
-        "schema_version": JSON_SCHEMA_VERSION,
-        "encoder_id": ENCODER_ID,
-        "embedding_dim": DIM + 4,
-        "entries": [other.to_dict()],
-    }
+    doc = export_doc([other], dim=DIM + 4)
     src = tmp_path / "wide.json"
     src.write_text(json.dumps(doc))
     assert dfm2.cli.main(["library", "import", "--db", str(db), str(src)]) == 2
@@ -216,12 +203,7 @@ def test_export_onto_a_sidecar_or_import_from_the_library_is_refused(tmp_path, c
 def test_import_refuses_unknown_top_level_keys_and_odd_versions(
     tmp_path: Path, capsys: pytest.CaptureFixture, change: dict, message: str
 ) -> None:
-    doc = {
-        "schema_version": JSON_SCHEMA_VERSION,
-        "encoder_id": ENCODER_ID,
-        "embedding_dim": DIM,
-        "entries": [e.to_dict() for e in make_entries(1, seed=2)],
-    } | change
+    doc = export_doc(make_entries(1, seed=2)) | change
     src = tmp_path / "lib.json"
     src.write_text(json.dumps(doc))
     db = tmp_path / "x.db"

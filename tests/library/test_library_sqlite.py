@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from library_factories import DIM, ENCODER_ID, make_entries, make_entry
+from library_factories import DIM, ENCODER_ID, make_entries, make_entry, stored
 
 from dfm2.library import (
     LibraryCorruptError,
@@ -187,9 +187,7 @@ def test_damaged_row_is_reported_corrupt(tmp_path: Path) -> None:
 )
 def test_a_row_is_validated_like_an_import(tmp_path: Path, sql: str, name: str) -> None:
     db = tmp_path / "lib.db"
-    entries = make_entries(2, seed=5)
-    with SqliteLibraryStore(db, ENCODER_ID, DIM) as store:
-        store.upsert(entries)
+    entries = stored(db, make_entries(2, seed=5))
     with sqlite3.connect(db) as conn:
         conn.execute(f"UPDATE entries SET {sql} WHERE rowid = 2")
     conn.close()

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from library_factories import DIM, ENCODER_ID, make_entries, make_entry
+from library_factories import DIM, ENCODER_ID, make_entries, make_entry, stored
 
 from dfm2.library import DangerEntry, DangerLibrary, SqliteLibraryStore
 
@@ -55,9 +55,7 @@ def _without_time(entry: DangerEntry) -> dict:
 
 def test_four_processes_merging_into_one_entry_lose_no_merge(tmp_path: Path) -> None:
     db = tmp_path / "lib.db"
-    base = _base_entry()
-    with SqliteLibraryStore(db, ENCODER_ID, DIM) as store:
-        store.upsert([base])
+    base = stored(db, [_base_entry()])[0]
     ctx = multiprocessing.get_context("spawn")
     procs = [ctx.Process(target=_merge_worker, args=(str(db), w)) for w in range(N_PROCESSES)]
     for proc in procs:
@@ -93,9 +91,7 @@ def _two_writers(db: Path) -> tuple[DangerLibrary, DangerLibrary]:
 
 def test_a_stale_copy_does_not_overwrite_another_writers_change(tmp_path: Path) -> None:
     db = tmp_path / "lib.db"
-    base = _base_entry()
-    with SqliteLibraryStore(db, ENCODER_ID, DIM) as store:
-        store.upsert([base])
+    base = stored(db, [_base_entry()])[0]
     a, b = _two_writers(db)
     moved = np.array([[1.0, 2.0, 0.5], [1.5, 2.0, 0.5]])
     a.update("base-fan", description="moved fan", cause_centers_m=moved)  # count 2
@@ -114,9 +110,9 @@ def test_a_stale_copy_does_not_overwrite_another_writers_change(tmp_path: Path) 
     a.close()
     b.close()
     with SqliteLibraryStore.open_existing(db) as store:
-        (stored,) = store.load_all()
-    assert (stored.encounter_count, stored.description, stored.label) == (4, "moved fan", "seen 4x")
-    assert np.array_equal(stored.cause_centers_m, moved)
+        (saved,) = store.load_all()
+    assert (saved.encounter_count, saved.description, saved.label) == (4, "moved fan", "seen 4x")
+    assert np.array_equal(saved.cause_centers_m, moved)
 
 
 def test_merges_and_adds_see_entries_another_writer_committed(tmp_path: Path) -> None:
@@ -187,9 +183,7 @@ def test_a_transaction_says_whether_another_connection_committed(tmp_path: Path)
 
 def test_a_read_only_store_changes_no_byte_and_refuses_writes(tmp_path: Path) -> None:
     db = tmp_path / "lib.db"
-    entries = make_entries(4, seed=9)
-    with SqliteLibraryStore(db, ENCODER_ID, DIM) as store:
-        store.upsert(entries)
+    entries = stored(db, make_entries(4, seed=9))
     before = db.read_bytes()
     with SqliteLibraryStore.open_existing(db, read_only=True) as store:
         assert store.load_all() == entries
@@ -204,3 +198,19 @@ def test_a_read_only_store_changes_no_byte_and_refuses_writes(tmp_path: Path) ->
     assert db.read_bytes() == before
     wal = tmp_path / "lib.db-wal"  # SQLite's reader may create an empty WAL: no data in it
     assert not wal.exists() or wal.stat().st_size == 0
+
+
+def test_a_writer_that_cannot_get_the_lock_fails_naming_the_file(tmp_path: Path) -> None:
+    db = tmp_path / "lib.db"
+    holder = SqliteLibraryStore(db, ENCODER_ID, DIM)
+    waiter = DangerLibrary(ENCODER_ID, DIM, SqliteLibraryStore(db, ENCODER_ID, DIM, timeout_s=0.2))
+    entry = make_entries(1, seed=4)[0]
+    with holder.transaction() as tx:  # another writer holds the write lock
+        with pytest.raises(ValueError, match=rf"^path: cannot write library {db} .*locked"):
+            waiter.add(entry)
+        tx.upsert(make_entries(2, seed=5))
+    assert len(waiter) == 0
+    assert waiter.add(entry) is entry  # once the lock is free
+    assert len(waiter) == 3  # and it took in the holder's two entries on the way
+    holder.close()
+    waiter.close()
