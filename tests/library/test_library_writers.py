@@ -107,6 +107,9 @@ def test_a_stale_copy_does_not_overwrite_another_writers_change(tmp_path: Path) 
     assert a.modify("base-fan", lambda e: {"label": f"seen {e.encounter_count}x"}).label == (
         "seen 4x"
     )
+    for bad in ({"entry_id": "other"}, {"colour": "red"}):
+        with pytest.raises(ValueError, match=rf"^change: returned \['{next(iter(bad))}'\]"):
+            a.modify("base-fan", lambda e, bad=bad: bad)
     a.close()
     b.close()
     with SqliteLibraryStore.open_existing(db) as store:

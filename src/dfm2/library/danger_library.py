@@ -36,6 +36,12 @@ from dfm2.library.entry import DangerEntry
 from dfm2.library.matching import cosine_top_k, unit_queries
 from dfm2.perception.base import FixedFeatureSpace
 
+# what DangerLibrary.modify may change (the id is the row; updated_at_s is the clock's)
+_CHANGEABLE = frozenset(f.name for f in dataclasses.fields(DangerEntry)) - {
+    "entry_id",
+    "updated_at_s",
+}
+
 
 @dataclass(frozen=True)
 class Match:
@@ -234,7 +240,14 @@ class DangerLibrary(FixedFeatureSpace):
 
         def decide() -> DangerEntry:
             current = self.get(entry_id)
-            return self._replaced(current, change(current))
+            changes = dict(change(current))
+            bad = sorted(str(k) for k in changes if k not in _CHANGEABLE)
+            if bad:
+                raise ValueError(
+                    f"change: returned {bad}, which modify cannot set "
+                    f"(it sets {sorted(_CHANGEABLE)}; updated_at_s comes from the clock)"
+                )
+            return self._replaced(current, changes)
 
         return self._commit(decide)
 
