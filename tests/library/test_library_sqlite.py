@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from library_factories import DIM, ENCODER_ID, make_entries, make_entry
+from library_factories import DIM, ENCODER_ID, make_entries, make_entry, stored
 
 from dfm2.library import (
     LibraryCorruptError,
@@ -173,6 +173,28 @@ def test_damaged_row_is_reported_corrupt(tmp_path: Path) -> None:
     with (
         SqliteLibraryStore(db, ENCODER_ID, DIM) as store,
         pytest.raises(LibraryCorruptError, match="embedding"),
+    ):
+        store.load_all()
+
+
+@pytest.mark.parametrize(
+    ("sql", "name"),
+    [
+        ("created_at_s = -5.0", "created_at_s"),
+        ("metadata_json = '{\"a\": 1, '", "Expecting"),  # truncated JSON text
+        ("field_json = '{\"extra\": 1}'", "extra: unknown key in field params"),
+    ],
+)
+def test_a_row_is_validated_like_an_import(tmp_path: Path, sql: str, name: str) -> None:
+    db = tmp_path / "lib.db"
+    entries = stored(db, make_entries(2, seed=5))
+    with sqlite3.connect(db) as conn:
+        conn.execute(f"UPDATE entries SET {sql} WHERE rowid = 2")
+    conn.close()
+    damaged = rf"entry '{entries[1].entry_id}' is damaged.*{name}"
+    with (
+        SqliteLibraryStore(db, ENCODER_ID, DIM) as store,
+        pytest.raises(LibraryCorruptError, match=damaged),
     ):
         store.load_all()
 
