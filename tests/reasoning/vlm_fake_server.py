@@ -20,10 +20,15 @@ the differences.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import select
+import socket
 import threading
+import time
 from collections import deque
 from dataclasses import dataclass, field
+from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from types import TracebackType
 from typing import Any
@@ -33,17 +38,32 @@ import numpy as np
 from dfm2.monitor.buffer import Frame
 from dfm2.reasoning.base import Candidate, Experience, Keyframe
 
+#: How a :class:`Reply` is sent: ``"whole"`` at once; ``"trickle"`` the whole response
+#: (status line, headers, body) one byte every ``interval_s``; ``"trickle_body"`` the
+#: headers at once, then the body one byte every ``interval_s``; ``"hang"`` the headers
+#: (announcing the body's length), then nothing; ``"endless"`` the headers (announcing
+#: a 1 TB body), then 1 KiB of whitespace every ``interval_s``, forever. Every mode but
+#: ``"whole"`` stops when the client goes away or the server is stopped.
+SEND_MODES = ("whole", "trickle", "trickle_body", "hang", "endless")
+
 
 @dataclass(frozen=True)
 class Reply:
-    """One canned answer: HTTP status, JSON body (or raw bytes), extra headers, and
-    a delay [s] before answering (to provoke client timeouts)."""
+    """One canned answer: HTTP status, JSON body (or raw bytes), extra headers, a delay
+    [s] before answering (to provoke client timeouts), and how it is sent (``send``, one
+    of :data:`SEND_MODES`, with its pace ``interval_s`` [s])."""
 
     status: int = 200
     body: Any = None
     raw: bytes | None = None
     headers: dict[str, str] = field(default_factory=dict)
     delay_s: float = 0.0
+    send: str = "whole"
+    interval_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.send not in SEND_MODES:
+            raise ValueError(f"send: {self.send!r} is not one of {SEND_MODES}")
 
     def payload(self) -> bytes:
         if self.raw is not None:
@@ -176,16 +196,52 @@ def answer_reply(
 
 class _Server(ThreadingHTTPServer):
     daemon_threads = True
-    block_on_close = False  # a handler still sleeping out a delay must not block close
+    block_on_close = False  # FakeVlmServer joins its handlers itself, with a bound
+
+    def __init__(self, address: tuple[str, int], handler: type[BaseHTTPRequestHandler]) -> None:
+        super().__init__(address, handler)
+        self.connections: dict[threading.Thread, socket.socket] = {}
+        self.connections_lock = threading.Lock()
+
+    def finish_request(self, request: Any, client_address: Any) -> None:
+        # Runs in the connection's handler thread: remember it until it ends.
+        with self.connections_lock:
+            self.connections[threading.current_thread()] = request
+        try:
+            super().finish_request(request, client_address)
+        finally:
+            with self.connections_lock:
+                self.connections.pop(threading.current_thread(), None)
+
+
+#: Body length announced by an ``"endless"`` reply [bytes].
+ENDLESS_LENGTH = 10**12
+
+
+def _head(reply: Reply, length: int) -> bytes:
+    """Status line and headers of ``reply`` for a body of ``length`` bytes."""
+    lines = [
+        f"HTTP/1.1 {reply.status} {HTTPStatus(reply.status).phrase}",
+        "content-type: application/json",
+        f"content-length: {length}",
+        *(f"{key}: {value}" for key, value in reply.headers.items()),
+    ]
+    return ("\r\n".join(lines) + "\r\n\r\n").encode("latin-1")
 
 
 class FakeVlmServer:
-    """Queue-driven fake endpoint; use as a context manager (starts and stops it)."""
+    """Queue-driven fake endpoint; use as a context manager (starts and stops it).
 
-    def __init__(self) -> None:
+    Leaving the context stops every handler: slow replies stop at their next pause,
+    open connections are shut down, and the handler threads are joined — a handler
+    still alive after ``join_timeout_s`` is an error (the fake must not leak threads).
+    """
+
+    def __init__(self, join_timeout_s: float = 5.0) -> None:
         self._replies: deque[Reply] = deque()
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self._join_timeout_s = join_timeout_s
         self.requests: list[RecordedRequest] = []
         self._httpd = _Server(("127.0.0.1", 0), self._handler_class())
         self._thread = threading.Thread(
@@ -202,6 +258,11 @@ class FakeVlmServer:
         """Queue replies, answered in order."""
         with self._lock:
             self._replies.extend(replies)
+
+    def handler_threads(self) -> list[threading.Thread]:
+        """The connection handler threads still running."""
+        with self._httpd.connections_lock:
+            return [t for t in self._httpd.connections if t.is_alive()]
 
     def _next(self, request: RecordedRequest) -> Reply:
         with self._lock:
@@ -220,8 +281,19 @@ class FakeVlmServer:
     ) -> None:
         self._stop.set()
         self._httpd.shutdown()
+        with self._httpd.connections_lock:
+            open_connections = list(self._httpd.connections.items())
+        for _, conn in open_connections:
+            with contextlib.suppress(OSError):
+                conn.shutdown(socket.SHUT_RDWR)  # wakes a handler waiting to read
+        deadline = time.monotonic() + self._join_timeout_s
+        for thread, _ in open_connections:
+            thread.join(timeout=max(0.0, deadline - time.monotonic()))
         self._httpd.server_close()
         self._thread.join(timeout=5)
+        alive = self.handler_threads()
+        if alive and exc_type is None:
+            raise RuntimeError(f"FakeVlmServer: {len(alive)} handler thread(s) did not stop")
 
     def _handler_class(self) -> type[BaseHTTPRequestHandler]:
         server = self
@@ -240,17 +312,45 @@ class FakeVlmServer:
                 reply = server._next(RecordedRequest("POST", self.path, headers, body))
                 if reply.delay_s > 0 and server._stop.wait(reply.delay_s):
                     return
-                payload = reply.payload()
                 try:
-                    self.send_response(reply.status)
-                    self.send_header("content-type", "application/json")
-                    self.send_header("content-length", str(len(payload)))
-                    for key, value in reply.headers.items():
-                        self.send_header(key, value)
-                    self.end_headers()
-                    self.wfile.write(payload)
+                    self._answer(reply)
                 except (BrokenPipeError, ConnectionResetError):
-                    pass  # the client gave up (timeout): nothing to tell it
+                    self.close_connection = True  # the client gave up: nothing to tell it
+
+            def _answer(self, reply: Reply) -> None:
+                payload = reply.payload()
+                endless = reply.send == "endless"
+                head = _head(reply, ENDLESS_LENGTH if endless else len(payload))
+                if reply.send == "whole":
+                    self._write(head + payload)
+                    return
+                self.close_connection = True  # a stalled exchange is never reused
+                if reply.send == "trickle":
+                    self._trickle(head + payload, reply.interval_s)
+                    return
+                self._write(head)
+                if reply.send == "trickle_body":
+                    self._trickle(payload, reply.interval_s)
+                elif endless:
+                    while not server._stop.wait(reply.interval_s):
+                        self._write(b" " * 1024)
+                else:  # hang: wait until the client goes away or the server stops
+                    while not server._stop.wait(0.02) and not self._client_gone():
+                        pass
+
+            def _write(self, data: bytes) -> None:
+                self.wfile.write(data)
+                self.wfile.flush()
+
+            def _trickle(self, data: bytes, interval_s: float) -> None:
+                for i in range(len(data)):
+                    self._write(data[i : i + 1])
+                    if server._stop.wait(interval_s):
+                        return
+
+            def _client_gone(self) -> bool:
+                readable, _, _ = select.select([self.connection], [], [], 0)
+                return bool(readable) and not self.connection.recv(1, socket.MSG_PEEK)
 
             def log_message(self, format: str, *args: Any) -> None:
                 pass

@@ -73,7 +73,7 @@ class AnthropicReasoner(StatusCodeSdkBackend):
     client_class = anthropic.Anthropic
     status_error = anthropic.APIStatusError
 
-    def _send(self, client: Any, request: VlmRequest) -> VlmAnswer:
+    def _send(self, client: Any, request: VlmRequest, timeout_s: float) -> VlmAnswer:
         cfg = self.config
         kwargs: dict[str, Any] = {}
         if cfg.structured_output:
@@ -86,6 +86,7 @@ class AnthropicReasoner(StatusCodeSdkBackend):
             max_tokens=cfg.max_output_tokens or DEFAULT_MAX_TOKENS,
             system=request.system,
             messages=build_messages(request),
+            timeout=timeout_s,
             **kwargs,
         )
         usage = {}

@@ -10,6 +10,13 @@ here so the three backends behave identically:
   retried up to ``max_retries`` times after ``backoff_s · 2^k`` seconds (k = 0, 1,
   …), or the server's ``Retry-After`` if longer, capped at ``max_backoff_s``. Other
   errors (400, 401, 404, …) fail at once.
+* One deadline: a whole call (all requests, retries, backoff sleeps and the repair
+  turn) ends within ``deadline_s`` of its start whatever the server does — each
+  request runs under :func:`~dfm2.reasoning.vlm_deadline.run_before`, and a call
+  that runs out fails with :class:`~dfm2.reasoning.vlm_deadline.VlmDeadlineError`.
+* Secrets: error messages and raw answers are passed through
+  :func:`~dfm2.reasoning.redact.redact` (the API key's value and credential-shaped
+  tokens), so text a server echoes back cannot leak the key.
 * Repair: an answer that does not parse gets exactly one follow-up turn asking for
   valid JSON only; if that fails too, the attribution fails.
 * :meth:`VlmBackend.infer` never raises for a backend failure: any exception becomes
@@ -38,6 +45,7 @@ from dfm2.reasoning.base import (
     ListedHazard,
 )
 from dfm2.reasoning.images import to_png
+from dfm2.reasoning.redact import redact
 from dfm2.reasoning.vlm_config import (
     HazardListing,
     MissingApiKeyError,
@@ -46,6 +54,7 @@ from dfm2.reasoning.vlm_config import (
     VlmImage,
     VlmRequest,
 )
+from dfm2.reasoning.vlm_deadline import Deadline, VlmDeadlineError, run_before
 from dfm2.reasoning.vlm_parse import ParseError, parse_causes, parse_hazards
 
 __all__ = [
@@ -54,6 +63,7 @@ __all__ = [
     "VlmAnswer",
     "VlmBackend",
     "VlmConfig",
+    "VlmDeadlineError",
     "VlmImage",
     "VlmRequest",
     "limit_keyframes",
@@ -136,8 +146,9 @@ class VlmBackend(CauseReasoner, HazardLister):
         """The SDK client, built with its own retries off and ``timeout_s``."""
 
     @abstractmethod
-    def _send(self, client: Any, request: VlmRequest) -> VlmAnswer:
-        """One API call; raises the SDK's exceptions."""
+    def _send(self, client: Any, request: VlmRequest, timeout_s: float) -> VlmAnswer:
+        """One API call whose socket reads each wait at most ``timeout_s`` [s]; raises
+        the SDK's exceptions. Runs in a worker thread (see :meth:`_send_before`)."""
 
     @abstractmethod
     def _status_code(self, exc: BaseException) -> int | None:
@@ -204,9 +215,7 @@ class VlmBackend(CauseReasoner, HazardLister):
 
     def close(self) -> None:
         """Close the SDK client's connection pool (a later call opens a new one)."""
-        client, self._client, self._client_key = self._client, None, None
-        if client is not None and callable(getattr(client, "close", None)):
-            client.close()
+        self._drop_client(self._client)
 
     def __enter__(self) -> VlmBackend:
         return self
@@ -232,11 +241,14 @@ class VlmBackend(CauseReasoner, HazardLister):
             "usage": dict(trace.usage),
         }
 
+    def _secrets(self) -> list[str | None]:
+        return [os.environ.get(env) for env in self.config.key_envs()]
+
     def _failure(self, exc: Exception, trace: _Trace) -> str:
         text = error_text(exc)
         if isinstance(exc, ParseError) and trace.repaired:
             text += " (after one repair request)"
-        return text
+        return redact(text, self._secrets())
 
     def _reply(
         self,
@@ -247,13 +259,14 @@ class VlmBackend(CauseReasoner, HazardLister):
         """``reply(items, backend, ...)`` of one request, timed from building it (image
         encoding included); any exception becomes ``reply((), ..., ok=False, error=...)``."""
         start, trace = time.perf_counter(), _Trace()
+        deadline = Deadline.after(self.config.deadline_s)
         try:
-            items = self._ask(request(), parse, trace)
+            items = self._ask(request(), parse, trace, deadline)
         except Exception as exc:
             return reply(
                 (),
                 self._backend_id(),
-                raw_response=trace.raw,
+                raw_response=redact(trace.raw, self._secrets()),
                 latency_s=time.perf_counter() - start,
                 ok=False,
                 error=self._failure(exc, trace),
@@ -262,7 +275,7 @@ class VlmBackend(CauseReasoner, HazardLister):
         return reply(
             items,
             self._backend_id(),
-            raw_response=trace.raw,
+            raw_response=redact(trace.raw, self._secrets()),
             latency_s=time.perf_counter() - start,
             extra=self._extra(trace),
         )
@@ -274,28 +287,76 @@ class VlmBackend(CauseReasoner, HazardLister):
             self._client, self._client_key = self._make_client(str(key)), key
         return self._client
 
-    def _ask(self, request: VlmRequest, parse: Callable[[str], T], trace: _Trace) -> T:
-        client = self._get_client()
-        answer = self._send_with_retries(client, request, trace)
+    def _drop_client(self, client: Any) -> None:
+        """Close ``client`` (and forget it if it is the cached one)."""
+        if client is None:
+            return
+        if client is self._client:
+            self._client, self._client_key = None, None
+        if callable(getattr(client, "close", None)):
+            client.close()
+
+    def _ask(
+        self, request: VlmRequest, parse: Callable[[str], T], trace: _Trace, deadline: Deadline
+    ) -> T:
+        answer = self._send_with_retries(request, trace, deadline)
         try:
             return parse(answer.text)
         except ParseError as err:
             trace.repaired = True
             repair = prompts.repair_text(str(err), request.schema)
             followup = replace(request, followups=((answer.text or "(empty answer)", repair),))
-            return parse(self._send_with_retries(client, followup, trace).text)
+            return parse(self._send_with_retries(followup, trace, deadline).text)
 
-    def _send_with_retries(self, client: Any, request: VlmRequest, trace: _Trace) -> VlmAnswer:
+    def _deadline_text(self, deadline: Deadline, what: str) -> str:
+        return (
+            f"{self.name} backend: deadline of {deadline.budget_s:g} s (deadline_s) passed "
+            f"{what}; {deadline.elapsed_s():.2f} s after the call began"
+        )
+
+    def _send_before(self, request: VlmRequest, number: int, deadline: Deadline) -> VlmAnswer:
+        """Request number ``number`` of this call, in a worker thread, given up (its
+        client closed) when ``deadline`` passes; see :func:`run_before`."""
+        client = self._get_client()
+        timeout_s = deadline.request_timeout_s(self.config.timeout_s)
+
+        def describe(started: bool) -> str:
+            if not started:
+                return self._deadline_text(deadline, f"before request {number} could start")
+            what = f"with request {number} still unanswered (its connection was closed)"
+            return self._deadline_text(deadline, what)
+
+        return run_before(
+            deadline,
+            lambda: self._send(client, request, timeout_s),
+            abort=lambda: self._drop_client(client),
+            describe=describe,
+            thread_name=self.name,
+        )
+
+    def _send_with_retries(
+        self, request: VlmRequest, trace: _Trace, deadline: Deadline
+    ) -> VlmAnswer:
         cfg = self.config
         for attempt in range(cfg.max_retries + 1):
             trace.requests += 1
             try:
-                answer = self._send(client, request)
+                answer = self._send_before(request, trace.requests, deadline)
+            except VlmDeadlineError:
+                raise
             except Exception as exc:
                 if attempt >= cfg.max_retries or not self._is_transient(exc):
                     raise
-                delay = max(cfg.backoff_s * 2.0**attempt, retry_after_s(exc))
-                self._sleep(min(cfg.max_backoff_s, delay))
+                delay = min(
+                    cfg.max_backoff_s, max(cfg.backoff_s * 2.0**attempt, retry_after_s(exc))
+                )
+                if delay >= deadline.remaining_s():
+                    what = (
+                        f"before retry {attempt + 1} (it would start after a {delay:g} s "
+                        f"backoff) — last error: {error_text(exc)}"
+                    )
+                    raise VlmDeadlineError(self._deadline_text(deadline, what)) from exc
+                self._sleep(delay)
                 continue
             trace.raw = answer.text
             for key, value in answer.usage.items():

@@ -16,8 +16,10 @@ class VlmConfig:
     model: provider model id; api_key_env: environment variable holding the key
     (``fallback_key_envs`` are tried after it); base_url: another endpoint (an
     OpenAI-compatible server, a proxy, a local fake) or None for the provider's;
-    timeout_s: per HTTP request; max_retries: retries after the first try;
-    backoff_s / max_backoff_s: exponential retry delay and its cap [s];
+    timeout_s: per socket read of one HTTP request [s]; deadline_s: wall-clock bound
+    of one whole call — every request, retry, backoff and the repair turn — [s],
+    whatever the server does (see vlm_deadline); max_retries: retries after the
+    first try; backoff_s / max_backoff_s: exponential retry delay and its cap [s];
     max_images: keyframes attached at most (0: text only); image_max_side: PNG
     downscale [px] (None: full size); temperature: None omits it (reasoning models
     such as o4-mini accept only their default); max_output_tokens: None leaves the
@@ -31,6 +33,7 @@ class VlmConfig:
     api_key_env: str
     base_url: str | None = None
     timeout_s: float = 30.0
+    deadline_s: float = 120.0
     max_retries: int = 3
     backoff_s: float = 1.0
     max_backoff_s: float = 30.0
@@ -46,12 +49,16 @@ class VlmConfig:
             raise ValueError("model: must be a non-empty model id")
         if not isinstance(self.api_key_env, str) or not self.api_key_env.strip():
             raise ValueError("api_key_env: must name an environment variable")
-        for name in ("timeout_s", "backoff_s", "max_backoff_s"):
+        for name in ("timeout_s", "deadline_s", "backoff_s", "max_backoff_s"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise ValueError(f"{name}: must be a number, got {value!r}")
-            if not math.isfinite(value) or value < 0 or (name == "timeout_s" and value == 0):
-                raise ValueError(f"{name}: must be a finite number ≥ 0 (> 0 for timeout_s)")
+            positive = name in ("timeout_s", "deadline_s")
+            if not math.isfinite(value) or value < 0 or (positive and value == 0):
+                raise ValueError(
+                    f"{name}: must be a finite number ≥ 0 (> 0 for timeout_s and deadline_s), "
+                    f"got {value!r}"
+                )
         for name in ("max_retries", "max_images"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:

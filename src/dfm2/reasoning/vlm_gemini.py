@@ -36,6 +36,11 @@ def _transport_errors() -> tuple[type[BaseException], ...]:
     return tuple(found)
 
 
+def _milliseconds(seconds: float) -> int:
+    """google-genai's ``HttpOptions.timeout`` unit (whole ms, at least 1)."""
+    return max(1, round(seconds * 1000))
+
+
 def build_contents(request: VlmRequest) -> list[types.Content]:
     """Contents: user (text + labelled inline images), then any repair turns."""
     parts = [types.Part.from_text(text=request.user)]
@@ -73,7 +78,7 @@ class GeminiReasoner(VlmBackend):
     def _make_client(self, api_key: str) -> genai.Client:
         http_options = types.HttpOptions(
             base_url=self.config.base_url,
-            timeout=max(1, round(self.config.timeout_s * 1000)),  # milliseconds
+            timeout=_milliseconds(self.config.timeout_s),
             retry_options=types.HttpRetryOptions(attempts=1),  # retries are VlmBackend's loop
         )
         return genai.Client(api_key=api_key, vertexai=False, http_options=http_options)
@@ -81,12 +86,13 @@ class GeminiReasoner(VlmBackend):
     def _status_code(self, exc: BaseException) -> int | None:
         return exc.code if isinstance(exc, errors.APIError) and isinstance(exc.code, int) else None
 
-    def _send(self, client: Any, request: VlmRequest) -> VlmAnswer:
+    def _send(self, client: Any, request: VlmRequest, timeout_s: float) -> VlmAnswer:
         cfg = self.config
         config = types.GenerateContentConfig(
             system_instruction=request.system,
             temperature=cfg.temperature,
             max_output_tokens=cfg.max_output_tokens,
+            http_options=types.HttpOptions(timeout=_milliseconds(timeout_s)),
         )
         if cfg.structured_output:
             config.response_mime_type = "application/json"

@@ -47,7 +47,7 @@ class OpenAIReasoner(StatusCodeSdkBackend):
     client_class = openai.OpenAI
     status_error = openai.APIStatusError
 
-    def _send(self, client: Any, request: VlmRequest) -> VlmAnswer:
+    def _send(self, client: Any, request: VlmRequest, timeout_s: float) -> VlmAnswer:
         cfg = self.config
         kwargs: dict[str, Any] = {}
         if cfg.structured_output:
@@ -64,7 +64,7 @@ class OpenAIReasoner(StatusCodeSdkBackend):
         if cfg.max_output_tokens is not None:
             kwargs["max_completion_tokens"] = cfg.max_output_tokens
         response = client.chat.completions.create(
-            model=cfg.model, messages=build_messages(request), **kwargs
+            model=cfg.model, messages=build_messages(request), timeout=timeout_s, **kwargs
         )
         if not response.choices:
             return VlmAnswer(text="")
