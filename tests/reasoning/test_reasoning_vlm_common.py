@@ -220,6 +220,8 @@ def test_parse_hazards() -> None:
     [
         ("model", ""),
         ("timeout_s", 0.0),
+        ("deadline_s", 0.0),
+        ("deadline_s", float("inf")),
         ("max_retries", -1),
         ("max_images", 1.5),
         ("backoff_s", float("nan")),
