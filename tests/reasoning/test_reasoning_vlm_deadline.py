@@ -18,17 +18,9 @@ from collections.abc import Iterator
 from typing import Any
 
 import pytest
+import vlm_fake_server as fake
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from vlm_fake_server import (
-    BASE_PATHS,
-    FakeVlmServer,
-    Reply,
-    answer_reply,
-    error_reply,
-    local_network_only,
-    tiny_experience,
-)
 
 from dfm2.reasoning.redact import REDACTED, redact
 from dfm2.reasoning.vlm_common import VlmBackend
@@ -50,12 +42,12 @@ GOOD = {"causes": [{"description": "industrial floor fan", "confidence": 0.9, "r
 
 @pytest.fixture(autouse=True)
 def _local_only(monkeypatch: pytest.MonkeyPatch) -> None:
-    local_network_only(monkeypatch, KEY_ENV, KEY)
+    fake.local_network_only(monkeypatch, KEY_ENV, KEY)
 
 
 @pytest.fixture
-def server() -> Iterator[FakeVlmServer]:
-    with FakeVlmServer() as srv:  # leaving it fails the test if a handler is still alive
+def server() -> Iterator[fake.FakeVlmServer]:
+    with fake.FakeVlmServer() as srv:  # leaving it fails the test if a handler is still alive
         yield srv
 
 
@@ -64,10 +56,14 @@ class Sleeps(list[float]):
         self.append(seconds)
 
 
-def backend(name: str, srv: FakeVlmServer, **cfg: Any) -> VlmBackend:
+def backend(name: str, srv: fake.FakeVlmServer, **cfg: Any) -> VlmBackend:
     cfg = {"deadline_s": DEADLINE_S, "timeout_s": 10.0, "sleep": Sleeps(), **cfg}
     reasoner = make_reasoner(
-        name, model="fake-model", api_key_env=KEY_ENV, base_url=srv.url + BASE_PATHS[name], **cfg
+        name,
+        model="fake-model",
+        api_key_env=KEY_ENV,
+        base_url=srv.url + fake.BASE_PATHS[name],
+        **cfg,
     )
     assert isinstance(reasoner, VlmBackend)
     return reasoner
@@ -87,7 +83,7 @@ def wait_for_workers(timeout_s: float = 3.0) -> list[threading.Thread]:
 def timed_infer(reasoner: VlmBackend) -> tuple[Any, float]:
     start = time.monotonic()
     with reasoner:
-        att = reasoner.infer(tiny_experience())
+        att = reasoner.infer(fake.tiny_experience())
         return att, time.monotonic() - start
 
 
@@ -98,11 +94,11 @@ def timed_infer(reasoner: VlmBackend) -> tuple[Any, float]:
     [("trickle", 1.0), ("trickle_body", 1.0), ("hang", 1.0), ("endless", 0.01)],
 )
 def test_a_stalling_server_cannot_hold_a_call_past_its_deadline(
-    name: str, send: str, interval_s: float, server: FakeVlmServer
+    name: str, send: str, interval_s: float, server: fake.FakeVlmServer
 ) -> None:
     # Per-read timeout 10 s and two retries: only the deadline can end this call early.
     server.push(
-        *[dataclasses.replace(answer_reply(name, GOOD), send=send, interval_s=interval_s)] * 3
+        *[dataclasses.replace(fake.answer_reply(name, GOOD), send=send, interval_s=interval_s)] * 3
     )
     att, elapsed_s = timed_infer(backend(name, server, max_retries=2))
     assert elapsed_s < DEADLINE_S + SLACK_S, (send, elapsed_s)
@@ -114,12 +110,14 @@ def test_a_stalling_server_cannot_hold_a_call_past_its_deadline(
 
 
 @pytest.mark.parametrize("name", BACKENDS)
-def test_the_deadline_spans_retries_and_the_repair_turn(name: str, server: FakeVlmServer) -> None:
+def test_the_deadline_spans_retries_and_the_repair_turn(
+    name: str, server: fake.FakeVlmServer
+) -> None:
     # A slow 503, a slow unparsable answer, then a repair request the server never answers.
     server.push(
-        dataclasses.replace(error_reply(503), delay_s=0.2),
-        dataclasses.replace(answer_reply(name, "no JSON here"), delay_s=0.2),
-        dataclasses.replace(answer_reply(name, GOOD), send="hang"),
+        dataclasses.replace(fake.error_reply(503), delay_s=0.2),
+        dataclasses.replace(fake.answer_reply(name, "no JSON here"), delay_s=0.2),
+        dataclasses.replace(fake.answer_reply(name, GOOD), send="hang"),
     )
     att, elapsed_s = timed_infer(backend(name, server, backoff_s=0.0))
     assert elapsed_s < DEADLINE_S + SLACK_S
@@ -129,9 +127,9 @@ def test_the_deadline_spans_retries_and_the_repair_turn(name: str, server: FakeV
 
 
 def test_a_backoff_past_the_deadline_fails_at_once_naming_the_last_error(
-    server: FakeVlmServer,
+    server: fake.FakeVlmServer,
 ) -> None:
-    server.push(error_reply(503, "overloaded"), answer_reply("openai", GOOD))
+    server.push(fake.error_reply(503, "overloaded"), fake.answer_reply("openai", GOOD))
     sleeps = Sleeps()
     att, elapsed_s = timed_infer(backend("openai", server, backoff_s=5.0, sleep=sleeps))
     assert elapsed_s < DEADLINE_S and sleeps == [] and len(server.requests) == 1
@@ -140,22 +138,32 @@ def test_a_backoff_past_the_deadline_fails_at_once_naming_the_last_error(
     assert "503" in att.error and "overloaded" in att.error
 
 
-def test_a_fast_server_is_unaffected_and_the_client_is_reused(server: FakeVlmServer) -> None:
-    server.push(answer_reply("gemini", GOOD), answer_reply("gemini", GOOD))
+def test_a_fast_server_is_unaffected_and_the_client_is_reused(server: fake.FakeVlmServer) -> None:
+    server.push(fake.answer_reply("gemini", GOOD), fake.answer_reply("gemini", GOOD))
     with backend("gemini", server) as reasoner:
-        first, second = reasoner.infer(tiny_experience()), reasoner.infer(tiny_experience())
+        first = reasoner.infer(fake.tiny_experience())
+        client = reasoner._client
+        second = reasoner.infer(fake.tiny_experience())
         assert first.ok and second.ok and first.causes == second.causes
+        assert client is not None and reasoner._client is client
     assert wait_for_workers() == []
 
 
-def test_after_an_expiry_the_next_call_gets_a_fresh_connection(server: FakeVlmServer) -> None:
-    server.push(dataclasses.replace(answer_reply("openai", GOOD), send="hang"))
-    server.push(answer_reply("openai", GOOD))
+def test_after_an_expiry_the_next_call_gets_a_fresh_client(server: fake.FakeVlmServer) -> None:
+    server.push(
+        fake.answer_reply("openai", GOOD),
+        dataclasses.replace(fake.answer_reply("openai", GOOD), send="hang"),
+    )
+    server.push(fake.answer_reply("openai", GOOD))
     with backend("openai", server) as reasoner:
-        assert not reasoner.infer(tiny_experience()).ok
-        att = reasoner.infer(tiny_experience())
+        assert reasoner.infer(fake.tiny_experience()).ok
+        first_client = reasoner._client
+        assert not reasoner.infer(fake.tiny_experience()).ok
+        assert reasoner._client is None  # closed and dropped at the deadline
+        att = reasoner.infer(fake.tiny_experience())
         assert att.ok, att.error
         assert [c.description for c in att.causes] == ["industrial floor fan"]
+        assert reasoner._client is not None and reasoner._client is not first_client
 
 
 # -- run_before itself --------------------------------------------------------------------
@@ -206,14 +214,14 @@ ECHO = f"invalid x-api-key {KEY}; you sent Authorization: Bearer tok-9f8e7d6c5b4
 @pytest.mark.parametrize(
     "reply",
     [
-        error_reply(401, ECHO),
-        error_reply(500, ECHO),
-        dataclasses.replace(error_reply(500, ECHO), send="trickle_body", interval_s=0.001),
+        fake.error_reply(401, ECHO),
+        fake.error_reply(500, ECHO),
+        dataclasses.replace(fake.error_reply(500, ECHO), send="trickle_body", interval_s=0.001),
     ],
     ids=["401", "500", "trickled-500"],
 )
 def test_a_server_echoing_the_key_gets_it_redacted(
-    name: str, reply: Reply, server: FakeVlmServer
+    name: str, reply: fake.Reply, server: fake.FakeVlmServer
 ) -> None:
     server.push(reply)
     att, _ = timed_infer(backend(name, server, max_retries=0, deadline_s=5.0))
@@ -223,8 +231,12 @@ def test_a_server_echoing_the_key_gets_it_redacted(
 
 
 @pytest.mark.parametrize("name", BACKENDS)
-def test_an_answer_echoing_the_key_is_stored_redacted(name: str, server: FakeVlmServer) -> None:
-    server.push(answer_reply(name, f"my key is {KEY}"), answer_reply(name, f"still {KEY}"))
+def test_an_answer_echoing_the_key_is_stored_redacted(
+    name: str, server: fake.FakeVlmServer
+) -> None:
+    server.push(
+        fake.answer_reply(name, f"my key is {KEY}"), fake.answer_reply(name, f"still {KEY}")
+    )
     att, _ = timed_infer(backend(name, server))
     assert not att.ok and att.raw_response == f"still {REDACTED}"
     assert KEY not in (att.error or "") and KEY not in repr(att)

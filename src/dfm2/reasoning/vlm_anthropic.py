@@ -17,7 +17,8 @@ from typing import Any
 import anthropic
 
 from dfm2.reasoning.images import PNG_MIME, to_base64
-from dfm2.reasoning.vlm_common import StatusCodeSdkBackend, VlmAnswer, VlmRequest
+from dfm2.reasoning.vlm_common import VlmAnswer, VlmRequest, token_usage
+from dfm2.reasoning.vlm_stainless import StainlessSdkBackend
 
 DEFAULT_MAX_TOKENS = 2048  # the Messages API requires max_tokens
 
@@ -63,15 +64,14 @@ def answer_text(content: Any, tool_name: str) -> str:
     return "\n".join(texts)
 
 
-class AnthropicReasoner(StatusCodeSdkBackend):
+class AnthropicReasoner(StainlessSdkBackend):
     """``anthropic`` backend: post-hoc causes (:meth:`infer`) and anticipative hazards."""
 
     name = "anthropic"
     default_model = "claude-sonnet-4-5"
     default_key_env = "ANTHROPIC_API_KEY"
-    transport_errors = (anthropic.APIConnectionError,)  # includes APITimeoutError
-    client_class = anthropic.Anthropic
-    status_error = anthropic.APIStatusError
+    sdk = anthropic
+    client_class_name = "Anthropic"
 
     def _send(self, client: Any, request: VlmRequest, timeout_s: float) -> VlmAnswer:
         cfg = self.config
@@ -89,10 +89,5 @@ class AnthropicReasoner(StatusCodeSdkBackend):
             timeout=timeout_s,
             **kwargs,
         )
-        usage = {}
-        if response.usage is not None:
-            usage = {
-                "input_tokens": response.usage.input_tokens or 0,
-                "output_tokens": response.usage.output_tokens or 0,
-            }
+        usage = token_usage(response.usage, "input_tokens", "output_tokens")
         return VlmAnswer(text=answer_text(response.content, request.tool_name), usage=usage)

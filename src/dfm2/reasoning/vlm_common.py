@@ -67,6 +67,7 @@ __all__ = [
     "VlmImage",
     "VlmRequest",
     "limit_keyframes",
+    "token_usage",
 ]
 
 T = TypeVar("T")
@@ -106,6 +107,18 @@ def retry_after_s(exc: BaseException) -> float:
     except (TypeError, ValueError):
         return 0.0
     return value if math.isfinite(value) and value > 0 else 0.0
+
+
+def token_usage(counts: Any, input_field: str, output_field: str) -> dict[str, int]:
+    """``{"input_tokens", "output_tokens"}`` read from an SDK's usage object ``counts``
+    (its fields ``input_field`` / ``output_field``, None counted as 0); ``{}`` if the
+    answer carried no usage."""
+    if counts is None:
+        return {}
+    return {
+        "input_tokens": getattr(counts, input_field, None) or 0,
+        "output_tokens": getattr(counts, output_field, None) or 0,
+    }
 
 
 class VlmBackend(CauseReasoner, HazardLister):
@@ -369,26 +382,3 @@ class VlmBackend(CauseReasoner, HazardLister):
         if status is not None:
             return status in (408, 429) or status >= 500
         return isinstance(exc, (TimeoutError, ConnectionError, *self.transport_errors))
-
-
-class StatusCodeSdkBackend(VlmBackend):
-    """A backend whose SDK client is built as ``client_class(api_key=, base_url=,
-    timeout=, max_retries=)`` and whose HTTP errors are ``status_error`` instances with
-    a ``status_code`` — the ``openai`` and ``anthropic`` SDKs (both Stainless-generated).
-
-    A subclass names the two classes and implements only :meth:`_send`.
-    """
-
-    client_class: ClassVar[Callable[..., Any]]
-    status_error: ClassVar[type[BaseException]]
-
-    def _make_client(self, api_key: str) -> Any:
-        return self.client_class(
-            api_key=api_key,
-            base_url=self.config.base_url,
-            timeout=self.config.timeout_s,
-            max_retries=0,  # retries are VlmBackend's loop
-        )
-
-    def _status_code(self, exc: BaseException) -> int | None:
-        return exc.status_code if isinstance(exc, self.status_error) else None

@@ -18,7 +18,7 @@ from google import genai
 from google.genai import errors, types
 
 from dfm2.reasoning.images import PNG_MIME
-from dfm2.reasoning.vlm_common import VlmAnswer, VlmBackend, VlmRequest
+from dfm2.reasoning.vlm_common import VlmAnswer, VlmBackend, VlmRequest, token_usage
 
 
 class BlockedError(RuntimeError):
@@ -100,10 +100,5 @@ class GeminiReasoner(VlmBackend):
         response = client.models.generate_content(
             model=cfg.model, contents=build_contents(request), config=config
         )
-        usage = {}
-        if (meta := response.usage_metadata) is not None:
-            usage = {
-                "input_tokens": meta.prompt_token_count or 0,
-                "output_tokens": meta.candidates_token_count or 0,
-            }
+        usage = token_usage(response.usage_metadata, "prompt_token_count", "candidates_token_count")
         return VlmAnswer(text=answer_text(response), usage=usage)

@@ -14,7 +14,8 @@ from typing import Any
 import openai
 
 from dfm2.reasoning.images import to_data_url
-from dfm2.reasoning.vlm_common import StatusCodeSdkBackend, VlmAnswer, VlmRequest
+from dfm2.reasoning.vlm_common import VlmAnswer, VlmRequest, token_usage
+from dfm2.reasoning.vlm_stainless import StainlessSdkBackend
 
 
 class RefusalError(RuntimeError):
@@ -37,15 +38,14 @@ def build_messages(request: VlmRequest) -> list[dict[str, Any]]:
     return messages
 
 
-class OpenAIReasoner(StatusCodeSdkBackend):
+class OpenAIReasoner(StainlessSdkBackend):
     """``openai`` backend: post-hoc causes (:meth:`infer`) and anticipative hazards."""
 
     name = "openai"
     default_model = "gpt-4o-mini"
     default_key_env = "OPENAI_API_KEY"
-    transport_errors = (openai.APIConnectionError,)  # includes APITimeoutError
-    client_class = openai.OpenAI
-    status_error = openai.APIStatusError
+    sdk = openai
+    client_class_name = "OpenAI"
 
     def _send(self, client: Any, request: VlmRequest, timeout_s: float) -> VlmAnswer:
         cfg = self.config
@@ -71,10 +71,5 @@ class OpenAIReasoner(StatusCodeSdkBackend):
         message = response.choices[0].message
         if getattr(message, "refusal", None):
             raise RefusalError(message.refusal)
-        usage = {}
-        if response.usage is not None:
-            usage = {
-                "input_tokens": response.usage.prompt_tokens or 0,
-                "output_tokens": response.usage.completion_tokens or 0,
-            }
+        usage = token_usage(response.usage, "prompt_tokens", "completion_tokens")
         return VlmAnswer(text=message.content or "", usage=usage)
