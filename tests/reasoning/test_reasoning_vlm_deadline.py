@@ -25,6 +25,7 @@ from hypothesis import strategies as st
 from dfm2.reasoning.redact import REDACTED, redact
 from dfm2.reasoning.vlm_common import VlmBackend
 from dfm2.reasoning.vlm_deadline import (
+    READ_GRACE_S,
     WORKER_THREAD_PREFIX,
     Deadline,
     VlmDeadlineError,
@@ -202,8 +203,9 @@ def test_run_before_an_expired_deadline_starts_nothing() -> None:
     started: list[bool] = []
     with pytest.raises(VlmDeadlineError, match="^expired before starting$"):
         run_before(Deadline.after(0.0), lambda: started.append(True), abort=list, describe=describe)
-    assert started == [] and Deadline(0.0, 1.0).request_timeout_s(30.0) == 0.001
+    assert started == [] and Deadline(0.0, 1.0).request_timeout_s(30.0) == READ_GRACE_S
     assert Deadline.after(10.0).request_timeout_s(2.5) == 2.5
+    assert 1.0 < Deadline.after(1.0).request_timeout_s(30.0) <= 1.0 + READ_GRACE_S
 
 
 # -- secrets ------------------------------------------------------------------------------

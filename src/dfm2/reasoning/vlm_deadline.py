@@ -7,8 +7,9 @@ until the deadline (:func:`run_before`). On expiry the caller gets
 :class:`VlmDeadlineError` at once and ``abort`` is called — the backends close
 their SDK client, which closes its connections — so the worker's next read fails
 and the thread ends; its per-read timeout is also capped at the time that was left
-when it started (:meth:`Deadline.request_timeout_s`), so a silent server releases it
-by the deadline too.
+when it started, plus :data:`READ_GRACE_S` (:meth:`Deadline.request_timeout_s`), so a
+silent server releases it just after the deadline too — and the deadline, not a read
+timeout racing it, is what ends the call.
 """
 
 from __future__ import annotations
@@ -22,6 +23,9 @@ from dataclasses import dataclass
 from typing import TypeVar
 
 T = TypeVar("T")
+
+#: How far past the deadline a request's per-read timeout may reach [s].
+READ_GRACE_S = 0.25
 
 #: Name prefix of the worker threads (tests look for leftovers by it).
 WORKER_THREAD_PREFIX = "dfm2-vlm-"
@@ -53,9 +57,10 @@ class Deadline:
         return time.monotonic() - self.started_at
 
     def request_timeout_s(self, timeout_s: float) -> float:
-        """The per-read timeout for a request starting now: ``timeout_s``, or the time
-        left if that is shorter (at least 1 ms, so an SDK never gets 0 = "no limit")."""
-        return max(0.001, min(timeout_s, self.remaining_s()))
+        """The per-read timeout [s] for a request starting now: ``timeout_s``, or the
+        time left plus :data:`READ_GRACE_S` if that is shorter (so never 0, which some
+        SDKs read as "no limit")."""
+        return min(timeout_s, max(0.0, self.remaining_s()) + READ_GRACE_S)
 
 
 def run_before(
