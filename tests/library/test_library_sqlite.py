@@ -51,7 +51,9 @@ def test_file_settings(tmp_path: Path) -> None:
     try:
         assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
         meta = dict(conn.execute("SELECT key, value FROM meta"))
-        assert meta == {"schema_version": "1", "encoder_id": ENCODER_ID, "embedding_dim": str(DIM)}
+        store_id = meta.pop("store_id")
+        assert len(store_id) == 32 and int(store_id, 16) >= 0  # a uuid4 hex
+        assert meta == {"schema_version": "2", "encoder_id": ENCODER_ID, "embedding_dim": str(DIM)}
         blob, n, centers = conn.execute(
             "SELECT embedding, n_centers, centers FROM entries ORDER BY rowid"
         ).fetchone()

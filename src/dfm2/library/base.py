@@ -8,8 +8,9 @@ spaces would make cosine similarities meaningless, so stores refuse it.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from contextlib import AbstractContextManager
+from dataclasses import dataclass
 from types import TracebackType
 
 import numpy as np
@@ -58,9 +59,62 @@ class LibraryTransaction(ABC):
         """Remove one entry (commits with the transaction); returns whether it existed."""
 
 
+@dataclass(frozen=True)
+class PendingSync:
+    """A sync a robot's store started with a fleet store and has not seen finish:
+    ``sync_id`` (the fleet keeps a receipt under it once its side committed) and the
+    local encounter counts it sent, by entry id."""
+
+    sync_id: str
+    counts: dict[str, int]
+
+
+class SyncLedger(ABC):
+    """What a robot's store keeps of its syncs with fleet stores (``peer_id`` = the
+    fleet store's :attr:`LibraryStore.store_id`), see :mod:`dfm2.library.sync`."""
+
+    @abstractmethod
+    def sync_base(self, peer_id: str) -> dict[str, int]:
+        """Per entry id: the encounter count the peer already holds of this store's."""
+
+    @abstractmethod
+    def set_sync_base(self, peer_id: str, counts: Mapping[str, int]) -> None:
+        """Set (insert or replace) the base count of the given entries."""
+
+    @abstractmethod
+    def pending_sync(self, peer_id: str) -> PendingSync | None:
+        """The sync with the peer that started and did not finish, if any."""
+
+    @abstractmethod
+    def set_pending_sync(self, peer_id: str, pending: PendingSync | None) -> None:
+        """Record (or with ``None`` clear) the unfinished sync with the peer."""
+
+
+class SyncReceipts(ABC):
+    """What a fleet store keeps of the syncs it took in: one receipt per sync id."""
+
+    @abstractmethod
+    def has_receipt(self, sync_id: str) -> bool:
+        """Whether the sync ``sync_id`` committed here."""
+
+    @abstractmethod
+    def add_receipt(self, sync_id: str, peer_id: str) -> None:
+        """Keep a receipt of ``sync_id`` from store ``peer_id`` (commits with the transaction)."""
+
+
+class Subscription(ABC):
+    """A running watch on a store's changes (:meth:`LibraryStore.subscribe`)."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Stop watching (waits for the watcher to stop); calling it twice is harmless."""
+
+
 class LibraryStore(FeatureSpace):
     """Persistent storage of :class:`DangerEntry` objects, all in the feature space
-    ``encoder_id`` with embeddings of length ``embedding_dim``.
+    ``encoder_id`` with embeddings of length ``embedding_dim``, for one embodiment
+    (``embodiment``: the kind of robot whose experience they are, e.g. ``"quadrotor"``;
+    a drone's entries are never a wheeled robot's).
 
     Implementations must make a :meth:`transaction` (and so :meth:`upsert` of a whole
     batch) atomic: after a crash either all of its writes are stored or none is; and
@@ -68,9 +122,36 @@ class LibraryStore(FeatureSpace):
     read-modify-write inside one transaction never loses another writer's update.
     """
 
+    #: whether :meth:`subscribe` works (the store announces other writers' commits)
+    announces_changes: bool = False
+
+    @property
+    @abstractmethod
+    def embodiment(self) -> str | None:
+        """The embodiment namespace of the entries; ``None``: not bound to one yet."""
+
+    @property
+    @abstractmethod
+    def store_id(self) -> str:
+        """A stable id of this store (the library it holds), the same from every process."""
+
+    @property
+    @abstractmethod
+    def location(self) -> str:
+        """Where the store is, for messages: a file path or a URL without its password."""
+
     @abstractmethod
     def load_all(self) -> list[DangerEntry]:
         """Every stored entry, in first-insertion order."""
+
+    def subscribe(self, on_change: Callable[[], None]) -> Subscription:
+        """Call ``on_change()`` (from a background thread) soon after another writer
+        commits a change; stores that cannot announce changes refuse with
+        ``ValueError`` (see :attr:`announces_changes`)."""
+        raise ValueError(
+            f"store: {self.location} does not announce other writers' changes; "
+            "call DangerLibrary.refresh() to take them in"
+        )
 
     @abstractmethod
     def transaction(self) -> AbstractContextManager[LibraryTransaction]:
@@ -95,6 +176,14 @@ class LibraryStore(FeatureSpace):
     def check_entry(self, entry: DangerEntry, name: str = "entry") -> None:
         """Raise :class:`LibraryMismatchError` if ``entry`` is in another feature space."""
         check_feature_space(entry, self.encoder_id, self.embedding_dim, name)
+
+    def check_batch(self, entries: Sequence[DangerEntry]) -> list[DangerEntry]:
+        """``entries`` as a list, after checking every one fits (``entries[i]`` named)."""
+        if isinstance(entries, DangerEntry) or not isinstance(entries, Sequence):
+            raise ValueError("entries: expected a sequence of DangerEntry")
+        for i, entry in enumerate(entries):
+            self.check_entry(entry, f"entries[{i}]")
+        return list(entries)
 
     def __enter__(self) -> LibraryStore:
         return self
@@ -136,3 +225,26 @@ def checked_space(encoder_id: object, embedding_dim: object) -> tuple[str, int]:
     if embedding_dim < 1:
         raise ValueError(f"embedding_dim: must be >= 1, got {embedding_dim}")
     return encoder_id, int(embedding_dim)
+
+
+def checked_embodiment(embodiment: object) -> str | None:
+    """``embodiment`` after checking it is ``None`` or a non-empty string without
+    surrounding spaces (a namespace name, e.g. ``"quadrotor"``, ``"wheeled robot"``)."""
+    if embodiment is None:
+        return None
+    if not isinstance(embodiment, str) or not embodiment.strip():
+        raise ValueError(f"embodiment: must be a non-empty string, got {embodiment!r}")
+    if embodiment != embodiment.strip():
+        raise ValueError(f"embodiment: {embodiment!r} has surrounding spaces")
+    return embodiment
+
+
+def check_embodiment(stored: str | None, requested: str | None, where: str) -> None:
+    """Raise :class:`LibraryMismatchError` if a store bound to ``stored`` is asked for
+    another embodiment ``requested`` (``None`` on either side: nothing to compare)."""
+    if stored is not None and requested is not None and stored != requested:
+        raise LibraryMismatchError(
+            f"embodiment: library {where} holds the experience of embodiment={stored!r} "
+            f"but embodiment={requested!r} was requested (one kind of robot never "
+            "matches another's entries)"
+        )

@@ -1,107 +1,77 @@
-"""Row layout of the SQLite danger library (schema version 1) and its codec.
+"""Layout of the SQLite danger library and its migrations (schema version 2).
 
 Kept apart from :mod:`dfm2.library.sqlite_store` so the store module holds only the
-opening / transaction logic. See that module's docstring for the layout.
+opening / transaction logic; the row codec is :mod:`dfm2.library.rows`.
+
+- v1: ``meta(key, value)`` (``schema_version``, ``encoder_id``, ``embedding_dim``)
+  and ``entries`` (one row per entry, columns :data:`dfm2.library.rows.COLUMNS`).
+- v2: the sync ledger — ``sync_base`` (per fleet store and entry, the encounter count
+  the fleet already holds of this file's) and ``sync_pending`` (a sync that started
+  and did not finish) — and ``meta.store_id``, the file's own id (a uuid). An
+  ``embodiment`` meta row binds the file to one kind of robot once one is named.
 """
 
 from __future__ import annotations
 
-import json
 import sqlite3
-from typing import Any
+import uuid
 
-import numpy as np
+from dfm2.library.migrations import Migration
+from dfm2.library.rows import COLUMNS
 
-from dfm2.library.entry import DangerEntry
 
-SCHEMA_VERSION = 1
+def _v1(conn: sqlite3.Connection) -> None:
+    conn.execute("CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)")
+    conn.execute(
+        """CREATE TABLE entries (
+            entry_id TEXT PRIMARY KEY,
+            description TEXT NOT NULL,
+            label TEXT,
+            encoder_id TEXT NOT NULL,
+            signal_kind TEXT NOT NULL,
+            embedding BLOB NOT NULL,
+            n_centers INTEGER NOT NULL,
+            centers BLOB NOT NULL,
+            field_json TEXT,
+            created_at_s REAL NOT NULL,
+            updated_at_s REAL NOT NULL,
+            encounter_count INTEGER NOT NULL,
+            metadata_json TEXT NOT NULL
+        )"""
+    )
 
-COLUMNS = (
-    "entry_id",
-    "description",
-    "label",
-    "encoder_id",
-    "signal_kind",
-    "embedding",
-    "n_centers",
-    "centers",
-    "field_json",
-    "created_at_s",
-    "updated_at_s",
-    "encounter_count",
-    "metadata_json",
+
+def _v2(conn: sqlite3.Connection) -> None:
+    conn.execute(
+        """CREATE TABLE sync_base (
+            peer_id TEXT NOT NULL,
+            entry_id TEXT NOT NULL,
+            synced_count INTEGER NOT NULL,
+            PRIMARY KEY (peer_id, entry_id)
+        )"""
+    )
+    conn.execute(
+        """CREATE TABLE sync_pending (
+            peer_id TEXT PRIMARY KEY,
+            sync_id TEXT NOT NULL,
+            counts_json TEXT NOT NULL
+        )"""
+    )
+    conn.execute("INSERT INTO meta (key, value) VALUES ('store_id', ?)", (uuid.uuid4().hex,))
+
+
+MIGRATIONS: tuple[Migration[sqlite3.Connection], ...] = (
+    Migration(1, "meta and entries", _v1),
+    Migration(2, "sync ledger (sync_base, sync_pending) and the file's store_id", _v2),
 )
+SCHEMA_VERSION = len(MIGRATIONS)
 
-# columns read back as they are; the others are decoded (BLOBs, JSON text)
-_PLAIN_COLUMNS = (
-    "entry_id",
-    "description",
-    "label",
-    "encoder_id",
-    "signal_kind",
-    "created_at_s",
-    "updated_at_s",
-    "encounter_count",
-)
-
-CREATE_SQL = (
-    "CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)",
-    """CREATE TABLE entries (
-        entry_id TEXT PRIMARY KEY,
-        description TEXT NOT NULL,
-        label TEXT,
-        encoder_id TEXT NOT NULL,
-        signal_kind TEXT NOT NULL,
-        embedding BLOB NOT NULL,
-        n_centers INTEGER NOT NULL,
-        centers BLOB NOT NULL,
-        field_json TEXT,
-        created_at_s REAL NOT NULL,
-        updated_at_s REAL NOT NULL,
-        encounter_count INTEGER NOT NULL,
-        metadata_json TEXT NOT NULL
-    )""",
+SET_META_SQL = (
+    "INSERT INTO meta (key, value) VALUES (?, ?) "
+    "ON CONFLICT(key) DO UPDATE SET value = excluded.value"
 )
 
 UPSERT_SQL = (
     f"INSERT INTO entries ({', '.join(COLUMNS)}) VALUES ({', '.join('?' * len(COLUMNS))}) "
     "ON CONFLICT(entry_id) DO UPDATE SET " + ", ".join(f"{c} = excluded.{c}" for c in COLUMNS[1:])
 )
-
-
-def entry_to_row(entry: DangerEntry) -> tuple[Any, ...]:
-    """One ``entries`` row (in ``COLUMNS`` order) for ``entry``."""
-    return (
-        entry.entry_id,
-        entry.description,
-        entry.label,
-        entry.encoder_id,
-        entry.signal_kind,
-        np.ascontiguousarray(entry.embedding, dtype="<f4").tobytes(),
-        entry.n_voxels,
-        np.ascontiguousarray(entry.cause_centers_m, dtype="<f8").tobytes(),
-        None if entry.field is None else json.dumps(entry.field.to_dict()),
-        float(entry.created_at_s),
-        float(entry.updated_at_s),  # type: ignore[arg-type]
-        int(entry.encounter_count),
-        json.dumps(entry.metadata),
-    )
-
-
-def row_to_entry(row: sqlite3.Row, embedding_dim: int) -> DangerEntry:
-    """Inverse of :func:`entry_to_row`; raises ``ValueError`` on a damaged row."""
-    emb_blob, n_centers, centers_blob = row["embedding"], row["n_centers"], row["centers"]
-    if len(emb_blob) != 4 * embedding_dim:
-        raise ValueError(f"embedding: blob has {len(emb_blob)} bytes, expected {4 * embedding_dim}")
-    if n_centers < 0 or len(centers_blob) != 24 * n_centers:
-        raise ValueError(f"centers: blob has {len(centers_blob)} bytes for {n_centers} centres")
-    field_json = row["field_json"]
-    return DangerEntry.from_dict(
-        {k: row[k] for k in _PLAIN_COLUMNS}
-        | {
-            "embedding": np.frombuffer(emb_blob, dtype="<f4").astype(np.float32),
-            "cause_centers_m": np.frombuffer(centers_blob, dtype="<f8").reshape(n_centers, 3),
-            "field": None if field_json is None else json.loads(field_json),
-            "metadata": json.loads(row["metadata_json"]),
-        }
-    )

@@ -1,13 +1,10 @@
 """Danger library stored in one SQLite file (stdlib ``sqlite3``).
 
-Layout (schema version 1):
-
-- ``meta(key TEXT PRIMARY KEY, value TEXT)``: ``schema_version``, ``encoder_id``,
-  ``embedding_dim``. A file is bound to one feature space for life.
-- ``entries``: one row per :class:`DangerEntry`. The embedding is a little-endian
-  float32 BLOB (4·D bytes), the cause centres a little-endian float64 BLOB with
-  their row count ``n_centers`` (24·V bytes), field params and metadata JSON text.
-  Float columns are SQLite REALs (IEEE doubles), so a round trip is bit-exact.
+Layout and migrations: :mod:`dfm2.library.sqlite_schema` (schema version 2; a v1
+file is migrated when it is first opened for writing, read as it is by a read-only
+store). The file is bound to one feature space (``encoder_id``, ``embedding_dim``)
+for life, and to one embodiment once one is named (a file written before
+embodiments existed takes the first one a writer names).
 
 Durability: ``journal_mode=WAL`` with ``synchronous=FULL`` — the WAL is fsynced
 at every commit, so a committed batch survives even power loss; library writes
@@ -27,9 +24,10 @@ never writes a byte of the file.
 
 from __future__ import annotations
 
+import json
 import sqlite3
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from os import PathLike
 from pathlib import Path
@@ -37,20 +35,18 @@ from pathlib import Path
 from dfm2.library.base import (
     LibraryCorruptError,
     LibraryMismatchError,
-    LibrarySchemaError,
     LibraryStore,
     LibraryTransaction,
+    PendingSync,
+    SyncLedger,
+    check_embodiment,
+    checked_embodiment,
     checked_space,
 )
 from dfm2.library.entry import DangerEntry
-from dfm2.library.sqlite_schema import (
-    COLUMNS,
-    CREATE_SQL,
-    SCHEMA_VERSION,
-    UPSERT_SQL,
-    entry_to_row,
-    row_to_entry,
-)
+from dfm2.library.migrations import Migration, check_version, migrate
+from dfm2.library.rows import COLUMNS, entry_to_row, row_to_entry
+from dfm2.library.sqlite_schema import MIGRATIONS, SCHEMA_VERSION, SET_META_SQL, UPSERT_SQL
 from dfm2.perception.base import FixedFeatureSpace
 
 
@@ -58,11 +54,13 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
     """A :class:`LibraryStore` in one SQLite file, bound to one feature space.
 
     Opening a new (or empty) file creates the schema for ``encoder_id`` /
-    ``embedding_dim``; opening an existing one checks them against what it stores.
+    ``embedding_dim`` (and ``embodiment``, if given); opening an existing one checks
+    them against what it stores, migrates an older schema and binds a file without an
+    embodiment to the one given.
 
     Raises
     ------
-    LibraryMismatchError: the file stores another encoder id or embedding dim.
+    LibraryMismatchError: the file stores another encoder id, embedding dim or embodiment.
     LibrarySchemaError: the file has a schema version this code does not know.
     LibraryCorruptError: the file is not SQLite, is damaged, or is another app's DB.
     ValueError: bad arguments, or the file cannot be accessed (locked, permissions).
@@ -76,23 +74,30 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
         encoder_id: str,
         embedding_dim: int,
         *,
+        embodiment: str | None = None,
         timeout_s: float = 5.0,
     ) -> None:
         encoder_id, dim = checked_space(encoder_id, embedding_dim)
-        self._open(Path(path), encoder_id, dim, timeout_s)
+        self._open(Path(path), encoder_id, dim, checked_embodiment(embodiment), timeout_s)
 
     @classmethod
     def open_existing(
-        cls, path: str | PathLike[str], *, timeout_s: float = 5.0, read_only: bool = False
+        cls,
+        path: str | PathLike[str],
+        *,
+        embodiment: str | None = None,
+        timeout_s: float = 5.0,
+        read_only: bool = False,
     ) -> SqliteLibraryStore:
         """Open an existing library, reading its encoder id and dimension from the file;
-        ``read_only``: never write to it (no journal-mode switch, no schema; a write
-        raises), for commands that only look."""
+        ``embodiment``: check (or, writable, bind) the file's; ``read_only``: never write
+        to it (no journal-mode switch, no migration; a write raises), for commands that
+        only look."""
         p = Path(path)
         if not p.is_file():
             raise FileNotFoundError(f"library database not found: {p}")
         store = cls.__new__(cls)
-        store._open(p, None, None, timeout_s, read_only=read_only)
+        store._open(p, None, None, checked_embodiment(embodiment), timeout_s, read_only=read_only)
         return store
 
     # -- opening -------------------------------------------------------------------------
@@ -102,6 +107,7 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
         path: Path,
         encoder_id: str | None,
         dim: int | None,
+        embodiment: str | None,
         timeout_s: float,
         *,
         read_only: bool = False,
@@ -132,9 +138,14 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
             if status != "ok":
                 raise LibraryCorruptError(f"path: {path} failed integrity check ({status})")
             meta = self._read_meta(conn)
+            if not read_only and self._needs_writing(meta, embodiment):
+                meta = self._prepare(conn, encoder_id, dim, embodiment)
             if meta is None:
-                meta = self._create_schema(conn, encoder_id, dim)
-            self._encoder_id, self._dim = self._check_meta(meta, encoder_id, dim)
+                raise LibraryCorruptError(f"path: {path} is not a danger library (no meta table)")
+            self._encoder_id, self._dim, self._embodiment = self._check_meta(
+                meta, encoder_id, dim, embodiment
+            )
+            self._store_id = meta.get("store_id") or f"file:{path.resolve()}"
         except sqlite3.OperationalError as exc:
             conn.close()
             raise ValueError(f"path: cannot access library database {path} ({exc})") from None
@@ -155,37 +166,68 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
             return None
         return {r[0]: r[1] for r in conn.execute("SELECT key, value FROM meta")}
 
-    def _create_schema(
-        self, conn: sqlite3.Connection, encoder_id: str | None, dim: int | None
+    @staticmethod
+    def _needs_writing(meta: dict[str, str] | None, embodiment: str | None) -> bool:
+        """Whether opening must write: create the schema, migrate it or bind the embodiment."""
+        if meta is None:
+            return True
+        if embodiment is not None and "embodiment" not in meta:
+            return True
+        return meta.get("schema_version", "").isdigit() and (
+            int(meta["schema_version"]) < SCHEMA_VERSION
+        )
+
+    def _prepare(
+        self,
+        conn: sqlite3.Connection,
+        encoder_id: str | None,
+        dim: int | None,
+        embodiment: str | None,
     ) -> dict[str, str]:
-        if encoder_id is None or dim is None:
-            raise LibraryCorruptError(f"path: {self._path} is not a danger library (no meta table)")
+        """Create, migrate and bind in one ``BEGIN IMMEDIATE`` transaction (another
+        process may be doing the same: everything is decided on what it holds then)."""
         conn.execute("BEGIN IMMEDIATE")
         try:
-            meta = self._read_meta(conn)  # another process may have created it meanwhile
+            meta = self._read_meta(conn)
             if meta is None:
+                if encoder_id is None or dim is None:
+                    raise LibraryCorruptError(
+                        f"path: {self._path} is not a danger library (no meta table)"
+                    )
                 if conn.execute("SELECT count(*) FROM sqlite_master").fetchone()[0]:
                     raise LibraryCorruptError(
                         f"path: {self._path} is an SQLite database of something else "
                         "(it has tables but no danger-library meta table)"
                     )
-                for sql in CREATE_SQL:
-                    conn.execute(sql)
-                meta = {
-                    "schema_version": str(SCHEMA_VERSION),
-                    "encoder_id": encoder_id,
-                    "embedding_dim": str(dim),
-                }
-                conn.executemany("INSERT INTO meta (key, value) VALUES (?, ?)", meta.items())
+                current = 0
+            else:
+                self._check_meta(meta, encoder_id, dim, embodiment)  # refuse before writing
+                current = int(meta["schema_version"])
+
+            def record(step: Migration[sqlite3.Connection]) -> None:
+                conn.execute(SET_META_SQL, ("schema_version", str(step.version)))
+
+            migrate(MIGRATIONS, conn, current, f"path: {self._path}", record)
+            if meta is None:
+                conn.execute(SET_META_SQL, ("encoder_id", encoder_id))
+                conn.execute(SET_META_SQL, ("embedding_dim", str(dim)))
+            if embodiment is not None and (meta is None or "embodiment" not in meta):
+                conn.execute(SET_META_SQL, ("embodiment", embodiment))
+            meta = self._read_meta(conn)
         except BaseException:
             conn.execute("ROLLBACK")
             raise
         conn.execute("COMMIT")
+        assert meta is not None
         return meta
 
     def _check_meta(
-        self, meta: dict[str, str], encoder_id: str | None, dim: int | None
-    ) -> tuple[str, int]:
+        self,
+        meta: dict[str, str],
+        encoder_id: str | None,
+        dim: int | None,
+        embodiment: str | None,
+    ) -> tuple[str, int, str | None]:
         try:
             version = int(meta["schema_version"])
             stored_enc = meta["encoder_id"]
@@ -194,11 +236,7 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
             raise LibraryCorruptError(
                 f"path: {self._path} has a damaged meta table ({exc})"
             ) from None
-        if version != SCHEMA_VERSION:
-            raise LibrarySchemaError(
-                f"path: {self._path} has library schema_version {version}; this dfm2 "
-                f"reads schema_version {SCHEMA_VERSION} only (newer files need a newer dfm2)"
-            )
+        check_version(MIGRATIONS, version, f"path: {self._path}")
         if encoder_id is not None and stored_enc != encoder_id:
             raise LibraryMismatchError(
                 f"encoder_id: library {self._path} stores encoder_id={stored_enc!r} "
@@ -209,7 +247,9 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
                 f"embedding_dim: library {self._path} stores embedding_dim={stored_dim} "
                 f"(encoder_id={stored_enc!r}) but embedding_dim={dim} was requested"
             )
-        return stored_enc, stored_dim
+        stored_body = meta.get("embodiment")
+        check_embodiment(stored_body, embodiment, str(self._path))
+        return stored_enc, stored_dim, stored_body if stored_body is not None else embodiment
 
     # -- LibraryStore ---------------------------------------------------------------------
 
@@ -217,6 +257,19 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
     def path(self) -> Path:
         """The library file."""
         return self._path
+
+    @property
+    def location(self) -> str:
+        return str(self._path)
+
+    @property
+    def embodiment(self) -> str | None:
+        return self._embodiment
+
+    @property
+    def store_id(self) -> str:
+        """The file's uuid (``meta.store_id``, schema v2)."""
+        return self._store_id
 
     def _live_conn(self) -> sqlite3.Connection:
         if self._conn is None:
@@ -288,11 +341,11 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
     def __repr__(self) -> str:
         return (
             f"SqliteLibraryStore({str(self._path)!r}, encoder_id={self._encoder_id!r}, "
-            f"embedding_dim={self._dim})"
+            f"embedding_dim={self._dim}, embodiment={self._embodiment!r})"
         )
 
 
-class _SqliteTransaction(LibraryTransaction):
+class _SqliteTransaction(LibraryTransaction, SyncLedger):
     """The handle :meth:`SqliteLibraryStore.transaction` yields (valid inside its block)."""
 
     def __init__(
@@ -310,13 +363,38 @@ class _SqliteTransaction(LibraryTransaction):
         return self._store._select_all(self._conn)
 
     def upsert(self, entries: Sequence[DangerEntry]) -> None:
-        if isinstance(entries, DangerEntry) or not isinstance(entries, Sequence):
-            raise ValueError("entries: expected a sequence of DangerEntry")
-        for i, entry in enumerate(entries):
-            self._store.check_entry(entry, f"entries[{i}]")
-        for entry in entries:
+        for entry in self._store.check_batch(entries):
             self._conn.execute(UPSERT_SQL, entry_to_row(entry))
 
     def delete(self, entry_id: str) -> bool:
         cur = self._conn.execute("DELETE FROM entries WHERE entry_id = ?", (entry_id,))
         return cur.rowcount > 0
+
+    # -- SyncLedger (schema v2) -------------------------------------------------------------
+
+    def sync_base(self, peer_id: str) -> dict[str, int]:
+        rows = self._conn.execute(
+            "SELECT entry_id, synced_count FROM sync_base WHERE peer_id = ?", (peer_id,)
+        )
+        return {r[0]: int(r[1]) for r in rows}
+
+    def set_sync_base(self, peer_id: str, counts: Mapping[str, int]) -> None:
+        self._conn.executemany(
+            "INSERT INTO sync_base (peer_id, entry_id, synced_count) VALUES (?, ?, ?) "
+            "ON CONFLICT(peer_id, entry_id) DO UPDATE SET synced_count = excluded.synced_count",
+            [(peer_id, eid, int(n)) for eid, n in counts.items()],
+        )
+
+    def pending_sync(self, peer_id: str) -> PendingSync | None:
+        row = self._conn.execute(
+            "SELECT sync_id, counts_json FROM sync_pending WHERE peer_id = ?", (peer_id,)
+        ).fetchone()
+        return None if row is None else PendingSync(row[0], json.loads(row[1]))
+
+    def set_pending_sync(self, peer_id: str, pending: PendingSync | None) -> None:
+        self._conn.execute("DELETE FROM sync_pending WHERE peer_id = ?", (peer_id,))
+        if pending is not None:
+            self._conn.execute(
+                "INSERT INTO sync_pending (peer_id, sync_id, counts_json) VALUES (?, ?, ?)",
+                (peer_id, pending.sync_id, json.dumps(pending.counts)),
+            )
