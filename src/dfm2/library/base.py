@@ -7,6 +7,7 @@ spaces would make cosine similarities meaningless, so stores refuse it.
 
 from __future__ import annotations
 
+import re
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping, Sequence
 from contextlib import AbstractContextManager
@@ -248,3 +249,10 @@ def check_embodiment(stored: str | None, requested: str | None, where: str) -> N
             f"but embodiment={requested!r} was requested (one kind of robot never "
             "matches another's entries)"
         )
+
+
+def redacted_url(url: str) -> str:
+    """``url`` with any password (``user:PASSWORD@``, ``password=…``) shown as ``***``,
+    for messages and saved configs."""
+    url = re.sub(r"(://[^/@:?#]*:)[^/@?#]*@", r"\1***@", url)
+    return re.sub(r"(password=)[^&\s]*", r"\1***", url)

@@ -29,11 +29,13 @@ from dfm2.library.base import (
     LibraryMismatchError,
     LibraryStore,
     LibraryTransaction,
+    Subscription,
     check_feature_space,
     checked_space,
 )
 from dfm2.library.entry import DangerEntry
 from dfm2.library.matching import cosine_top_k, unit_queries
+from dfm2.library.merging import field_samples
 from dfm2.perception.base import FixedFeatureSpace
 
 # what DangerLibrary.modify may change (the id is the row; updated_at_s is the clock's)
@@ -87,6 +89,7 @@ class DangerLibrary(FixedFeatureSpace):
         self._ids: list[str] = []
         self._row: dict[str, int] = {}
         self._buf = np.empty((0, self._dim), dtype=np.float32)
+        self._subscription: Subscription | None = None
         if store is not None:
             if store.encoder_id != encoder_id or store.embedding_dim != self._dim:
                 raise LibraryMismatchError(
@@ -217,6 +220,29 @@ class DangerLibrary(FixedFeatureSpace):
             with self._lock:
                 self._load(self._store.load_all())
 
+    def follow(self, on_change: Callable[[], None] | None = None) -> None:
+        """Keep the cache current as other writers commit: the store announces each
+        commit (PostgreSQL ``LISTEN``/``NOTIFY``), and a listener thread calls
+        :meth:`refresh` and then ``on_change()``, within milliseconds. Stores that cannot
+        announce changes (SQLite) refuse with ``ValueError``; following twice is harmless.
+        :meth:`close` stops it."""
+        if self._store is None:
+            raise ValueError("follow: an in-memory library has no store to follow")
+        if self._subscription is not None:
+            return
+
+        def changed() -> None:
+            self.refresh()
+            if on_change is not None:
+                on_change()
+
+        self._subscription = self._store.subscribe(changed)
+
+    @property
+    def following(self) -> bool:
+        """Whether :meth:`follow` is taking in other writers' commits."""
+        return self._subscription is not None
+
     def add(self, entry: DangerEntry) -> DangerEntry:
         """Add a new entry (written to the store first); returns it.
 
@@ -318,9 +344,7 @@ class DangerLibrary(FixedFeatureSpace):
                 return self._new(entry)
             old = hits[0].entry
             changes: dict[str, Any] = {"encounter_count": old.encounter_count + 1}
-            old_n = 0 if old.field is None else old.field.n_samples
-            new_n = 0 if entry.field is None else entry.field.n_samples
-            if new_n > old_n:
+            if field_samples(entry) > field_samples(old):
                 changes["field"] = entry.field
                 changes["cause_centers_m"] = entry.cause_centers_m
             return self._replaced(old, changes)
@@ -374,7 +398,10 @@ class DangerLibrary(FixedFeatureSpace):
         ]
 
     def close(self) -> None:
-        """Close the store, if any."""
+        """Stop following (:meth:`follow`) and close the store, if any."""
+        if self._subscription is not None:
+            self._subscription.close()
+            self._subscription = None
         if self._store is not None:
             self._store.close()
 
