@@ -107,6 +107,11 @@ class Subscription(ABC):
     """A running watch on a store's changes (:meth:`LibraryStore.subscribe`)."""
 
     @abstractmethod
+    def wait_ready(self, timeout_s: float) -> bool:
+        """Block until changes committed from now on are sure to be announced (or
+        ``timeout_s`` passed); whether they are."""
+
+    @abstractmethod
     def close(self) -> None:
         """Stop watching (waits for the watcher to stop); calling it twice is harmless."""
 

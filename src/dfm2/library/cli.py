@@ -1,9 +1,13 @@
-"""``dfm2 library …``: inspect, export and import a persistent danger library.
+"""``dfm2 library …``: inspect, export, import and sync a persistent danger library.
 
-dfm2 library list   --db LIB.db
-dfm2 library show   --db LIB.db ID        (a unique id prefix is enough)
-dfm2 library export --db LIB.db FILE.json
-dfm2 library import --db LIB.db FILE.json (creates LIB.db if absent)
+dfm2 library list   --db LIB                 LIB: a SQLite file or a postgresql:// URL
+dfm2 library show   --db LIB ID              (a unique id prefix is enough)
+dfm2 library export --db LIB FILE.json
+dfm2 library import --db LIB FILE.json       (creates LIB.db / the fleet namespace if absent)
+dfm2 library sync   --db ROBOT.db --fleet postgresql://…   (both ways; docs/library.md)
+
+A fleet database holds one library per (embodiment, encoder id): ``--embodiment`` and
+``--encoder-id`` pick one where several are there (and name the namespace to import into).
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import json
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from rich.console import Console
@@ -23,7 +28,8 @@ from dfm2._text import printable
 from dfm2.library.base import LibraryMismatchError
 from dfm2.library.entry import DangerEntry
 from dfm2.library.json_io import read_library_json, write_library_json
-from dfm2.library.sqlite_store import SqliteLibraryStore
+from dfm2.library.locations import open_existing_store, open_store, shown, url_scheme
+from dfm2.library.sync import sync_stores
 
 _SHOW_CENTERS = 10  # cause centres printed by `show` without --full
 
@@ -33,14 +39,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "library",
         help="inspect, export and import a danger library",
-        description="Inspect, export and import a persistent danger library (SQLite).",
+        description="Inspect, export, import and sync a persistent danger library "
+        "(a SQLite file or a PostgreSQL fleet database).",
     )
     actions = parser.add_subparsers(dest="library_command", metavar="ACTION")
     actions.required = True
 
     def add(name: str, help_text: str) -> argparse.ArgumentParser:
         sub = actions.add_parser(name, help=help_text, description=help_text)
-        sub.add_argument("--db", required=True, type=Path, help="danger library SQLite file")
+        sub.add_argument(
+            "--db", required=True, help="danger library: a SQLite file or a postgresql:// URL"
+        )
+        sub.add_argument(
+            "--embodiment", default=None, help="namespace: the kind of robot (e.g. quadrotor)"
+        )
+        sub.add_argument(
+            "--encoder-id", default=None, help="namespace: the encoder's feature space"
+        )
         return sub
 
     add("list", "list the entries of a library").set_defaults(func=_cmd_list)
@@ -54,6 +69,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     imp = add("import", "read a JSON export into the library (created if absent)")
     imp.add_argument("file", type=Path, metavar="FILE.json")
     imp.set_defaults(func=_cmd_import)
+    sync = add("sync", "merge a robot's library file and the fleet library both ways")
+    sync.add_argument("--fleet", required=True, help="fleet library URL (postgresql://…)")
+    sync.set_defaults(func=_cmd_sync)
 
 
 def _console() -> Console:
@@ -70,12 +88,18 @@ def _num(value: float) -> str:
     return f"{value:.3g}"
 
 
+def _existing(args: argparse.Namespace, *, read_only: bool = True) -> Any:
+    return open_existing_store(
+        args.db, embodiment=args.embodiment, encoder_id=args.encoder_id, read_only=read_only
+    )
+
+
 def _cmd_list(args: argparse.Namespace) -> int:
-    with SqliteLibraryStore.open_existing(args.db, read_only=True) as store:
+    with _existing(args) as store:
         entries = store.load_all()
         title = (
-            f"{args.db}: {len(entries)} entries, encoder_id={store.encoder_id}, "
-            f"D={store.embedding_dim}"
+            f"{store.location}: {len(entries)} entries, encoder_id={store.encoder_id}, "
+            f"D={store.embedding_dim}, embodiment={store.embodiment}"
         )
     table = Table(title=Text(printable(title)))
     for name, justify in (
@@ -129,7 +153,7 @@ def _find(entries: list[DangerEntry], prefix: str) -> DangerEntry:
 
 
 def _cmd_show(args: argparse.Namespace) -> int:
-    with SqliteLibraryStore.open_existing(args.db, read_only=True) as store:
+    with _existing(args) as store:
         entry = _find(store.load_all(), args.entry_id)
     console = _console()
     rows: list[tuple[str, str]] = [
@@ -187,8 +211,8 @@ def _is_library_file(path: Path, db: Path) -> bool:
     return False
 
 
-def _refuse_the_library(file: Path, db: Path, verb: str) -> None:
-    if _is_library_file(file, db):
+def _refuse_the_library(file: Path, db: str, verb: str) -> None:
+    if url_scheme(db) is None and _is_library_file(file, Path(db)):
         raise ValueError(
             f"FILE.json: {file} is the library itself ({db}); {verb} would "
             "overwrite it — name another file"
@@ -196,28 +220,69 @@ def _refuse_the_library(file: Path, db: Path, verb: str) -> None:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    _refuse_the_library(Path(args.file), Path(args.db), "exporting there")
-    with SqliteLibraryStore.open_existing(args.db, read_only=True) as store:
+    _refuse_the_library(Path(args.file), args.db, "exporting there")
+    with _existing(args) as store:
         entries = store.load_all()
         path = write_library_json(args.file, store.encoder_id, store.embedding_dim, entries)
-    _console().print(f"exported {len(entries)} entries from {args.db} to {path}", markup=False)
+        where = store.location
+    _console().print(f"exported {len(entries)} entries from {where} to {path}", markup=False)
     return 0
 
 
 def _cmd_import(args: argparse.Namespace) -> int:
-    _refuse_the_library(Path(args.file), Path(args.db), "importing it into itself")
+    _refuse_the_library(Path(args.file), args.db, "importing it into itself")
     dump = read_library_json(args.file)
+    if args.encoder_id is not None and args.encoder_id != dump.encoder_id:
+        raise ValueError(
+            f"--encoder-id: {args.file} holds encoder_id={dump.encoder_id!r}, "
+            f"not {args.encoder_id!r}"
+        )
     try:
-        store = SqliteLibraryStore(args.db, dump.encoder_id, dump.embedding_dim)
+        store = open_store(args.db, dump.encoder_id, dump.embedding_dim, embodiment=args.embodiment)
     except LibraryMismatchError as exc:
-        raise LibraryMismatchError(f"{args.file} does not fit {args.db}: {exc}") from None
+        raise LibraryMismatchError(f"{args.file} does not fit {shown(args.db)}: {exc}") from None
     with store:
-        existing = {e.entry_id for e in store.load_all()}
-        store.upsert(dump.entries)
+        with store.transaction() as tx:  # one transaction: the count below is what it replaced
+            existing = {e.entry_id for e in tx.load_all()}
+            tx.upsert(dump.entries)
+        where = store.location
     replaced = sum(e.entry_id in existing for e in dump.entries)
     _console().print(
-        f"imported {len(dump.entries)} entries from {args.file} into {args.db} "
+        f"imported {len(dump.entries)} entries from {args.file} into {where} "
         f"({len(dump.entries) - replaced} new, {replaced} replaced)",
+        markup=False,
+    )
+    return 0
+
+
+def _cmd_sync(args: argparse.Namespace) -> int:
+    if url_scheme(args.db) is not None:
+        raise ValueError(f"--db: the robot's library is a SQLite file, got URL {shown(args.db)}")
+    if url_scheme(args.fleet) is None:
+        raise ValueError(f"--fleet: expected a postgresql:// URL, got {args.fleet!r}")
+    if Path(args.db).is_file():
+        local = _existing(args, read_only=False)
+    else:  # a robot that has no library yet: take the fleet's namespace
+        with open_existing_store(
+            args.fleet, embodiment=args.embodiment, encoder_id=args.encoder_id, read_only=True
+        ) as space:
+            encoder_id, dim, body = space.encoder_id, space.embedding_dim, space.embodiment
+        local = open_store(args.db, encoder_id, dim, embodiment=body)
+    with local:
+        if local.embodiment is None:
+            raise ValueError(
+                f"--embodiment: {args.db} is not bound to an embodiment yet; name the "
+                "robot's (e.g. --embodiment quadrotor) to pick its fleet namespace"
+            )
+        with open_store(
+            args.fleet, local.encoder_id, local.embedding_dim, embodiment=local.embodiment
+        ) as fleet:
+            report = sync_stores(local, fleet)
+            where = fleet.location
+    _console().print(
+        f"synced {args.db} with {where}: {report.pushed} new to the fleet, {report.pulled} "
+        f"new to the robot, {report.updated_fleet} merged into the fleet, "
+        f"{report.updated_local} into the robot; both hold {report.entries} entries",
         markup=False,
     )
     return 0

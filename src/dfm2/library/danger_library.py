@@ -220,16 +220,16 @@ class DangerLibrary(FixedFeatureSpace):
             with self._lock:
                 self._load(self._store.load_all())
 
-    def follow(self, on_change: Callable[[], None] | None = None) -> None:
+    def follow(self, on_change: Callable[[], None] | None = None) -> Subscription:
         """Keep the cache current as other writers commit: the store announces each
         commit (PostgreSQL ``LISTEN``/``NOTIFY``), and a listener thread calls
         :meth:`refresh` and then ``on_change()``, within milliseconds. Stores that cannot
         announce changes (SQLite) refuse with ``ValueError``; following twice is harmless.
-        :meth:`close` stops it."""
+        Returns the store's :class:`Subscription`; :meth:`close` stops it."""
         if self._store is None:
             raise ValueError("follow: an in-memory library has no store to follow")
         if self._subscription is not None:
-            return
+            return self._subscription
 
         def changed() -> None:
             self.refresh()
@@ -237,6 +237,7 @@ class DangerLibrary(FixedFeatureSpace):
                 on_change()
 
         self._subscription = self._store.subscribe(changed)
+        return self._subscription
 
     @property
     def following(self) -> bool:

@@ -56,7 +56,7 @@ class ChangeListener(Subscription):
         self._thread = threading.Thread(target=self._run, name="dfm2-library-listen", daemon=True)
         self._thread.start()
 
-    def wait_listening(self, timeout_s: float) -> bool:
+    def wait_ready(self, timeout_s: float) -> bool:
         """Block until the listener's ``LISTEN`` is in effect (or ``timeout_s`` passed)."""
         return self._listening.wait(timeout_s)
 

@@ -1,5 +1,5 @@
 """What every mission needs, in any world (drone or ground): the calibration run, and
-the danger library in a file."""
+the danger library in a file or on a fleet server."""
 
 from __future__ import annotations
 
@@ -34,13 +34,18 @@ def run_calibration(
     return obs
 
 
-def sqlite_library(config: Any, path: Path) -> tuple[Any, Any]:
-    """(encoder, danger library) of an agent config with the library in a SQLite file
-    at ``path`` (created if absent); (None, None) for a config without perception."""
-    from dfm2.library import DangerLibrary, SqliteLibraryStore
+def agent_library(config: Any, location: str | Path) -> tuple[Any, Any]:
+    """(encoder, danger library) of an agent config with the library at ``location``
+    — a SQLite file (created if absent) or a fleet URL (``postgresql://…``, the
+    namespace of the config's embodiment ``robot`` and encoder; the library follows
+    fleet-mates' commits as they happen) — or (None, None) for a config without
+    perception."""
+    from dfm2.library.locations import open_library
 
     if not config.needs_perception:
         return None, None
     encoder = config.encoder.build()
-    store = SqliteLibraryStore(path, encoder.encoder_id, encoder.embedding_dim)
-    return encoder, DangerLibrary(encoder.encoder_id, encoder.embedding_dim, store)
+    library = open_library(
+        location, encoder.encoder_id, encoder.embedding_dim, embodiment=config.robot
+    )
+    return encoder, library

@@ -38,7 +38,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--method", default="dfm2", help="registered method (default dfm2)")
     p.add_argument("--encoder", default=None, help="registered encoder (default: the method's)")
     p.add_argument("--reasoner", default=None, help="reasoner backend (default: the method's)")
-    p.add_argument("--library", type=Path, default=None, help="danger library DB to carry")
+    p.add_argument(
+        "--library",
+        default=None,
+        help="danger library to carry: a SQLite file or a fleet postgresql:// URL",
+    )
     cal = p.add_mutually_exclusive_group()
     cal.add_argument("--theta", type=float, default=None, help="threshold θ [m] to use")
     cal.add_argument(
@@ -82,9 +86,10 @@ def _agent_config(args: argparse.Namespace) -> Any:
 
 def run_replay(args: argparse.Namespace, out: Path, console: Console | None) -> dict[str, Any]:
     """Replay ``args.bag`` into the run folder ``out``; the report."""
-    from dfm2.eval.common.mission import sqlite_library
+    from dfm2.eval.common.mission import agent_library
     from dfm2.eval.rosbag.read import load_topic_map, read_mission_log
     from dfm2.eval.rosbag.replay import log_calibration, replay_log
+    from dfm2.library.locations import shown as shown_location
 
     config = _agent_config(args)
     conventions = load_topic_map(args.topics) if args.topics is not None else None
@@ -93,7 +98,7 @@ def run_replay(args: argparse.Namespace, out: Path, console: Console | None) -> 
     calibration = log_calibration(log, args.theta, args.calibrate_s)
     out.mkdir(parents=True, exist_ok=True)
     lib_path = args.library or out / "library.db"
-    encoder, library = sqlite_library(config, lib_path)
+    encoder, library = agent_library(config, lib_path)
     show = console.print if console is not None else (lambda *a, **k: None)
     show(
         f"[bold]dfm2 replay[/bold]: {escape(str(args.bag))}, {len(log.t_s)} states, "
@@ -113,13 +118,15 @@ def run_replay(args: argparse.Namespace, out: Path, console: Console | None) -> 
         "events": len(summary.get("events", [])),
         "event_list": event_list(summary),
         "library_entries": len(summary.get("library", [])),
-        "library": None if library is None else str(lib_path),
+        "library": None if library is None else shown_location(lib_path),
         "notes": list(log.notes),
         "wall_time_s": wall_s,
         "real_time_factor": float(log.t_s[-1] - log.t_s[0]) / max(wall_s, 1e-9),
     }
     skip = ("func", "json", "out", "config")
     settings = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
+    if settings.get("library") is not None:
+        settings["library"] = shown_location(settings["library"])
     settings = {k: v for k, v in settings.items() if k not in skip}
     RunConfig("replay", settings, {args.method: config.to_dict()}).write(out)
     (out / "summary.json").write_text(json.dumps({"report": report, "agent": summary}, indent=2))

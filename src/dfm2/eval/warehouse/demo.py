@@ -32,7 +32,7 @@ from rich.console import Console
 from dfm2._text import printable, shown
 from dfm2.eval.common.cli import add_run_options, parse_resolution
 from dfm2.eval.common.events import event_list
-from dfm2.eval.common.mission import sqlite_library
+from dfm2.eval.common.mission import agent_library
 from dfm2.eval.common.perception import (
     add_perception_option,
     perception_label,
@@ -41,6 +41,7 @@ from dfm2.eval.common.perception import (
 from dfm2.eval.common.run_config import RunConfig
 from dfm2.eval.common.suite import at_resolution
 from dfm2.eval.warehouse.mission import MissionRecord
+from dfm2.library.locations import shown as shown_location
 
 DEMO_SCENARIO = "demo_two_fans.toml"
 ENCOUNTER_RADIUS_M = 3.0  # ν within this horizontal distance of a hazard is its encounter
@@ -56,7 +57,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--scenario", type=Path, default=None, help="scenario TOML (default: demo)")
     p.add_argument("--seed", type=int, default=None, help="simulation seed (>= 1; default 1)")
     p.add_argument("--method", default=None, help="registered method (default dfm2)")
-    p.add_argument("--library", type=Path, default=None, help="danger library DB to carry")
+    p.add_argument(
+        "--library",
+        default=None,
+        help="danger library to carry: a SQLite file or a fleet postgresql:// URL",
+    )
     p.add_argument("--resolution", default=None, help="camera WIDTHxHEIGHT (default 240x180)")
     p.add_argument(
         "--calibration-s", type=float, default=None, help="calibration flight [s] (default 8)"
@@ -91,7 +96,7 @@ def _run_cli(args: argparse.Namespace) -> int:
             value = old.get(key, default)
             if key == "resolution" and isinstance(value, list):
                 value = "x".join(str(v) for v in value)
-            setattr(args, key, Path(value) if key in ("scenario", "library") and value else value)
+            setattr(args, key, Path(value) if key == "scenario" and value else value)
     if args.seed < 1:
         raise ValueError(f"--seed: must be >= 1 (PyFlyt treats 0 as none), got {args.seed}")
     if args.calibration_s <= 0:
@@ -122,7 +127,7 @@ def run_mission_demo(
     scenario_path: Path | None = None,
     seed: int = 1,
     method: str = "dfm2",
-    library_path: Path | None = None,
+    library_path: str | Path | None = None,
     resolution: tuple[int, int] = (240, 180),
     calibration_s: float = 8.0,
     out_dir: Path,
@@ -149,6 +154,7 @@ def run_mission_demo(
     scenario = at_resolution(scenario, resolution)
     out_dir.mkdir(parents=True, exist_ok=True)
     lib_path = library_path or out_dir / "library.db"
+    lib_shown = shown_location(lib_path)
     config = with_perception(_demo_agent_config(method, agent_config), perception, method)
     agent, library = _agent_with_library(config, lib_path)
     log = console.print if console is not None else (lambda *a, **k: None)
@@ -156,7 +162,7 @@ def run_mission_demo(
         f"[bold]dfm2 demo[/bold]: {shown(scenario.name)} ({shown(path)}), method "
         f"{shown(method)}, seed {seed}, "
         f"perception {perception_label(config)}, "
-        f"library {lib_path} ({len(library)} entries before the mission)"
+        f"library {shown(lib_shown)} ({len(library)} entries before the mission)"
     )
     recorder = None
     if record_path is not None:
@@ -176,7 +182,7 @@ def run_mission_demo(
             recorder.close()
     wall_s = time.perf_counter() - t0
     report = mission_report(scenario, record, summary, wall_s)
-    report.update(scenario=str(path), seed=seed, method=method, library=str(lib_path))
+    report.update(scenario=str(path), seed=seed, method=method, library=lib_shown)
     if recorder is not None:
         report["recording"] = {"path": str(record_path), "messages": dict(recorder.counts)}
     settings = {
@@ -185,7 +191,7 @@ def run_mission_demo(
         "method": method,
         "resolution": list(resolution),
         "calibration_s": calibration_s,
-        "library": str(lib_path),
+        "library": lib_shown,
         "perception": perception,
         "record": None if record_path is None else str(record_path),
     }
@@ -219,11 +225,12 @@ def _demo_agent_config(method: str, saved: dict[str, Any] | None) -> Any:
     return base.with_overrides(library_mode="carry")
 
 
-def _agent_with_library(config: Any, lib_path: Path) -> tuple[Any, Any]:
-    """The agent with a SQLite-backed library at ``lib_path`` (created if absent)."""
+def _agent_with_library(config: Any, location: str | Path) -> tuple[Any, Any]:
+    """The agent with its library at ``location``: a SQLite file (created if absent)
+    or a fleet URL."""
     from dfm2.agent import ExperienceAgent
 
-    encoder, library = sqlite_library(config, lib_path)
+    encoder, library = agent_library(config, location)
     if library is None:
         agent = ExperienceAgent(config)
         return agent, agent.library
