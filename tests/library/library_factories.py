@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+import multiprocessing
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from dfm2.disturbance.base import FieldParams
-from dfm2.library import JSON_SCHEMA_VERSION, DangerEntry, SqliteLibraryStore
+from dfm2.library import JSON_SCHEMA_VERSION, DangerEntry, DangerLibrary, SqliteLibraryStore
 
 ENCODER_ID = "test-encoder/v1"
 DIM = 16
@@ -83,3 +86,72 @@ def export_doc(entries: list[DangerEntry], dim: int = DIM) -> dict:
         "embedding_dim": dim,
         "entries": [e.to_dict() for e in entries],
     }
+
+
+# -- several writers merging into one entry (SQLite and PostgreSQL writer tests) -------------
+
+BASE_ID = "base-fan"
+
+
+def base_fan() -> DangerEntry:
+    """The entry every writer merges into (no field yet, so the first merge brings one)."""
+    entry = make_entry(np.random.default_rng(0), 0, fitted=False, n_voxels=2)
+    return dataclasses.replace(entry, entry_id=BASE_ID, encounter_count=1)
+
+
+def near_duplicates(writer: int, base: DangerEntry, n: int) -> list[DangerEntry]:
+    """Writer ``writer``'s ``n`` near-duplicates of ``base`` (cosine ~ 0.99), each with
+    a field of a different sample count (distinct across writers: 1 + 1000·writer + k)."""
+    rng = np.random.default_rng(100 + writer)
+    return [
+        make_entry(
+            rng,
+            k,
+            embedding=base.embedding + 0.02 * rng.normal(size=DIM),
+            n_samples=1 + 1000 * writer + int(rng.integers(0, 1000)),
+        )
+        for k in range(n)
+    ]
+
+
+def merge_all(library: DangerLibrary, writer: int, n: int) -> None:
+    """Writer ``writer``'s ``n`` merges into the base entry; each must merge."""
+    base = library.get(BASE_ID)
+    for entry in near_duplicates(writer, base, n):
+        if library.add_or_merge(entry, merge_similarity=0.9).entry_id != BASE_ID:
+            raise AssertionError(f"writer {writer}: {entry.entry_id} did not merge")
+
+
+def run_writers(target: Callable[[str, int], None], where: str, n_writers: int) -> None:
+    """Run ``target(where, writer)`` in ``n_writers`` spawned processes at once; all must
+    exit cleanly."""
+    ctx = multiprocessing.get_context("spawn")
+    procs = [ctx.Process(target=target, args=(where, w)) for w in range(n_writers)]
+    for proc in procs:
+        proc.start()
+    for proc in procs:
+        proc.join(timeout=300)
+    assert [proc.exitcode for proc in procs] == [0] * n_writers
+
+
+def _without_time(entry: DangerEntry) -> dict:
+    data = entry.to_dict()
+    del data["updated_at_s"]  # wall clock of the last merge
+    return data
+
+
+def assert_same_as_sequential(got: DangerEntry, n_writers: int, n: int) -> None:
+    """``got`` (the base entry after the writers' merges) is what the same merges, one
+    after the other in one in-memory library, give: count, field, centres, description."""
+    base = base_fan()
+    sequential = DangerLibrary(ENCODER_ID, DIM)
+    sequential.add(base)
+    for writer in range(n_writers):
+        for entry in near_duplicates(writer, base, n):
+            sequential.add_or_merge(entry, merge_similarity=0.9)
+    want = sequential.get(BASE_ID)
+    assert want.encounter_count == 1 + n_writers * n
+    assert got.field is not None and got.field.n_samples == max(
+        e.field.n_samples for w in range(n_writers) for e in near_duplicates(w, base, n)
+    )
+    assert _without_time(got) == _without_time(want)

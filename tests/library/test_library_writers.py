@@ -2,84 +2,43 @@
 
 from __future__ import annotations
 
-import dataclasses
-import multiprocessing
 from pathlib import Path
 
 import numpy as np
 import pytest
-from library_factories import DIM, ENCODER_ID, make_entries, make_entry, stored
+from library_factories import (
+    DIM,
+    ENCODER_ID,
+    assert_same_as_sequential,
+    base_fan,
+    make_entries,
+    make_entry,
+    merge_all,
+    run_writers,
+    stored,
+)
 
-from dfm2.library import DangerEntry, DangerLibrary, SqliteLibraryStore
+from dfm2.library import DangerLibrary, SqliteLibraryStore
 
 N_PROCESSES = 4
 N_MERGES = 200  # per process
-
-
-def _base_entry() -> DangerEntry:
-    """The entry every writer merges into (no field yet, so the first merge brings one)."""
-    entry = make_entry(np.random.default_rng(0), 0, fitted=False, n_voxels=2)
-    return dataclasses.replace(entry, entry_id="base-fan", encounter_count=1)
-
-
-def _merges(writer: int, base: DangerEntry) -> list[DangerEntry]:
-    """Writer ``writer``'s near-duplicates of ``base`` (cosine ~ 0.99), each with a
-    field of a different sample count (distinct across writers: 1 + 1000·writer + k)."""
-    rng = np.random.default_rng(100 + writer)
-    return [
-        make_entry(
-            rng,
-            k,
-            embedding=base.embedding + 0.02 * rng.normal(size=DIM),
-            n_samples=1 + 1000 * writer + int(rng.integers(0, 1000)),
-        )
-        for k in range(N_MERGES)
-    ]
 
 
 def _merge_worker(db: str, writer: int) -> None:
     """A spawned process: its own store and library on ``db``, N_MERGES merges."""
     store = SqliteLibraryStore(db, ENCODER_ID, DIM, timeout_s=120.0)
     with DangerLibrary(ENCODER_ID, DIM, store) as library:
-        base = library.get("base-fan")
-        for entry in _merges(writer, base):
-            if library.add_or_merge(entry, merge_similarity=0.9).entry_id != "base-fan":
-                raise AssertionError(f"writer {writer}: {entry.entry_id} did not merge")
-
-
-def _without_time(entry: DangerEntry) -> dict:
-    data = entry.to_dict()
-    del data["updated_at_s"]  # wall clock of the last merge
-    return data
+        merge_all(library, writer, N_MERGES)
 
 
 def test_four_processes_merging_into_one_entry_lose_no_merge(tmp_path: Path) -> None:
     db = tmp_path / "lib.db"
-    base = stored(db, [_base_entry()])[0]
-    ctx = multiprocessing.get_context("spawn")
-    procs = [ctx.Process(target=_merge_worker, args=(str(db), w)) for w in range(N_PROCESSES)]
-    for proc in procs:
-        proc.start()
-    for proc in procs:
-        proc.join(timeout=120)
-    assert [proc.exitcode for proc in procs] == [0] * N_PROCESSES
-
-    # the same merges, one after the other, in one in-memory library
-    sequential = DangerLibrary(ENCODER_ID, DIM)
-    sequential.add(base)
-    for writer in range(N_PROCESSES):
-        for entry in _merges(writer, base):
-            sequential.add_or_merge(entry, merge_similarity=0.9)
-    want = sequential.get("base-fan")
-    assert want.encounter_count == 1 + N_PROCESSES * N_MERGES == 801
-
+    stored(db, [base_fan()])
+    run_writers(_merge_worker, str(db), N_PROCESSES)
     with SqliteLibraryStore.open_existing(db) as store:
         (got,) = store.load_all()
-    assert got.encounter_count == 801
-    assert got.field is not None and got.field.n_samples == max(
-        e.field.n_samples for w in range(N_PROCESSES) for e in _merges(w, base)
-    )
-    assert _without_time(got) == _without_time(want)  # field, centres, description, ...
+    assert got.encounter_count == 1 + N_PROCESSES * N_MERGES == 801
+    assert_same_as_sequential(got, N_PROCESSES, N_MERGES)
 
 
 def _two_writers(db: Path) -> tuple[DangerLibrary, DangerLibrary]:
@@ -91,7 +50,7 @@ def _two_writers(db: Path) -> tuple[DangerLibrary, DangerLibrary]:
 
 def test_a_stale_copy_does_not_overwrite_another_writers_change(tmp_path: Path) -> None:
     db = tmp_path / "lib.db"
-    base = stored(db, [_base_entry()])[0]
+    base = stored(db, [base_fan()])[0]
     a, b = _two_writers(db)
     moved = np.array([[1.0, 2.0, 0.5], [1.5, 2.0, 0.5]])
     a.update("base-fan", description="moved fan", cause_centers_m=moved)  # count 2
