@@ -237,6 +237,11 @@ def _cmd_import(args: argparse.Namespace) -> int:
             f"--encoder-id: {args.file} holds encoder_id={dump.encoder_id!r}, "
             f"not {args.encoder_id!r}"
         )
+    if url_scheme(args.db) is not None and args.embodiment is None:
+        raise ValueError(
+            f"--embodiment: the fleet library {shown(args.db)} holds one library per "
+            "embodiment; name the one to import into (e.g. --embodiment quadrotor)"
+        )
     try:
         store = open_store(args.db, dump.encoder_id, dump.embedding_dim, embodiment=args.embodiment)
     except LibraryMismatchError as exc:
