@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 from library_factories import DIM, ENCODER_ID, export_doc, make_entries
+
 from pg_helpers import need_psycopg
 
 need_psycopg()
