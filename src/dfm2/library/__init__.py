@@ -1,6 +1,8 @@
 """The danger library Ω_t (§IV-A, §IV-D): remembered adversities — cause embedding,
 signal, disturbance field and cause voxels — matched by cosine similarity and
-persisted in SQLite."""
+persisted in a robot's SQLite file or a fleet's PostgreSQL database
+(:func:`open_library` picks the store from a path or URL; :func:`sync_stores` merges
+the two). The PostgreSQL store lives in :mod:`dfm2.library.pg_store` (needs psycopg)."""
 
 from dfm2.library.base import (
     LibraryCorruptError,
@@ -19,8 +21,10 @@ from dfm2.library.json_io import (
     read_library_json,
     write_library_json,
 )
+from dfm2.library.locations import open_existing_store, open_library, open_store
 from dfm2.library.sqlite_schema import SCHEMA_VERSION
 from dfm2.library.sqlite_store import SqliteLibraryStore
+from dfm2.library.sync import SyncReport, sync_stores
 
 __all__ = [
     "JSON_SCHEMA_VERSION",
@@ -35,8 +39,13 @@ __all__ = [
     "LibraryTransaction",
     "Match",
     "SqliteLibraryStore",
+    "SyncReport",
     "check_feature_space",
     "library_to_json_dict",
+    "open_existing_store",
+    "open_library",
+    "open_store",
     "read_library_json",
+    "sync_stores",
     "write_library_json",
 ]
