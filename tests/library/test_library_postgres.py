@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from library_factories import DIM, ENCODER_ID, make_entries, make_entry
-from pg_helpers import need_psycopg, sql
 
 from dfm2.library import (
     DangerLibrary,
@@ -19,6 +18,7 @@ from dfm2.library import (
     SqliteLibraryStore,
 )
 from dfm2.library.locations import open_existing_store, open_store
+from pg_helpers import need_psycopg, sql
 
 psycopg = need_psycopg()
 
@@ -196,13 +196,37 @@ def test_a_damaged_row_is_reported_naming_the_entry(pg_url: str) -> None:
     entries = make_entries(2, seed=5)
     with _store(pg_url) as store:
         store.upsert(entries)
-        sql(
-            pg_url,
-            "UPDATE dfm2_entries SET embedding = '\\x00ff' WHERE entry_id = %s",
-            (entries[1].entry_id,),
-        )
-        with pytest.raises(LibraryCorruptError, match=rf"entry '{entries[1].entry_id}'.*embedding"):
-            store.load_all()
+    sql(
+        pg_url,
+        "UPDATE dfm2_entries SET embedding = '\\x00ff' WHERE entry_id = %s",
+        (entries[1].entry_id,),
+    )
+    with (
+        _store(pg_url) as store,
+        pytest.raises(LibraryCorruptError, match=rf"entry '{entries[1].entry_id}'.*embedding"),
+    ):
+        store.load_all()
+
+
+def test_a_reader_decodes_only_the_rows_written_since_it_last_read(pg_url: str) -> None:
+    entries = make_entries(4, seed=8)
+    with _store(pg_url) as writer, _store(pg_url) as reader:
+        writer.upsert(entries)
+        first = reader.load_all()
+        assert first == entries
+        changed = dataclasses.replace(entries[2], description="moved", encounter_count=7)
+        writer.upsert([changed])
+        writer.delete(entries[0].entry_id)
+        second = reader.load_all()
+        assert second == [entries[1], changed, entries[3]]
+        assert second[0] is first[1] and second[2] is first[3]  # not fetched again
+        assert second[1] is not first[2]
+        versions = sql(pg_url, "SELECT entry_id, written_version FROM dfm2_entries ORDER BY seq")
+        assert versions == [
+            (entries[1].entry_id, 1),
+            (changed.entry_id, 2),
+            (entries[3].entry_id, 1),
+        ]
 
 
 def test_top_k_matches_the_sqlite_store_on_the_same_entries(pg_url: str, tmp_path: Path) -> None:

@@ -87,6 +87,7 @@ class DangerLibrary(FixedFeatureSpace):
         self._lock = threading.RLock()
         self._entries: dict[str, DangerEntry] = {}
         self._ids: list[str] = []
+        self._kinds: dict[str, NDArray[np.bool_]] = {}  # signal kind -> (K,) mask, cached
         self._row: dict[str, int] = {}
         self._buf = np.empty((0, self._dim), dtype=np.float32)
         self._subscription: Subscription | None = None
@@ -151,11 +152,11 @@ class DangerLibrary(FixedFeatureSpace):
         for i, entry in enumerate(entries):
             check_feature_space(entry, self._encoder_id, self._dim, f"store entry {i}")
         old = self._entries
-        self._entries, self._ids, self._row = {}, [], {}
+        self._entries, self._ids, self._row, self._kinds = {}, [], {}, {}
         self._buf = np.empty((0, self._dim), dtype=np.float32)
         for entry in entries:
             kept = old.get(entry.entry_id)
-            self._append(kept if kept is not None and kept == entry else entry)
+            self._append(kept if kept is not None and (kept is entry or kept == entry) else entry)
 
     def _append(self, entry: DangerEntry) -> None:
         n = len(self._ids)
@@ -164,6 +165,7 @@ class DangerLibrary(FixedFeatureSpace):
             grown[:n] = self._buf[:n]
             self._buf = grown
         self._buf[n] = entry.embedding
+        self._kinds = {}
         self._entries[entry.entry_id] = entry
         self._row[entry.entry_id] = n
         self._ids.append(entry.entry_id)
@@ -176,6 +178,8 @@ class DangerLibrary(FixedFeatureSpace):
             return
         old = self._entries[new.entry_id]
         self._entries[new.entry_id] = new
+        if new.signal_kind != old.signal_kind:
+            self._kinds = {}
         if new.embedding.tobytes() != old.embedding.tobytes():
             self._buf = self._buf.copy()  # copy-on-write keeps earlier snapshots valid
             self._buf[row] = new.embedding
@@ -320,6 +324,7 @@ class DangerLibrary(FixedFeatureSpace):
             self._ids.pop(row)
             self._buf = np.delete(self._buf[: len(self._ids) + 1], row, axis=0)
             self._row = {eid: i for i, eid in enumerate(self._ids)}
+            self._kinds = {}
         return entry
 
     def add_or_merge(self, entry: DangerEntry, merge_similarity: float = 0.9) -> DangerEntry:
@@ -366,10 +371,7 @@ class DangerLibrary(FixedFeatureSpace):
         q32 = unit_queries(query_embeddings, self._dim)
         with self._lock:
             mat = self._buf[: len(self._ids)]
-            mask = None
-            if signal_kind is not None:
-                kinds = np.array([self._entries[i].signal_kind for i in self._ids], dtype=object)
-                mask = np.asarray(kinds == signal_kind, dtype=bool).reshape(-1)
+            mask = None if signal_kind is None else self._kind_mask(signal_kind)
         return cosine_top_k(q32, mat, k, mask)
 
     def match(
@@ -391,12 +393,26 @@ class DangerLibrary(FixedFeatureSpace):
             raise ValueError(f"min_similarity: must be finite, got {min_similarity!r}")
         with self._lock:
             idx, sims = self.match_indices(query_embeddings, k, signal_kind=signal_kind)
-            entries = [self._entries[i] for i in self._ids]
-        keep = sims >= bound
-        return [
-            [Match(entries[j], float(s)) for j, s in zip(row_i[ok], row_s[ok], strict=True)]
-            for row_i, row_s, ok in zip(idx, sims, keep, strict=True)
-        ]
+            keep = sims >= bound
+            return [
+                [
+                    Match(self._entries[self._ids[j]], float(s))
+                    for j, s in zip(row_i[ok], row_s[ok], strict=True)
+                ]
+                for row_i, row_s, ok in zip(idx, sims, keep, strict=True)
+            ]
+
+    def _kind_mask(self, signal_kind: str) -> NDArray[np.bool_]:
+        """(K,) whether each row's entry has ``signal_kind`` (cached until a change)."""
+        mask = self._kinds.get(signal_kind)
+        if mask is None:
+            mask = np.fromiter(
+                (self._entries[i].signal_kind == signal_kind for i in self._ids),
+                dtype=bool,
+                count=len(self._ids),
+            )
+            self._kinds[signal_kind] = mask
+        return mask
 
     def close(self) -> None:
         """Stop following (:meth:`follow`) and close the store, if any."""

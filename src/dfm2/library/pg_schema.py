@@ -14,7 +14,10 @@ other things too):
   :data:`dfm2.library.rows.COLUMNS` as ``bytea`` / ``double precision`` / ``text``, and
   ``seq``, the first-insertion order).
 - v2: ``dfm2_sync_receipts`` (one row per robot sync taken in, see
-  :mod:`dfm2.library.sync`) and an index on ``(library_id, seq)`` for ordered loads.
+  :mod:`dfm2.library.sync`), an index on ``(library_id, seq)`` for ordered loads, and
+  ``dfm2_entries.written_version``: the namespace version whose transaction last wrote
+  the row (0 for rows from v1), so a reader re-decodes only the rows written since it
+  last read (a row is rewritten only by a transaction that bumps the version).
 
 Every write transaction ends with ``pg_notify('dfm2_library', '<library_id> <version>')``,
 which PostgreSQL delivers to the listeners when (and only if) it commits.
@@ -85,20 +88,31 @@ def _v2(conn: Any) -> None:
         )"""
     )
     conn.execute("CREATE INDEX dfm2_entries_order ON dfm2_entries (library_id, seq)")
+    conn.execute("ALTER TABLE dfm2_entries ADD COLUMN written_version bigint NOT NULL DEFAULT 0")
 
 
 MIGRATIONS: tuple[Migration[Any], ...] = (
     Migration(1, "fleet meta, namespaced libraries and entries", _v1),
-    Migration(2, "sync receipts; entries indexed in insertion order", _v2),
+    Migration(2, "sync receipts; entries indexed in insertion order, with written_version", _v2),
 )
 SCHEMA_VERSION = len(MIGRATIONS)
 
-SELECT_ENTRIES_SQL = (
-    f"SELECT {', '.join(COLUMNS)} FROM dfm2_entries WHERE library_id = %s ORDER BY seq"
+SELECT_VERSIONS_SQL = (
+    "SELECT entry_id, written_version FROM dfm2_entries WHERE library_id = %s ORDER BY seq"
 )
+SELECT_ENTRIES_SQL = (
+    f"SELECT written_version, {', '.join(COLUMNS)} FROM dfm2_entries "
+    "WHERE library_id = %s AND entry_id = ANY(%s)"
+)
+# a v1 database read as it is (read-only): no written_version, every row decoded
+SELECT_ALL_V1_SQL = (
+    f"SELECT seq AS written_version, {', '.join(COLUMNS)} FROM dfm2_entries "
+    "WHERE library_id = %s ORDER BY seq"
+)
+_WRITTEN = ("written_version", *COLUMNS)
 UPSERT_SQL = (
-    f"INSERT INTO dfm2_entries (library_id, {', '.join(COLUMNS)}) "
-    f"VALUES (%s, {', '.join(['%s'] * len(COLUMNS))}) "
+    f"INSERT INTO dfm2_entries (library_id, {', '.join(_WRITTEN)}) "
+    f"VALUES (%s, {', '.join(['%s'] * len(_WRITTEN))}) "
     "ON CONFLICT (library_id, entry_id) DO UPDATE SET "
-    + ", ".join(f"{c} = EXCLUDED.{c}" for c in COLUMNS[1:])
+    + ", ".join(f"{c} = EXCLUDED.{c}" for c in _WRITTEN if c != "entry_id")
 )

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
@@ -39,7 +39,6 @@ from dfm2.library.base import (
     LibraryStore,
     LibraryTransaction,
     Subscription,
-    SyncReceipts,
     checked_embodiment,
     checked_space,
     redacted_url,
@@ -52,10 +51,12 @@ from dfm2.library.pg_schema import (
     MIGRATION_LOCK_KEY,
     MIGRATIONS,
     NOTIFY_CHANNEL,
+    SELECT_ALL_V1_SQL,
     SELECT_ENTRIES_SQL,
-    UPSERT_SQL,
+    SELECT_VERSIONS_SQL,
 )
-from dfm2.library.rows import entry_to_row, row_to_entry
+from dfm2.library.pg_transaction import PgTransaction
+from dfm2.library.rows import row_to_entry
 from dfm2.perception.base import FixedFeatureSpace
 
 URL_SCHEMES = ("postgresql", "postgres")
@@ -111,6 +112,8 @@ class PostgresLibraryStore(FixedFeatureSpace, LibraryStore):
         self._closed = False
         self._subscriptions: list[Subscription] = []
         self._seen_version: int | None = None
+        # entry id -> (written_version, decoded entry) of the rows last read or written
+        self._decoded: dict[str, tuple[int, DangerEntry]] = {}
         self._conn: psycopg.Connection[Any] | None = None
         try:
             with self._errors("open"):
@@ -270,15 +273,35 @@ class PostgresLibraryStore(FixedFeatureSpace, LibraryStore):
         return self._seen_version
 
     def _select_all(self, conn: psycopg.Connection[Any]) -> list[DangerEntry]:
-        entries = []
-        for row in conn.execute(SELECT_ENTRIES_SQL, (self._library_id,)):
+        """Every entry in insertion order; only rows written since this store last read
+        or wrote them are fetched and decoded (``written_version``), the others are the
+        entry objects decoded before (a read-only store on a v1 database decodes all)."""
+        if self.schema_version < 2:
+            rows = conn.execute(SELECT_ALL_V1_SQL, (self._library_id,)).fetchall()
+            listed, stale, known = rows, rows, {}
+        else:
+            listed = conn.execute(SELECT_VERSIONS_SQL, (self._library_id,)).fetchall()
+            known = self._decoded
+            ids = [
+                r["entry_id"]
+                for r in listed
+                if known.get(r["entry_id"], (-1,))[0] != r["written_version"]
+            ]
+            stale = (
+                conn.execute(SELECT_ENTRIES_SQL, (self._library_id, ids)).fetchall() if ids else []
+            )
+        fresh: dict[str, tuple[int, DangerEntry]] = {}
+        for row in stale:
             try:
-                entries.append(row_to_entry(row, self._dim))
+                fresh[row["entry_id"]] = (row["written_version"], row_to_entry(row, self._dim))
             except ValueError as exc:
                 raise LibraryCorruptError(
                     f"url: {self.location}: entry {row['entry_id']!r} is damaged ({exc})"
                 ) from None
-        return entries
+        self._decoded = {
+            r["entry_id"]: fresh.get(r["entry_id"]) or known[r["entry_id"]] for r in listed
+        }
+        return [entry for _, entry in self._decoded.values()]
 
     def _version(self, conn: psycopg.Connection[Any], lock: str = "") -> int:
         row = conn.execute(
@@ -310,7 +333,9 @@ class PostgresLibraryStore(FixedFeatureSpace, LibraryStore):
                 wait_ms = f"{math.ceil(1000 * self._timeout_s)}ms"
                 conn.execute("SELECT set_config('lock_timeout', %s, true)", (wait_ms,))
                 version = self._version(conn, "FOR UPDATE")
-                tx = _PgTransaction(self, conn, others_committed=version != self._seen_version)
+                tx = PgTransaction(
+                    self, conn, version + 1, others_committed=version != self._seen_version
+                )
                 yield tx
                 if tx.wrote:
                     version += 1
@@ -323,6 +348,11 @@ class PostgresLibraryStore(FixedFeatureSpace, LibraryStore):
                         (NOTIFY_CHANNEL, f"{self._library_id} {version}"),
                     )
             self._seen_version = version
+            for entry_id, entry in tx.written.items():  # committed: as the rows now are
+                if entry is None:
+                    self._decoded.pop(entry_id, None)
+                else:
+                    self._decoded[entry_id] = (version, entry)
 
     def subscribe(self, on_change: Callable[[], None]) -> Subscription:
         """Call ``on_change()`` from a listener thread within milliseconds of another
@@ -355,53 +385,4 @@ class PostgresLibraryStore(FixedFeatureSpace, LibraryStore):
         return (
             f"PostgresLibraryStore({self._shown!r}, encoder_id={self._encoder_id!r}, "
             f"embedding_dim={self._dim}, embodiment={self._embodiment!r})"
-        )
-
-
-class _PgTransaction(LibraryTransaction, SyncReceipts):
-    """The handle :meth:`PostgresLibraryStore.transaction` yields (valid inside its block)."""
-
-    def __init__(
-        self, store: PostgresLibraryStore, conn: psycopg.Connection[Any], *, others_committed: bool
-    ) -> None:
-        self._store = store
-        self._conn = conn
-        self._others_committed = others_committed
-        self.wrote = False
-
-    @property
-    def others_committed(self) -> bool:
-        return self._others_committed
-
-    def load_all(self) -> list[DangerEntry]:
-        return self._store._select_all(self._conn)
-
-    def upsert(self, entries: Sequence[DangerEntry]) -> None:
-        batch = self._store.check_batch(entries)
-        if batch:
-            lib = self._store._library_id
-            with self._conn.cursor() as cur:
-                cur.executemany(UPSERT_SQL, [(lib, *entry_to_row(e)) for e in batch])
-            self.wrote = True
-
-    def delete(self, entry_id: str) -> bool:
-        cur = self._conn.execute(
-            "DELETE FROM dfm2_entries WHERE library_id = %s AND entry_id = %s",
-            (self._store._library_id, entry_id),
-        )
-        self.wrote = self.wrote or cur.rowcount > 0
-        return cur.rowcount > 0
-
-    # -- SyncReceipts -------------------------------------------------------------------
-
-    def has_receipt(self, sync_id: str) -> bool:
-        row = self._conn.execute(
-            "SELECT 1 FROM dfm2_sync_receipts WHERE sync_id = %s", (sync_id,)
-        ).fetchone()
-        return row is not None
-
-    def add_receipt(self, sync_id: str, peer_id: str) -> None:
-        self._conn.execute(
-            "INSERT INTO dfm2_sync_receipts (sync_id, library_id, peer_id) VALUES (%s, %s, %s)",
-            (sync_id, self._store._library_id, peer_id),
         )
