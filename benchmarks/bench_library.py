@@ -7,8 +7,9 @@ fitted field and 4 cause voxels each) and each store, prints medians of
   * match       DangerLibrary.match(one query, k=5): the fast loop's lookup
   * match x64   the same for a batch of 64 queries
   * cold load   open the store and build the DangerLibrary (every row read and checked)
-  * refresh     DangerLibrary.refresh() after a fleet-mate's commit (what LISTEN/NOTIFY
-                triggers; today a full re-read, like the cold load without connecting)
+  * refresh     DangerLibrary.refresh() after another writer added one entry (what a
+                LISTEN/NOTIFY triggers): SQLite re-reads and re-checks every row,
+                PostgreSQL fetches only the rows written since (written_version)
 
 Matching runs in NumPy over the library's cached (K, D) matrix, whichever store is
 behind it: the store only decides how fast the cache is (re)loaded. The PostgreSQL
@@ -22,6 +23,7 @@ Run:  .venv/bin/python benchmarks/bench_library.py [--sizes 1000,10000,100000]
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import tempfile
 import time
@@ -40,11 +42,21 @@ ENCODER_ID = "bench/minilm-384"
 EMBODIMENT = "quadrotor"
 
 
-def median_time_s(fn: Callable[[], object], repeats: int) -> float:
-    """Median wall time of ``fn`` over ``repeats`` calls after one warm-up call."""
-    fn()
+def median_time_s(
+    fn: Callable[[], object],
+    repeats: int,
+    *,
+    warm_up: bool = True,
+    before: Callable[[], object] | None = None,
+) -> float:
+    """Median wall time of ``fn`` over ``repeats`` calls (after one warm-up call unless
+    ``warm_up`` is False); ``before()`` runs untimed before each call."""
+    if warm_up:
+        fn()
     times = []
     for _ in range(repeats):
+        if before is not None:
+            before()
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
@@ -108,7 +120,7 @@ def bench_store(
     with open_store(location, ENCODER_ID, dim, embodiment=EMBODIMENT) as store:
         store.upsert(entries)
     fill_s = time.perf_counter() - t0
-    slow = max(3, repeats // 10) if len(entries) >= 50_000 else max(5, repeats // 4)
+    slow = 3 if len(entries) >= 50_000 else max(5, repeats // 4)
 
     def cold() -> DangerLibrary:
         store = open_store(location, ENCODER_ID, dim, embodiment=EMBODIMENT)
@@ -116,14 +128,21 @@ def bench_store(
         library.close()
         return library
 
-    load_s = median_time_s(cold, slow)
+    load_s = median_time_s(cold, slow, warm_up=False)
     store = open_store(location, ENCODER_ID, dim, embodiment=EMBODIMENT)
     library = DangerLibrary(ENCODER_ID, dim, store)
     assert len(library) == len(entries)
     one, batch = queries[0], queries[:64]
     match_s = median_time_s(lambda: library.match(one, k=5), repeats)
     batch_s = median_time_s(lambda: library.match(batch, k=5), repeats)
-    refresh_s = median_time_s(library.refresh, slow)
+    mate = open_store(location, ENCODER_ID, dim, embodiment=EMBODIMENT)
+    news = iter(make_entries(slow, dim, np.random.default_rng(-len(entries) % 2**32)))
+    renamed = (dataclasses.replace(e, entry_id=f"mate-{e.entry_id}") for e in news)
+    refresh_s = median_time_s(
+        library.refresh, slow, warm_up=False, before=lambda: mate.upsert([next(renamed)])
+    )
+    assert len(library) == len(entries) + slow
+    mate.close()
     library.close()
     return {
         "fill_s": fill_s,

@@ -268,6 +268,11 @@ class PostgresLibraryStore(FixedFeatureSpace, LibraryStore):
         return f"{self._fleet_id}/{self._library_id}"
 
     @property
+    def library_id(self) -> int:
+        """The namespace's row id in ``dfm2_libraries``."""
+        return self._library_id
+
+    @property
     def seen_version(self) -> int | None:
         """The namespace's version as of this store's last read or write."""
         return self._seen_version

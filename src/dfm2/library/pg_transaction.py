@@ -45,7 +45,7 @@ class PgTransaction(LibraryTransaction, SyncReceipts):
     def upsert(self, entries: Sequence[DangerEntry]) -> None:
         batch = self._store.check_batch(entries)
         if batch:
-            lib, version = self._store._library_id, self._version
+            lib, version = self._store.library_id, self._version
             with self._conn.cursor() as cur:
                 cur.executemany(UPSERT_SQL, [(lib, version, *entry_to_row(e)) for e in batch])
             self.written.update((e.entry_id, e) for e in batch)
@@ -58,7 +58,7 @@ class PgTransaction(LibraryTransaction, SyncReceipts):
     def delete(self, entry_id: str) -> bool:
         cur = self._conn.execute(
             "DELETE FROM dfm2_entries WHERE library_id = %s AND entry_id = %s",
-            (self._store._library_id, entry_id),
+            (self._store.library_id, entry_id),
         )
         if cur.rowcount > 0:
             self.written[entry_id] = None
@@ -75,5 +75,5 @@ class PgTransaction(LibraryTransaction, SyncReceipts):
     def add_receipt(self, sync_id: str, peer_id: str) -> None:
         self._conn.execute(
             "INSERT INTO dfm2_sync_receipts (sync_id, library_id, peer_id) VALUES (%s, %s, %s)",
-            (sync_id, self._store._library_id, peer_id),
+            (sync_id, self._store.library_id, peer_id),
         )
