@@ -8,9 +8,16 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from dfm2.disturbance.base import FieldParams
-from dfm2.library import JSON_SCHEMA_VERSION, DangerEntry, DangerLibrary, SqliteLibraryStore
+from dfm2.library import (
+    JSON_SCHEMA_VERSION,
+    DangerEntry,
+    DangerLibrary,
+    LibraryStore,
+    SqliteLibraryStore,
+)
 
 ENCODER_ID = "test-encoder/v1"
 DIM = 16
@@ -155,3 +162,28 @@ def assert_same_as_sequential(got: DangerEntry, n_writers: int, n: int) -> None:
         e.field.n_samples for w in range(n_writers) for e in near_duplicates(w, base, n)
     )
     assert _without_time(got) == _without_time(want)
+
+
+def check_others_committed(one: LibraryStore, two: LibraryStore) -> None:
+    """Two stores on one empty library (two connections): a transaction of ``one`` says
+    whether ``two`` committed since ``one`` last read or wrote, and one that raises
+    leaves nothing behind. Closes both."""
+    one.load_all()
+    with one.transaction() as tx:
+        assert not tx.others_committed
+        tx.upsert(make_entries(1, seed=1))
+    with one.transaction() as tx:
+        assert not tx.others_committed  # its own commit does not count
+    two.upsert(make_entries(2, seed=2))
+    with one.transaction() as tx:
+        assert tx.others_committed
+        assert len(tx.load_all()) == 3
+    with one.transaction() as tx:
+        assert not tx.others_committed
+    with pytest.raises(RuntimeError, match="boom"), one.transaction() as tx:
+        tx.delete(make_entries(1, seed=1)[0].entry_id)
+        tx.upsert(make_entries(3, seed=9))
+        raise RuntimeError("boom")
+    assert len(two.load_all()) == 3  # all of it rolled back
+    one.close()
+    two.close()

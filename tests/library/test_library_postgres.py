@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from library_factories import DIM, ENCODER_ID, make_entries, make_entry
+from library_factories import DIM, ENCODER_ID, check_others_committed, make_entries, make_entry
 
 from dfm2.library import (
     DangerLibrary,
@@ -129,23 +129,7 @@ def test_a_newer_schema_is_refused_naming_the_url(pg_url: str) -> None:
 
 
 def test_others_committed_and_rollback(pg_url: str) -> None:
-    one, two = _store(pg_url), _store(pg_url)
-    one.load_all()
-    with one.transaction() as tx:
-        assert not tx.others_committed
-        tx.upsert(make_entries(1, seed=1))
-    with one.transaction() as tx:
-        assert not tx.others_committed  # its own commit does not count
-    two.upsert(make_entries(2, seed=2))
-    with one.transaction() as tx:
-        assert tx.others_committed and len(tx.load_all()) == 3
-    with pytest.raises(RuntimeError, match="boom"), one.transaction() as tx:
-        tx.delete(make_entries(1, seed=1)[0].entry_id)
-        tx.upsert(make_entries(3, seed=9))
-        raise RuntimeError("boom")
-    assert len(two.load_all()) == 3  # all of it rolled back
-    one.close()
-    two.close()
+    check_others_committed(_store(pg_url), _store(pg_url))
 
 
 def test_a_writer_that_cannot_get_the_lock_fails_naming_the_url(pg_url: str) -> None:

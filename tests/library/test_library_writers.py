@@ -11,6 +11,7 @@ from library_factories import (
     ENCODER_ID,
     assert_same_as_sequential,
     base_fan,
+    check_others_committed,
     make_entries,
     make_entry,
     merge_all,
@@ -121,26 +122,9 @@ def test_refresh_takes_in_other_writers_and_keeps_unchanged_objects(tmp_path: Pa
 
 def test_a_transaction_says_whether_another_connection_committed(tmp_path: Path) -> None:
     db = tmp_path / "lib.db"
-    one = SqliteLibraryStore(db, ENCODER_ID, DIM)
-    two = SqliteLibraryStore(db, ENCODER_ID, DIM)
-    one.load_all()
-    with one.transaction() as tx:
-        assert not tx.others_committed
-        tx.upsert(make_entries(1, seed=1))
-    with one.transaction() as tx:
-        assert not tx.others_committed  # its own commit does not count
-    two.upsert(make_entries(2, seed=2))
-    with one.transaction() as tx:
-        assert tx.others_committed
-        assert len(tx.load_all()) == 3
-    with one.transaction() as tx:
-        assert not tx.others_committed
-    with pytest.raises(RuntimeError, match="boom"), one.transaction() as tx:
-        tx.delete(make_entries(1, seed=1)[0].entry_id)
-        raise RuntimeError("boom")
-    assert len(two.load_all()) == 3  # rolled back
-    one.close()
-    two.close()
+    check_others_committed(
+        SqliteLibraryStore(db, ENCODER_ID, DIM), SqliteLibraryStore(db, ENCODER_ID, DIM)
+    )
 
 
 def test_a_read_only_store_changes_no_byte_and_refuses_writes(tmp_path: Path) -> None:

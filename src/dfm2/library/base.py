@@ -13,6 +13,7 @@ from collections.abc import Callable, Mapping, Sequence
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from types import TracebackType
+from typing import Any
 
 import numpy as np
 
@@ -58,6 +59,32 @@ class LibraryTransaction(ABC):
     @abstractmethod
     def delete(self, entry_id: str) -> bool:
         """Remove one entry (commits with the transaction); returns whether it existed."""
+
+
+class ConnectionTransaction(LibraryTransaction):
+    """What the SQL stores' transaction handles share: the ``store``, its connection
+    ``conn`` inside the open transaction, ``read_all(conn)`` reading every entry through
+    it, and whether others committed before it began."""
+
+    def __init__(
+        self,
+        store: LibraryStore,
+        conn: Any,
+        read_all: Callable[[Any], list[DangerEntry]],
+        *,
+        others_committed: bool,
+    ) -> None:
+        self._store = store
+        self._conn = conn
+        self._read_all = read_all
+        self._others_committed = others_committed
+
+    @property
+    def others_committed(self) -> bool:
+        return self._others_committed
+
+    def load_all(self) -> list[DangerEntry]:
+        return self._read_all(self._conn)
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,6 @@ import tempfile
 from collections.abc import Sequence
 from glob import glob
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 SUPERUSER = "dfm2"  # the cluster's bootstrap superuser (trust auth: no password)
@@ -140,12 +139,7 @@ class LocalPostgres:
     def __enter__(self) -> LocalPostgres:
         return self.start()
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()
 
 

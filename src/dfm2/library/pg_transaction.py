@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Any
 
 import psycopg
 
-from dfm2.library.base import LibraryTransaction, SyncReceipts
+from dfm2.library.base import ConnectionTransaction, SyncReceipts
 from dfm2.library.entry import DangerEntry
 from dfm2.library.pg_schema import UPSERT_SQL
 from dfm2.library.rows import entry_to_row
@@ -16,7 +16,7 @@ if TYPE_CHECKING:
     from dfm2.library.pg_store import PostgresLibraryStore
 
 
-class PgTransaction(LibraryTransaction, SyncReceipts):
+class PgTransaction(ConnectionTransaction, SyncReceipts):
     """The handle :meth:`PostgresLibraryStore.transaction` yields (valid inside its
     block): its writes carry the namespace version the transaction will commit as, and
     :attr:`written` tells the store which rows it knows as written once it commits."""
@@ -29,23 +29,15 @@ class PgTransaction(LibraryTransaction, SyncReceipts):
         *,
         others_committed: bool,
     ) -> None:
-        self._store = store
-        self._conn = conn
+        super().__init__(store, conn, store._select_all, others_committed=others_committed)
+        self._library_id = store.library_id
         self._version = version  # what the namespace's version becomes if this writes
-        self._others_committed = others_committed
         self.written: dict[str, DangerEntry | None] = {}  # entry id -> as written (None: deleted)
-
-    @property
-    def others_committed(self) -> bool:
-        return self._others_committed
-
-    def load_all(self) -> list[DangerEntry]:
-        return self._store._select_all(self._conn)
 
     def upsert(self, entries: Sequence[DangerEntry]) -> None:
         batch = self._store.check_batch(entries)
         if batch:
-            lib, version = self._store.library_id, self._version
+            lib, version = self._library_id, self._version
             with self._conn.cursor() as cur:
                 cur.executemany(UPSERT_SQL, [(lib, version, *entry_to_row(e)) for e in batch])
             self.written.update((e.entry_id, e) for e in batch)
@@ -58,7 +50,7 @@ class PgTransaction(LibraryTransaction, SyncReceipts):
     def delete(self, entry_id: str) -> bool:
         cur = self._conn.execute(
             "DELETE FROM dfm2_entries WHERE library_id = %s AND entry_id = %s",
-            (self._store.library_id, entry_id),
+            (self._library_id, entry_id),
         )
         if cur.rowcount > 0:
             self.written[entry_id] = None
@@ -75,5 +67,5 @@ class PgTransaction(LibraryTransaction, SyncReceipts):
     def add_receipt(self, sync_id: str, peer_id: str) -> None:
         self._conn.execute(
             "INSERT INTO dfm2_sync_receipts (sync_id, library_id, peer_id) VALUES (%s, %s, %s)",
-            (sync_id, self._store.library_id, peer_id),
+            (sync_id, self._library_id, peer_id),
         )

@@ -33,6 +33,7 @@ from os import PathLike
 from pathlib import Path
 
 from dfm2.library.base import (
+    ConnectionTransaction,
     LibraryCorruptError,
     LibraryMismatchError,
     LibraryStore,
@@ -326,7 +327,9 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
         refuses with ``ValueError`` naming the path."""
         with self._transaction() as conn:
             version = self._data_version(conn)
-            yield _SqliteTransaction(self, conn, others_committed=version != self._seen_version)
+            yield _SqliteTransaction(
+                self, conn, self._select_all, others_committed=version != self._seen_version
+            )
             self._seen_version = version  # own commits do not change data_version
 
     def close(self) -> None:
@@ -345,22 +348,8 @@ class SqliteLibraryStore(FixedFeatureSpace, LibraryStore):
         )
 
 
-class _SqliteTransaction(LibraryTransaction, SyncLedger):
+class _SqliteTransaction(ConnectionTransaction, SyncLedger):
     """The handle :meth:`SqliteLibraryStore.transaction` yields (valid inside its block)."""
-
-    def __init__(
-        self, store: SqliteLibraryStore, conn: sqlite3.Connection, *, others_committed: bool
-    ) -> None:
-        self._store = store
-        self._conn = conn
-        self._others_committed = others_committed
-
-    @property
-    def others_committed(self) -> bool:
-        return self._others_committed
-
-    def load_all(self) -> list[DangerEntry]:
-        return self._store._select_all(self._conn)
 
     def upsert(self, entries: Sequence[DangerEntry]) -> None:
         for entry in self._store.check_batch(entries):
