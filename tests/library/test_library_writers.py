@@ -160,3 +160,27 @@ def test_a_writer_that_cannot_get_the_lock_fails_naming_the_file(tmp_path: Path)
     assert len(waiter) == 3  # and it took in the holder's two entries on the way
     holder.close()
     waiter.close()
+
+
+def test_refresh_after_another_writer_only_added_appends_and_keeps_snapshots(
+    tmp_path: Path,
+) -> None:
+    db = tmp_path / "lib.db"
+    a, b = _two_writers(db)
+    first, second, third = make_entries(3, seed=10)
+    a.add(first)
+    a.add(second)
+    b.refresh()
+    snapshot, kept = b.embeddings(), b.get(first.entry_id)
+    frozen = snapshot.copy()
+    a.add(third)
+    a.update(second.entry_id, embedding=np.ones(DIM), increment_encounter=False)
+    b.refresh()
+    assert b.entry_ids == (first.entry_id, second.entry_id, third.entry_id)
+    assert b.get(first.entry_id) is kept
+    assert np.array_equal(b.embeddings()[2], third.embedding)
+    np.testing.assert_allclose(b.embeddings()[1], np.full(DIM, DIM**-0.5), rtol=1e-6)
+    assert np.array_equal(snapshot, frozen)  # the earlier snapshot saw none of it
+    assert [m.entry.entry_id for m in b.match(third.embedding, k=1)[0]] == [third.entry_id]
+    a.close()
+    b.close()

@@ -147,11 +147,23 @@ class DangerLibrary(FixedFeatureSpace):
     # only once the store has committed.
 
     def _load(self, entries: Sequence[DangerEntry]) -> None:
-        """Rebuild the cache from the store's entries; unchanged entries keep their
-        objects. A fresh matrix, so earlier :meth:`embeddings` snapshots stay valid."""
-        for i, entry in enumerate(entries):
-            check_feature_space(entry, self._encoder_id, self._dim, f"store entry {i}")
+        """Bring the cache to the store's entries; unchanged entries keep their objects,
+        and earlier :meth:`embeddings` snapshots stay valid. When the store only added
+        entries after the cached ones or changed some in place (a fleet-mate's new
+        entry), only those are written; otherwise the matrix is rebuilt."""
         old = self._entries
+        changed = [
+            (i, e)
+            for i, e in enumerate(entries)
+            if (kept := old.get(e.entry_id)) is None or not (kept is e or kept == e)
+        ]
+        for i, entry in changed:
+            check_feature_space(entry, self._encoder_id, self._dim, f"store entry {i}")
+        n = len(self._ids)
+        if len(entries) >= n and [e.entry_id for e in entries[:n]] == self._ids:
+            for i, entry in changed:
+                (self._put if i < n else self._append)(entry)
+            return
         self._entries, self._ids, self._row, self._kinds = {}, [], {}, {}
         self._buf = np.empty((0, self._dim), dtype=np.float32)
         for entry in entries:
