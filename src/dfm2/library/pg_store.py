@@ -32,6 +32,7 @@ from typing import Any
 
 import psycopg
 from psycopg import errors as pg_errors
+from psycopg.rows import tuple_row
 
 from dfm2.library.base import (
     LibraryCorruptError,
@@ -282,16 +283,13 @@ class PostgresLibraryStore(FixedFeatureSpace, LibraryStore):
         or wrote them are fetched and decoded (``written_version``), the others are the
         entry objects decoded before (a read-only store on a v1 database decodes all)."""
         if self.schema_version < 2:
-            rows = conn.execute(SELECT_ALL_V1_SQL, (self._library_id,)).fetchall()
-            listed, stale, known = rows, rows, {}
+            stale = conn.execute(SELECT_ALL_V1_SQL, (self._library_id,)).fetchall()
+            listed, known = [(r["entry_id"], r["written_version"]) for r in stale], {}
         else:
-            listed = conn.execute(SELECT_VERSIONS_SQL, (self._library_id,)).fetchall()
+            with conn.cursor(row_factory=tuple_row) as cur:  # K small rows: tuples are cheaper
+                listed = cur.execute(SELECT_VERSIONS_SQL, (self._library_id,)).fetchall()
             known = self._decoded
-            ids = [
-                r["entry_id"]
-                for r in listed
-                if known.get(r["entry_id"], (-1,))[0] != r["written_version"]
-            ]
+            ids = [eid for eid, v in listed if known.get(eid, (-1,))[0] != v]
             stale = (
                 conn.execute(SELECT_ENTRIES_SQL, (self._library_id, ids)).fetchall() if ids else []
             )
@@ -303,9 +301,7 @@ class PostgresLibraryStore(FixedFeatureSpace, LibraryStore):
                 raise LibraryCorruptError(
                     f"url: {self.location}: entry {row['entry_id']!r} is damaged ({exc})"
                 ) from None
-        self._decoded = {
-            r["entry_id"]: fresh.get(r["entry_id"]) or known[r["entry_id"]] for r in listed
-        }
+        self._decoded = {eid: fresh.get(eid) or known[eid] for eid, _ in listed}
         return [entry for _, entry in self._decoded.values()]
 
     def _version(self, conn: psycopg.Connection[Any], lock: str = "") -> int:
