@@ -12,6 +12,12 @@ from collections.abc import Iterable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+CONSTANT_RTOL = 1e-9
+"""Relative tolerance of "constant": values whose spread is at most this fraction of
+their magnitude differ by rounding and accumulated float error, not by information
+(a float64 carries ~16 digits; a signal computed through a simulator or a filter
+keeps far fewer). Used wherever a spread or a scale is compared with "zero"."""
+
 
 def as_float_array(
     value: ArrayLike,
@@ -56,6 +62,23 @@ def as_points(value: ArrayLike, name: str, *, min_rows: int = 1) -> NDArray[np.f
     if arr.shape == (3,):
         arr = arr[None, :]
     return as_float_array(arr, name, ndim=2, last_dim=3, min_rows=min_rows)
+
+
+def is_constant(values: NDArray[np.float64], rtol: float = CONSTANT_RTOL) -> bool:
+    """Whether the finite ``values`` (any shape) are constant to within ``rtol`` of
+    their largest magnitude: ``max − min <= rtol · max|v|``. Scale-free (``v`` and
+    ``1e200 · v`` answer alike); empty, single-valued and all-zero arrays are constant.
+    A bare ``ptp == 0`` misses constants that rounding left a few ulps apart."""
+    if values.size == 0:
+        return True
+    spread = float(np.max(values)) - float(np.min(values))
+    return spread <= rtol * float(np.max(np.abs(values)))
+
+
+def is_negligible(value: float, reference: float, rtol: float = CONSTANT_RTOL) -> bool:
+    """Whether ``|value| <= rtol · |reference|``: a spread or scale ``value`` that is
+    rounding noise next to the magnitude ``reference`` (both in the same unit)."""
+    return abs(value) <= rtol * abs(reference)
 
 
 def check_same_length(a: np.ndarray, a_name: str, b: np.ndarray, b_name: str) -> None:

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dfm2._checks import is_constant
 from dfm2.agent.config import AgentConfig
 from dfm2.disturbance import ShapePriorTable, VoxelKernelField
 from dfm2.library import DangerLibrary
@@ -70,7 +71,7 @@ def fit_cause_field(
     else:
         field, mode = _fit_new(description, centers_m, X_m, nu, priors, config)
         info["mode"] = mode
-    info["r2"] = float(field.score(X_m, nu)) if np.ptp(nu) > 0 else 0.0
+    info["r2"] = float(field.score(X_m, nu)) if not is_constant(nu) else 0.0
     return field, info
 
 
@@ -86,7 +87,7 @@ def _fit_new(
     if prior is not None:
         f = VoxelKernelField(config.fit.field, fixed_length_scales_m=prior.length_scales_m)
         return f.fit(centers_m, X_m, nu), "class-prior"
-    if len(nu) >= config.fit.min_free_fit_samples and np.ptp(nu) > 0:
+    if len(nu) >= config.fit.min_free_fit_samples and not is_constant(nu):
         lo, hi = config.fit.field.length_scale_bounds_m
         try:
             f, mode = None, "free-xy"

@@ -13,9 +13,16 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from dfm2._checks import as_float_array, check_positive
 from dfm2.disturbance.kernel import DEFAULT_CUTOFF_SIGMAS
+
+SIGNAL_MAGNITUDE_MAX = 1e100
+"""Largest |d| (and smallest non-zero max |d|: 1 / this) a field accepts, in signal
+units. The shape fit is scale-free, but the posterior is kept in signal units: Σd²,
+σ_n² and Σ_w are squares of the signal, which overflow (or lose their digits) for
+|d| beyond ~1e±154; 1e±100 leaves room for many samples and small prior precisions."""
 
 
 @dataclass(frozen=True)
@@ -98,6 +105,21 @@ def check_length_scales(value: object, name: str) -> tuple[float, float] | None:
     if ls.shape != (2,) or np.any(ls <= 0):
         raise ValueError(f"{name}: need (ℓxy, ℓz) > 0, got {value}")
     return (float(ls[0]), float(ls[1]))
+
+
+def check_signal(value: object, name: str) -> NDArray[np.float64]:
+    """(N,) finite float signal whose largest magnitude is 0 or within
+    [1 / SIGNAL_MAGNITUDE_MAX, SIGNAL_MAGNITUDE_MAX]; ``ValueError`` naming it otherwise."""
+    d = as_float_array(value, name, ndim=1)  # type: ignore[arg-type]
+    top, lo = (float(np.max(np.abs(d))) if d.size else 0.0), 1.0 / SIGNAL_MAGNITUDE_MAX
+    if top != 0.0 and not lo <= top <= SIGNAL_MAGNITUDE_MAX:
+        raise ValueError(
+            f"{name}: largest magnitude {top:.3g} is outside [{lo:g}, "
+            f"{SIGNAL_MAGNITUDE_MAX:g}]: the field's "
+            "variances (signal units²) cannot be represented; express the signal in "
+            "another unit"
+        )
+    return d
 
 
 def check_number(value: object, name: str, *, allow_zero: bool = False) -> float:

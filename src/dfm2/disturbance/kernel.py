@@ -8,8 +8,10 @@ only inside the block's box grown by the cut-off radius, tested one coordinate
 column at a time, so queries far from a hazard cost almost nothing. The pairs that
 survive are summed densely (block by block, in chunks); only when they are many
 (``_DENSE_PAIRS_MAX``: large voxel sets, where few of them lie within the cut-off)
-does a dual-tree ``scipy.spatial.cKDTree`` search find them instead. Both give the
-same values to rounding. :class:`KernelPairs` serves the shape fit, which
+does a dual-tree ``scipy.spatial.cKDTree`` search find them instead, over chunks of
+query points with at most ``_TREE_PAIRS_MAX`` candidate pairs each, so memory stays
+bounded (≈ 300 MB for 50 000 voxels × 10 000 points all within reach of each other).
+Both give the same values to rounding. :class:`KernelPairs` serves the shape fit, which
 evaluates φ_ker on the same samples for many ℓ: it keeps each pair's squared
 offsets, so a new ℓ costs one exp per pair. :func:`anisotropic_kernel_sum` is the
 dense O(N·V) reference.
@@ -32,6 +34,10 @@ _BLOCK_VOXELS = 64
 # evaluated densely (≈ 15 ns a pair), beyond it through the dual-tree search (which
 # costs ≈ 8× more per pair it finds, but finds only those within the cut-off).
 _DENSE_PAIRS_MAX = 1 << 19
+# The dual-tree search meets at most this many candidate (point × voxel) pairs at a
+# time (query points taken in chunks), so its pair list (≈ 64 bytes a pair at peak)
+# stays within a few hundred MB however many voxels and points there are.
+_TREE_PAIRS_MAX = 1 << 22
 # exp(−x) stays a normal float (no slow underflow) for x below this.
 _EXP_SAFE = 700.0
 # Dense evaluation works on (voxel × point) chunks of at most this many pairs, so its
@@ -127,14 +133,20 @@ class KernelTemplate:
         if idx.size == 0:
             return phi
         if len(self._blocks) == 1:
-            hits = [idx]
+            local = [np.arange(idx.size)]
         else:
             near = cols[:, idx]
-            hits = [idx[points_in_box(near, lo, hi)] for _, lo, hi, _ in self._blocks]
-        pairs = sum(rows.size * b[0].shape[1] for rows, b in zip(hits, self._blocks, strict=True))
+            local = [points_in_box(near, lo, hi) for _, lo, hi, _ in self._blocks]
+        sizes = [b[0].shape[1] for b in self._blocks]
+        pairs = sum(rows.size * n for rows, n in zip(local, sizes, strict=True))
         if pairs > _DENSE_PAIRS_MAX:
-            phi[idx] = self._tree_sum(X[idx] * self._scale)
+            per_point = np.zeros(idx.size, dtype=np.int64)  # candidate pairs of each point
+            for rows, n in zip(local, sizes, strict=True):
+                per_point[rows] += n
+            for part in _chunks(per_point, _TREE_PAIRS_MAX):
+                phi[idx[part]] = self._tree_sum(X[idx[part]] * self._scale)
             return phi
+        hits = [idx[rows] for rows in local]
         half_cut2 = 0.5 * self.cutoff_sigmas**2
         for rows, (c, _, _, deep) in zip(hits, self._blocks, strict=True):
             step = max(1, _CHUNK_PAIRS // c.shape[1])
@@ -165,6 +177,20 @@ class KernelTemplate:
         q = pairs["v"] ** 2 * (1.0 / self.length_scale_xy_m**2)
         contrib = np.where(q <= self.cutoff_sigmas**2, np.exp(-0.5 * q), 0.0)
         return np.bincount(pairs["i"], weights=contrib, minlength=len(Xs))
+
+
+def _chunks(per_point: NDArray[np.int64], budget: int) -> list[slice]:
+    """Consecutive slices of the points whose counts ``per_point`` (M,) sum to at most
+    ``budget`` each (a point whose own count exceeds it is a slice alone); one slice
+    when the total fits."""
+    ends = np.cumsum(per_point)
+    out, start = [], 0
+    while start < len(ends):
+        before = ends[start - 1] if start else 0
+        stop = max(int(np.searchsorted(ends, before + budget, side="right")), start + 1)
+        out.append(slice(start, stop))
+        start = stop
+    return out
 
 
 class KernelPairs:

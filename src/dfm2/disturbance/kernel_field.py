@@ -52,13 +52,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from sklearn.base import BaseEstimator
 
-from dfm2._checks import as_float_array, as_points, check_same_length
+from dfm2._checks import CONSTANT_RTOL, as_points, check_same_length, is_constant
 from dfm2.disturbance.base import FieldParams, NotFittedError
 from dfm2.disturbance.config import (
     KernelFieldConfig,
     check_config,
     check_length_scales,
     check_number,
+    check_signal,
     config_from_dict,
     config_to_dict,
 )
@@ -139,14 +140,15 @@ class VoxelKernelField(BaseEstimator):
         cfg, fixed_ls = self._checked_params()
         C = as_points(centers, "centers")
         X = as_points(X, "X")
-        d = as_float_array(d, "d", ndim=1)
+        d = check_signal(d, "d")
         check_same_length(X, "X", d, "d")
         if fixed_ls is None:
             if len(d) < 4:
                 raise ValueError(f"d: fitting the shape needs at least 4 samples, got {len(d)}")
-            if np.ptp(d) == 0:
+            if is_constant(d):
                 raise ValueError(
-                    "d: is constant, so the disturbance shape cannot be identified "
+                    "d: is constant (to within 1e-9 of its magnitude), so the disturbance "
+                    "shape cannot be identified "
                     "(give fixed_length_scales_m or collect more varied samples)"
                 )
             ls, phi = fit_shape(C, X, d, cfg)
@@ -183,7 +185,7 @@ class VoxelKernelField(BaseEstimator):
         elif centers is not None:
             raise ValueError("centers: only accepted on the first partial_fit of an unfitted field")
         X = as_points(X, "X")
-        d = as_float_array(d, "d", ndim=1)
+        d = check_signal(d, "d")
         check_same_length(X, "X", d, "d")
         if start is not None:  # inputs checked: only now does the field change
             self._set_shape(*start)
@@ -216,17 +218,18 @@ class VoxelKernelField(BaseEstimator):
 
     def score(self, X: ArrayLike, d: ArrayLike) -> float:
         """Coefficient of determination R² of the mean prediction on (X, d). For a
-        constant ``d`` (values differing by no more than rounding, whose float variance
-        may still be 1e-33) R² is undefined: 1.0 for a prediction as constant and
-        equal, else 0.0 (scikit-learn's convention)."""
+        constant ``d`` (values agreeing to 1e-9 of their magnitude, whose float
+        variance may still be 1e-33: ``dfm2._checks.is_constant``) R² is undefined:
+        1.0 for a prediction equal to it to that tolerance, else 0.0 (scikit-learn's
+        convention). ``d`` is checked like ``fit``'s (finite, |d| ≤ 1e100)."""
         self._check_fitted("score")
-        d = as_float_array(d, "d", ndim=1)
+        d = check_signal(d, "d")
         pred = self.predict(X)
         check_same_length(pred, "X", d, "d")
         ss_res = float(((d - pred) ** 2).sum())
-        tiny = 4 * np.finfo(float).eps * max(float(np.max(np.abs(d))), 1e-300)
-        if d.size == 0 or float(np.ptp(d)) <= tiny:
-            return 1.0 if ss_res <= (tiny**2) * max(d.size, 1) else 0.0
+        if is_constant(d):
+            tol = CONSTANT_RTOL * float(np.max(np.abs(d), initial=0.0))
+            return 1.0 if ss_res <= tol**2 * max(d.size, 1) else 0.0
         return 1.0 - ss_res / float(((d - d.mean()) ** 2).sum())
 
     # ----------------------------------------------------------- transfer / io

@@ -4,7 +4,9 @@ Conjugate prior w ~ N(m0, σ_n² Λ0⁻¹) with diagonal Λ0, and a scaled-inver
 prior (ν0, s0²) on σ_n² (see :mod:`dfm2.disturbance.kernel_field` for why):
 
     P = ΦᵀΦ + Λ0,   m = P⁻¹(Φᵀd + Λ0 m0),   Σ_w = σ_n² P⁻¹,
-    σ_n² = (ν0 s0² + ‖d − Φm‖² + (m − m0)ᵀΛ0(m − m0)) / (ν0 + max(N − 2, 0)).
+    σ_n² = (ν0 s0² + ‖d − Φm‖² + (m − m0)ᵀΛ0(m − m0)) / (ν0 + max(N − 2, 0)),
+
+floored at 10⁻¹² s0² (reached only with ν0 = 0 and a perfect fit).
 
 Everything depends on the data only through (ΦᵀΦ, Φᵀd, Σd², N), which
 :meth:`IntensityPosterior.add` accumulates: an exact recursive update.
@@ -23,6 +25,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+
+NOISE_VAR_FLOOR_REL = 1e-12
+"""σ_n² is at least this fraction of the prior guess s0² (signal units²)."""
 
 
 def solve_sym2(a: Any, b: Any, c: Any, r0: Any, r1: Any) -> tuple[Any, Any]:
@@ -74,7 +79,9 @@ class IntensityPosterior:
         rss = self.sum_sq + m0 @ lam @ m0 - mean @ precision @ mean
         dof = prior_noise_dof + max(self.n - 2, 0)
         noise_var = (prior_noise_dof * prior_noise_var + max(rss, 0.0)) / max(dof, 1e-12)
-        noise_var = max(noise_var, 1e-12)
+        # a floor against σ_n² = 0 (ν0 = 0 and a perfect fit), in the prior's unit so
+        # that a signal and its prior rescaled together give rescaled variances
+        noise_var = max(noise_var, NOISE_VAR_FLOOR_REL * prior_noise_var)
         return mean, noise_var * precision_inv, noise_var
 
 

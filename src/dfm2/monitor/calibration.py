@@ -6,7 +6,7 @@ the detection threshold θ with a robust rule::
 
     med   = median(ν)
     σ_MAD = 1.4826 · median(|ν − med|)
-    s     = σ_MAD if σ_MAD > 0 else std(ν)
+    s     = σ_MAD if σ_MAD > 10⁻⁹·|med| else std(ν)
     θ     = max(med + k·s,  Q_q(ν) + m·s,  θ_min)
 
 with ``k = k_mad`` (default 6), ``q = quantile`` (default 0.99, NumPy's linear
@@ -23,7 +23,10 @@ deviation that counts as adversity at all: a simulator without sensor noise
 calibrates θ to its numerical floor (millimetres for the simulated drone), and
 then every centimetre of a turn would open an event.  The std fallback for s
 handles quantised signals where more than half of the samples are identical
-(MAD = 0); if std is 0 too the run is constant and calibration is refused.
+(MAD = 0, or a few ulps of float jitter around the median).  A run whose values
+all agree to 10⁻⁹ of their magnitude (``dfm2._checks.is_constant``, whatever the
+signal's unit) is constant, and calibration is refused: rounding, not noise, would
+set θ.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from dfm2._checks import as_float_array, check_positive
+from dfm2._checks import as_float_array, check_positive, is_constant, is_negligible
 
 MAD_TO_SIGMA = 1.4826
 """Scale factor making the MAD a consistent estimator of a Gaussian σ."""
@@ -101,8 +104,9 @@ class Calibration:
 
     @property
     def scale(self) -> float:
-        """s, the σ estimate used by the rule (``mad_sigma``, or ``std`` when it is 0)."""
-        return self.mad_sigma if self.mad_sigma > 0 else self.std
+        """s, the σ estimate used by the rule (``mad_sigma``, or ``std`` when the MAD
+        is 0 or negligible next to the median)."""
+        return noise_scale(self.mad_sigma, self.std, self.median)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-serialisable dict, config included."""
@@ -128,12 +132,18 @@ class Calibration:
         return cls(**values, n_samples=int(data["n_samples"]), config=config)
 
 
+def noise_scale(mad_sigma: float, std: float, median: float) -> float:
+    """s of the threshold rule (signal units): ``mad_sigma`` unless it is at most
+    10⁻⁹·|median| (a quantised signal, or float jitter), then ``std``."""
+    return std if is_negligible(mad_sigma, median) else mad_sigma
+
+
 def calibrate(nu_samples: ArrayLike, config: CalibrationConfig | None = None) -> Calibration:
     """Threshold θ from the signal samples (N,) of a nominal calibration run.
 
     Raises ``ValueError`` naming ``nu_samples`` if it is not 1-D, has fewer than
-    ``config.min_samples`` values, contains NaN/inf, or is constant (its values
-    differ by no more than floating-point rounding).
+    ``config.min_samples`` values, contains NaN/inf, or is constant (its values agree
+    to 10⁻⁹ of their magnitude: ``dfm2._checks.is_constant``).
     """
     cfg = CalibrationConfig() if config is None else config
     nu = as_float_array(nu_samples, "nu_samples", ndim=1)
@@ -142,15 +152,14 @@ def calibrate(nu_samples: ArrayLike, config: CalibrationConfig | None = None) ->
             f"nu_samples: needs at least {cfg.min_samples} samples (min_samples), got {nu.shape[0]}"
         )
     median = float(np.median(nu))
-    mad_sigma = MAD_TO_SIGMA * float(np.median(np.abs(nu - median)))
-    std = float(np.std(nu))
-    spread = float(np.max(nu) - np.min(nu))  # exact: a constant's is 0 (its std may not be)
-    if spread <= 4 * np.finfo(float).eps * float(np.max(np.abs(nu))):
+    if is_constant(nu):
         raise ValueError(
-            f"nu_samples: constant calibration signal (all {nu.shape[0]} values = {median!r}); "
-            "cannot estimate a noise floor"
+            f"nu_samples: constant calibration signal (all {nu.shape[0]} values equal "
+            f"{median!r} to within 1e-9 of their magnitude); cannot estimate a noise floor"
         )
-    scale = mad_sigma if mad_sigma > 0 else std
+    mad_sigma = MAD_TO_SIGMA * float(np.median(np.abs(nu - median)))
+    std = _std(nu)
+    scale = noise_scale(mad_sigma, std, median)
     quantile_value = float(np.quantile(nu, cfg.quantile))
     threshold = max(
         median + cfg.k_mad * scale, quantile_value + cfg.margin_sigma * scale, cfg.min_threshold
@@ -166,3 +175,13 @@ def calibrate(nu_samples: ArrayLike, config: CalibrationConfig | None = None) ->
         n_samples=int(nu.shape[0]),
         config=cfg,
     )
+
+
+def _std(nu: np.ndarray) -> float:
+    """std(ν) (ddof = 0) for a non-constant ν of any magnitude: squares overflow
+    beyond |ν| ~ 1e154 and lose digits below ~1e-154, so such a signal is divided
+    by its largest magnitude first (in between, NumPy's own value)."""
+    top = float(np.max(np.abs(nu)))
+    if 1e-150 <= top <= 1e150:
+        return float(np.std(nu))
+    return top * float(np.std(nu / top))
