@@ -145,7 +145,8 @@ def check_number_fields(
 
     with ``bound`` ``"> low"`` (``strict``), ``"in [low, high]"`` (finite ``high``)
     or ``">= low"``, the bounds printed as given (``0`` → ``"> 0"``, ``0.0`` →
-    ``"> 0.0"``). So::
+    ``"> 0.0"``); with no bound at all (``low=-math.inf``) it is
+    ``f"{prefix}{name}: must be {what}, got {value!r}"``. So::
 
         check_number_fields(cfg, ("timeout_s",), strict=True)  # finite and > 0
         check_number_fields(cfg, ("weight",))                  # finite and >= 0
@@ -153,6 +154,7 @@ def check_number_fields(
         check_number_fields(cfg, ("threshold",), low=-1, high=1, what="a cosine similarity")
         check_number_fields(cfg, ("latency_s",), optional=True,
                             what="None or a finite number", prefix="reasoner.")
+        check_number_fields(cfg, ("offset",), low=-math.inf)  # any finite number
 
     ``prefix`` makes the name a dotted path (``"planner."``) in nested configs.
     """
@@ -165,7 +167,27 @@ def check_number_fields(
             bound = (
                 f"> {low}" if strict else f">= {low}" if high == math.inf else f"in [{low}, {high}]"
             )
-            raise ValueError(f"{prefix}{name}: must be {what} {bound}, got {v!r}")
+            if low == -math.inf and high == math.inf:
+                bound = ""
+            raise ValueError(f"{prefix}{name}: must be {what}{bound and ' '}{bound}, got {v!r}")
+
+
+def check_finite_tuple_fields(obj: object, names: Iterable[str], *, prefix: str = "") -> None:
+    """Check that each attribute ``names`` of ``obj`` is a (possibly nested) tuple or
+    list of finite real numbers (``int`` or ``float``, not ``bool``) — a point
+    (x, y, z), a (min, max) range, a list of pairs; else ``ValueError``
+    ``f"{prefix}{name}: must hold finite numbers, got {value!r}"``. Lengths and
+    ranges are the caller's to check."""
+    for name in names:
+        v = getattr(obj, name)
+        if not (isinstance(v, tuple | list) and _finite_leaves(v)):
+            raise ValueError(f"{prefix}{name}: must hold finite numbers, got {v!r}")
+
+
+def _finite_leaves(value: object) -> bool:
+    if isinstance(value, tuple | list):
+        return all(_finite_leaves(item) for item in value)
+    return not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
 
 
 def check_count_fields(

@@ -329,7 +329,8 @@ class TransferConfig:
         of a *re-identified* object adds (ρ·A)² to Var[A] (0: assume the same).
     complete_partial_views: a re-identified instance with fewer mapped voxels than the
         entry's cause is weighted up to the cause's voxel count, if it has at least
-        ``complete_min_voxels`` voxels, by at most ``max_voxel_weight``.
+        ``complete_min_voxels`` voxels, by at most ``max_voxel_weight`` (>= 1;
+        ``inf``: up to the whole cause, uncapped).
     online_learning, online_radius_m, online_writeback_samples: feed (x, ν) samples
         taken within this distance of a re-identified instance to its field, and write
         them back to the library entry every N samples and at mission end.

@@ -27,6 +27,7 @@ where numba is installed, ≈ 1 ms for a 240×180 frame at stride 4; NumPy other
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,8 +78,8 @@ class OccupancyMapConfig:
         check_positive(-self.miss_log_odds, "miss_log_odds")
         check_positive(self.decay_per_s, "decay_per_s", allow_zero=True)
         lo, hi = (float(v) for v in self.clamp)
-        if not lo < 0.0 < hi:
-            raise ValueError(f"clamp: needs low < 0 < high, got {self.clamp!r}")
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < 0.0 < hi):
+            raise ValueError(f"clamp: needs finite low < 0 < high, got {self.clamp!r}")
         if not 0.0 < self.occupied_threshold <= hi:
             raise ValueError(
                 f"occupied_threshold: must be in (0, {hi}], got {self.occupied_threshold!r}"

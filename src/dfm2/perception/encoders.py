@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar
 
+from dfm2._checks import check_number_fields
 from dfm2.perception.base import (
     ENCODER_OPTIONS,
     ENCODERS,
@@ -77,6 +78,9 @@ class NaRadioOptions:
     input_resolution: tuple[int, int] | None = None
     neighbourhood: bool = True
     gauss_std: float = 7.0
+
+    def __post_init__(self) -> None:
+        check_number_fields(self, ("gauss_std",), strict=True)
 
 
 BUILTIN_ENCODERS: dict[str, tuple[Any, type]] = {

@@ -32,6 +32,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from dfm2._checks import check_number_fields
 from dfm2.monitor.buffer import Frame
 from dfm2.perception.backprojection import backproject
 from dfm2.perception.base import DenseFeatures
@@ -60,10 +61,8 @@ class LocalisationConfig:
             raise ValueError(
                 f"similarity_threshold: must be in (0, 1), got {self.similarity_threshold}"
             )
-        if self.voxel_size_m <= 0:
-            raise ValueError(f"voxel_size_m: must be > 0, got {self.voxel_size_m}")
-        if not 0.0 <= self.min_cluster_share <= 1.0:
-            raise ValueError(f"min_cluster_share: must be in [0, 1], got {self.min_cluster_share}")
+        check_number_fields(self, ("voxel_size_m", "max_range_m"), strict=True)
+        check_number_fields(self, ("min_cluster_share",), high=1)
 
 
 @dataclass(frozen=True)

@@ -7,11 +7,13 @@ field, so fitted parameters can be compared against known values.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from dfm2._checks import check_finite_tuple_fields, check_number_fields
 from dfm2.disturbance.kernel import anisotropic_kernel_sum
 
 FloatArray = NDArray[np.float64]
@@ -46,6 +48,13 @@ class SyntheticFanConfig:
     passes: tuple[tuple[float, float], ...] = ((0.5, 1.5), (1.0, 2.0))
     pass_half_length_m: float = 2.5
     samples_per_pass: int = 20
+
+    def __post_init__(self) -> None:
+        lengths = ("voxel_size_m", "length_scale_xy_m", "length_scale_z_m", "pass_half_length_m")
+        check_number_fields(self, lengths, strict=True)
+        check_number_fields(self, ("noise_std",))
+        check_number_fields(self, ("intensity", "offset"), low=-math.inf)
+        check_finite_tuple_fields(self, ("face_center_m", "passes"))
 
     def to_dict(self) -> dict:
         """Plain dict for writing beside results."""

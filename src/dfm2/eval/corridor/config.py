@@ -6,8 +6,6 @@ import os
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from dfm2.eval.common.perception import check_perception, with_perception
 from dfm2.eval.common.suite import at_resolution, check_suite_config
 
@@ -51,8 +49,6 @@ class CorridorBenchConfig:
         unknown = [m for m in self.methods if m not in GROUND_METHODS and m not in self.agents]
         if unknown:
             raise ValueError(f"methods: unknown {unknown}; known: {sorted(GROUND_METHODS)}")
-        if not (np.isfinite(self.calibration_s) and self.calibration_s > 0):
-            raise ValueError(f"calibration_s: must be > 0, got {self.calibration_s!r}")
 
 
 @dataclass(frozen=True)

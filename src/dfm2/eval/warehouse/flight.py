@@ -22,6 +22,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from dfm2._checks import check_number_fields
 from dfm2.monitor import (
     BreachDetector,
     BufferConfig,
@@ -52,6 +53,10 @@ class PathFollowerConfig:
     ramp_s: float = 4.0
     position_gain: float = 1.0
     max_correction_mps: float = 1.5
+
+    def __post_init__(self) -> None:
+        check_number_fields(self, ("speed_mps", "ramp_s"), strict=True)
+        check_number_fields(self, ("position_gain", "max_correction_mps"))
 
 
 class PathFollower:

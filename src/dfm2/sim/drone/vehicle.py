@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dfm2._checks import check_number_fields
+
 MODEL_NAME = "dfm2quad"
 
 
@@ -50,6 +52,11 @@ class QuadrotorConfig:
     z_velocity_kp: float = 4.0
     z_velocity_ki: float = 6.0
     max_climb_mps: float = 1.0
+
+    def __post_init__(self) -> None:
+        gains = ("altitude_kp", "altitude_ki", "z_velocity_kp", "z_velocity_ki")
+        check_number_fields(self, ("drag_area_m2", *gains))
+        check_number_fields(self, ("max_climb_mps",), strict=True)
 
 
 class AltitudeHold:

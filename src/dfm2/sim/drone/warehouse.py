@@ -34,6 +34,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from dfm2._checks import check_number_fields
 from dfm2.sim.core.splits import split_of_seed, vocabulary
 from dfm2.sim.drone.bodies import hazard_body
 from dfm2.sim.drone.scenario import (
@@ -139,18 +140,11 @@ class WarehouseConfig:
             lo, hi = value_range(name, getattr(self, name))
             if not 0 < lo <= hi:
                 raise ValueError(f"{name}: must be > 0 (min <= max), got {getattr(self, name)!r}")
-        for name in (
-            "rack_depth_m",
-            "rack_length_m",
-            "open_area_width_m",
-            "back_aisle_width_m",
-            "max_speed_mps",
-            "time_limit_s",
-            "stall_limit_s",
-            "min_hazard_spacing_m",
-        ):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)!r}")
+        positive = ("rack_depth_m", "rack_length_m", "open_area_width_m", "back_aisle_width_m")
+        limits = ("max_speed_mps", "time_limit_s", "stall_limit_s", "cruise_altitude_m")
+        check_number_fields(self, (*positive, *limits, "min_hazard_spacing_m"), strict=True)
+        margins = ("flue_gap_m", "wall_clearance_m", "hazard_end_margin_m", "goal_margin_m")
+        check_number_fields(self, (*margins, "clutter_per_m", "fan_yaw_jitter_deg"))
         for name in ("n_aisles", "n_shelves"):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
                 raise ValueError(f"{name}: must be an integer >= 1, got {getattr(self, name)!r}")
@@ -166,10 +160,10 @@ class WarehouseConfig:
             if not 0 < a <= b <= 30:
                 raise ValueError(f"{name}: need 0 < min <= max <= 30, got {(a, b)}")
         w = self.hazard_kind_weights
-        if len(w) != 3 or min(w) < 0 or sum(w) <= 0:
+        if len(w) != 3 or not all(math.isfinite(v) and v >= 0 for v in w) or sum(w) <= 0:
             raise ValueError(f"hazard_kind_weights: need 3 weights >= 0, not all 0, got {w}")
-        if self.clutter_per_m < 0 or self.n_decoys < 0:
-            raise ValueError("clutter_per_m, n_decoys: must be >= 0")
+        if self.n_decoys < 0:
+            raise ValueError(f"n_decoys: must be >= 0, got {self.n_decoys!r}")
         lowest_ceiling_m = value_range("", self.ceiling_height_m)[0]
         if not value_range("", self.rack_height_m)[1] < lowest_ceiling_m:
             raise ValueError("rack_height_m: must be below ceiling_height_m (every draw)")

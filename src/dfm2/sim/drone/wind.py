@@ -40,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from dfm2._checks import check_number_fields
 from dfm2.sim.core.geometry import BoxSet
 from dfm2.sim.drone.scenario import HazardSpec
 from dfm2.sim.drone.wind_kernel import JET_COLS, WINDOW_COLS, hazard_wind
@@ -56,6 +57,11 @@ class WindModelConfig:
     max_range_diameters: float = 15.0
     window_decay_m: float = 3.0
     window_height_m: float = 1.5
+
+    def __post_init__(self) -> None:
+        check_number_fields(self, ("core_diameters",))
+        strict = ("spread", "max_range_diameters", "window_decay_m", "window_height_m")
+        check_number_fields(self, strict, strict=True)
 
 
 def _jet_table(

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from dfm2._checks import check_number_fields
 from dfm2.sim.core.camera import camera_pose
 from dfm2.sim.core.cameras import make_camera
 from dfm2.sim.core.geometry import BoxSet
@@ -90,6 +91,10 @@ class DroneWorldConfig:
     takeoff_height_m: float = 0.3
     fast_render: bool = True
     quadrotor: QuadrotorConfig = field(default_factory=QuadrotorConfig)
+
+    def __post_init__(self) -> None:
+        check_number_fields(self, ("step_hz",), strict=True)
+        check_number_fields(self, ("settle_s", "floor_contact_m", "takeoff_height_m"))
 
 
 class DroneWorld(EpisodeWorld):

@@ -26,11 +26,13 @@ Names come from the seed's split (``dfm2.sim.core.splits``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from dfm2._checks import check_number_fields
 from dfm2.sim.core.specs import ClutterSpec
 from dfm2.sim.core.splits import split_of_seed, vocabulary
 from dfm2.sim.ground.corridor import (
@@ -68,6 +70,13 @@ class CorridorGenConfig:
     n_torches: tuple[int, int] = (1, 2)
     objects_per_leg: tuple[int, int] = (2, 4)
     speed_for_time_limit_mps: float = 0.25
+
+    def __post_init__(self) -> None:
+        lo, hi = self.leg_length_m
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+            raise ValueError(f"leg_length_m: need finite 0 < min <= max, got {self.leg_length_m}")
+        check_number_fields(self, ("width_m", "speed_for_time_limit_mps"), strict=True)
+        check_number_fields(self, ("sheet_probability",), high=1)
 
 
 def _legs(rng: np.random.Generator, cfg: CorridorGenConfig) -> np.ndarray:
