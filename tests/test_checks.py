@@ -7,12 +7,17 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from dfm2._checks import (
     check_count_fields,
+    check_finite_tuple_fields,
     check_number_fields,
     check_rgb,
     check_rigid_transform,
+    is_constant,
+    is_negligible,
 )
 
 
@@ -40,6 +45,8 @@ class _Cfg:
             "a: must be a cosine similarity in [-1, 1], got 2",
         ),
         (-1, {"prefix": "planner."}, "planner.a: must be a finite number >= 0, got -1"),
+        (math.nan, {"low": -math.inf}, "a: must be a finite number, got nan"),
+        (-math.inf, {"low": -math.inf}, "a: must be a finite number, got -inf"),
     ],
 )
 def test_number_fields_refuse_with_the_documented_message(
@@ -59,6 +66,7 @@ def test_number_fields_refuse_with_the_documented_message(
         (-1, {"low": -1, "high": 1}),
         (None, {"optional": True}),
         (np.float64(0.5), {}),  # a float subclass
+        (-1e300, {"low": -math.inf}),
     ],
 )
 def test_number_fields_accept_values_in_range(value: object, kwargs: dict) -> None:
@@ -103,3 +111,59 @@ def test_check_rigid_transform() -> None:
     with pytest.raises(ValueError, match=r"^pose: not a rigid transform"):
         check_rigid_transform(T, "pose", 1e-4)
     check_rigid_transform(T, "pose", 1e-2)
+
+
+@pytest.mark.parametrize(
+    "value",
+    [(1.0, 2), ((0.5, 1.5), (1.0, 2.0)), [3.0], ()],
+)
+def test_finite_tuple_fields_accept_nested_numbers(value: object) -> None:
+    check_finite_tuple_fields(_Cfg(a=value), ("a",))
+
+
+@pytest.mark.parametrize(
+    "value",
+    [(1.0, math.nan), ((0.5, 1.5), (1.0, math.inf)), (1.0, True), ("1", 2.0), 1.0, None],
+)
+def test_finite_tuple_fields_refuse_with_the_documented_message(value: object) -> None:
+    with pytest.raises(ValueError) as info:
+        check_finite_tuple_fields(_Cfg(a=value), ("a",), prefix="fan.")
+    assert str(info.value) == f"fan.a: must hold finite numbers, got {value!r}"
+
+
+@pytest.mark.parametrize(
+    ("values", "constant"),
+    [
+        (np.full(50, 0.1), True),
+        (np.r_[np.full(49, 0.1), 0.1 * (1 + 1e-15)], True),  # a few ulps apart
+        (np.r_[np.full(49, 0.1), 0.1 * (1 + 1e-8)], False),
+        (np.zeros(7), True),
+        (np.array([0.0, 1e-300]), False),  # tiny, but all of its magnitude
+        (np.array([-2.0, 2.0]), False),
+        (np.array([]), True),
+        (np.array([4.2]), True),
+    ],
+)
+def test_is_constant_is_relative_to_the_magnitude(values: np.ndarray, constant: bool) -> None:
+    assert is_constant(values) is constant
+
+
+_MODERATE = st.one_of(st.just(0.0), st.floats(1e-50, 1e3), st.floats(-1e3, -1e-50))
+
+
+@given(
+    st.lists(_MODERATE, min_size=1, max_size=30),
+    st.sampled_from([1e-200, 1e-6, 1.0, 1e6, 1e200]),
+)
+def test_is_constant_answers_alike_at_every_scale(values: list[float], scale: float) -> None:
+    v = np.array(values)
+    # scaled by a power of two (no under/overflow here) the values keep every digit,
+    # so the answer must be exactly the same
+    pow2 = 2.0 ** round(math.log2(scale))
+    assert is_constant(v * pow2) == is_constant(v)
+
+
+def test_is_negligible() -> None:
+    assert is_negligible(1e-12, 1.0) and is_negligible(-1e-12, -1.0)
+    assert not is_negligible(1e-8, 1.0)
+    assert is_negligible(0.0, 0.0) and not is_negligible(1e-300, 0.0)

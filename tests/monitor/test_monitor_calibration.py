@@ -74,6 +74,10 @@ def test_quantised_signal_falls_back_to_std() -> None:
         (np.full(50, 0.1), "constant"),  # its float std is 1.4e-17, not 0
         (np.full(64, 0.3), "constant"),
         (np.full(30, 123.456), "constant"),
+        (np.full(40, 1e300), "constant"),  # its float std overflows
+        (np.full(40, 1e-300), "constant"),
+        (np.r_[np.full(49, 0.1), 0.1 * (1 + 1e-15)], "constant"),  # 5 ulps apart
+        (np.r_[np.full(49, 3.0), 3.0 + 1e-12], "constant"),
         (np.ones((30, 2)), "1-D"),
         ("abc", "float"),
     ],
@@ -129,3 +133,28 @@ def test_to_dict_is_json_and_round_trips() -> None:
     assert Calibration.from_dict(data) == cal
     with pytest.raises(ValueError, match="^data: missing key"):
         Calibration.from_dict({"threshold": 1.0})
+
+
+@pytest.mark.filterwarnings("error")  # no overflow / underflow RuntimeWarning either
+@pytest.mark.parametrize("scale", [1e-300, 1e-200, 1e-6, 1e6, 1e200, 1e300])
+def test_calibration_is_unit_free(scale: float) -> None:
+    """ν in another unit gives θ and every statistic in that unit (to rounding)."""
+    rng = np.random.default_rng(5)
+    for nu in (np.abs(rng.normal(0.05, 0.01, 500)), np.r_[np.zeros(90), np.ones(10)]):
+        ref, cal = calibrate(nu), calibrate(nu * scale)
+        for key in ("threshold", "median", "mad_sigma", "quantile_value", "mean", "std", "max"):
+            assert getattr(cal, key) == pytest.approx(getattr(ref, key) * scale, rel=1e-12, abs=0)
+        assert cal.scale == pytest.approx(ref.scale * scale, rel=1e-12, abs=0)
+
+
+def test_mad_of_float_jitter_falls_back_to_std() -> None:
+    """Most samples a few ulps around 0.1 (MAD ~ 1e-17, not 0): s is the std, not the
+    jitter, so θ sits a noise σ above the spikes rather than 1e-17 above them."""
+    jitter = 0.1 + np.array([0.0, 1.0, -1.0] * 20) * np.spacing(0.1)
+    nu = np.r_[jitter, np.linspace(0.0, 0.5, 40)]
+    cal = calibrate(nu)
+    assert 0 < cal.mad_sigma < 1e-15
+    assert cal.scale == cal.std == pytest.approx(float(np.std(nu)))
+    q = float(np.quantile(nu, 0.99))
+    assert cal.threshold == pytest.approx(max(cal.median + 6 * cal.std, q + cal.std))
+    assert cal.threshold > q + 0.1
