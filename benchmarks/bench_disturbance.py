@@ -4,20 +4,26 @@ Prints medians for
   * fit with N = 500 samples and |V| = 200 voxels            (target <= 50 ms)
   * predict 10 k points against 10 fields x 200 voxels       (target <= 20 ms)
   * partial_fit, one sample per call                         (target <= 50 us)
+  * predict 10 k points against one field of 50 k voxels, all within reach of each
+    other (5e8 pairs inside the cut-off): time and peak memory (target <= 1 GB),
+    in a fresh process (skip with --skip-big: it takes about a minute)
 and, on the same few-shot data (40 samples on two passes past a 20-voxel fan),
 fit time and held-out RMSE against scikit-learn's GaussianProcessRegressor with an
 anisotropic RBF + white-noise kernel, as ratios measured in this process.
 
-Run:  .venv/bin/python benchmarks/bench_disturbance.py [--repeats 15] [--json]
+Run:  .venv/bin/python benchmarks/bench_disturbance.py [--repeats 15] [--json] [--skip-big]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
+import resource
 import time
 import warnings
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 from rich.console import Console
@@ -109,6 +115,35 @@ def bench_partial_fit(repeats: int) -> dict[str, float]:
     return {"partial_fit_per_sample_us": float(np.median(per_call)) * 1e6}
 
 
+def _big_predict(n_voxels: int, n_points: int) -> dict[str, float]:
+    """Run in a fresh process: predict with std on ``n_points`` points inside the box of
+    a field of ``n_voxels`` voxels; wall time and the growth of the process's peak RSS
+    during the call (ru_maxrss: the dual-tree search's pair lists are C++ vectors that
+    tracemalloc does not see)."""
+    rng = np.random.default_rng(7)
+    data = sample_passes(SyntheticFanConfig(), np.random.default_rng(3))
+    field = VoxelKernelField().fit(data.centers_m, data.X_m, data.d)
+    field = field.transfer(rng.uniform(-1.0, 1.0, (n_voxels, 3)))
+    X = rng.uniform(-1.0, 1.0, (n_points, 3))
+    base_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    t0 = time.perf_counter()
+    field.predict(X, return_std=True)
+    seconds = time.perf_counter() - t0
+    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {"s": seconds, "mb": (peak_kb - base_kb) / 1024}
+
+
+def bench_predict_big(n_voxels: int = 50_000, n_points: int = 10_000) -> dict[str, float]:
+    """One timed call (it is long) of :func:`_big_predict` in a spawned process."""
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(1, mp_context=spawn) as pool:
+        out = pool.submit(_big_predict, n_voxels, n_points).result()
+    return {
+        "predict_10k_x_50k_voxels_s": out["s"],
+        "predict_10k_x_50k_voxels_peak_mb": out["mb"],
+    }
+
+
 def bench_vs_gp(seeds: range, repeats: int = 5) -> dict[str, float]:
     """Few-shot accuracy and fit time vs an anisotropic GP on the same samples.
 
@@ -160,6 +195,7 @@ TARGETS = {
     "fit_N500_V200_ms": 50.0,
     "predict_10k_x_10fields_warehouse_ms": 20.0,
     "partial_fit_per_sample_us": 50.0,
+    "predict_10k_x_50k_voxels_peak_mb": 1024.0,
     "fit_time_ratio_field_over_gp": 0.1,
     "fit_time_ratio_field_over_gp_4restarts": 0.1,
     "rmse_ratio_field_over_gp": 1.0,
@@ -171,12 +207,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument(
+        "--skip-big", action="store_true", help="skip the 50 k voxels x 10 k points case"
+    )
     args = parser.parse_args()
     results: dict[str, float] = {}
     results |= bench_fit(args.repeats)
     results |= bench_predict(args.repeats)
     results |= bench_partial_fit(max(3, args.repeats // 3))
     results |= bench_vs_gp(range(1, 11))
+    if not args.skip_big:
+        results |= bench_predict_big()
     if args.json:
         print(json.dumps(results, indent=2))
         return

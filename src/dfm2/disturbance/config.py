@@ -9,6 +9,7 @@ checks below, which raise ``ValueError`` naming the parameter.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -110,8 +111,10 @@ def check_length_scales(value: object, name: str) -> tuple[float, float] | None:
 def check_signal(value: object, name: str) -> NDArray[np.float64]:
     """(N,) finite float signal whose largest magnitude is 0 or within
     [1 / SIGNAL_MAGNITUDE_MAX, SIGNAL_MAGNITUDE_MAX]; ``ValueError`` naming it otherwise."""
-    d = as_float_array(value, name, ndim=1)  # type: ignore[arg-type]
-    top, lo = (float(np.max(np.abs(d))) if d.size else 0.0), 1.0 / SIGNAL_MAGNITUDE_MAX
+    d = as_float_array(value, name, ndim=1, allow_nonfinite=True)  # type: ignore[arg-type]
+    top, lo = (float(abs(d).max()) if d.size else 0.0), 1.0 / SIGNAL_MAGNITUDE_MAX
+    if not math.isfinite(top):  # NaN and inf show in the max: one pass checks both
+        as_float_array(d, name)  # raises, with the shared message
     if top != 0.0 and not lo <= top <= SIGNAL_MAGNITUDE_MAX:
         raise ValueError(
             f"{name}: largest magnitude {top:.3g} is outside [{lo:g}, "

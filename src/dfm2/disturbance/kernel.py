@@ -133,12 +133,13 @@ class KernelTemplate:
         if idx.size == 0:
             return phi
         if len(self._blocks) == 1:
-            local = [np.arange(idx.size)]
+            local: list[slice | NDArray[np.intp]] = [slice(None)]  # positions in idx
         else:
             near = cols[:, idx]
             local = [points_in_box(near, lo, hi) for _, lo, hi, _ in self._blocks]
+        hits = [idx[rows] for rows in local]
         sizes = [b[0].shape[1] for b in self._blocks]
-        pairs = sum(rows.size * n for rows, n in zip(local, sizes, strict=True))
+        pairs = sum(rows.size * n for rows, n in zip(hits, sizes, strict=True))
         if pairs > _DENSE_PAIRS_MAX:
             per_point = np.zeros(idx.size, dtype=np.int64)  # candidate pairs of each point
             for rows, n in zip(local, sizes, strict=True):
@@ -146,7 +147,6 @@ class KernelTemplate:
             for part in _chunks(per_point, _TREE_PAIRS_MAX):
                 phi[idx[part]] = self._tree_sum(X[idx[part]] * self._scale)
             return phi
-        hits = [idx[rows] for rows in local]
         half_cut2 = 0.5 * self.cutoff_sigmas**2
         for rows, (c, _, _, deep) in zip(hits, self._blocks, strict=True):
             step = max(1, _CHUNK_PAIRS // c.shape[1])
