@@ -19,7 +19,6 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
-from dfm2._checks import check_number_fields
 from dfm2.eval.common.workers import collect, spawn_pool
 from dfm2.sim.core.specs import CAMERA_BACKENDS
 from dfm2.sim.core.splits import check_seed_range, check_split, first_seed
@@ -32,7 +31,7 @@ def check_suite_config(config: Any) -> None:
     """Refuse a suite config whose shared settings are unusable, naming the field; a
     ``first_seed`` of None becomes its split's first seed (1 for tune, 100 001 for
     test), a given one must keep every trial's seed in the split (unless the trials
-    fly a scenario file); ``calibration_s`` must be finite and > 0."""
+    fly a scenario file)."""
     trials = config.trials
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise ValueError(f"trials: must be an integer >= 1, got {trials!r}")
@@ -46,7 +45,6 @@ def check_suite_config(config: Any) -> None:
         )
     if getattr(config, "scenario_file", None) is None:
         check_seed_range(config.split, seed, trials)
-    check_number_fields(config, ("calibration_s",), strict=True)
     if config.library_mode not in LIBRARY_MODES:
         raise ValueError(f"library_mode: 'fresh' or 'carry', got {config.library_mode!r}")
     if not config.methods:

@@ -6,6 +6,7 @@ import os
 from dataclasses import dataclass, field
 from typing import Any
 
+from dfm2._checks import check_number_fields
 from dfm2.eval.common.perception import check_perception, with_perception
 from dfm2.eval.common.suite import at_resolution, check_suite_config
 
@@ -49,6 +50,7 @@ class CorridorBenchConfig:
         unknown = [m for m in self.methods if m not in GROUND_METHODS and m not in self.agents]
         if unknown:
             raise ValueError(f"methods: unknown {unknown}; known: {sorted(GROUND_METHODS)}")
+        check_number_fields(self, ("calibration_s",), strict=True)
 
 
 @dataclass(frozen=True)

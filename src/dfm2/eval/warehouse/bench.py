@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from dfm2._checks import check_number_fields
 from dfm2.eval.common.perception import check_perception, with_perception
 from dfm2.eval.common.run_config import RunConfig, suite_config, suite_run_config
 from dfm2.eval.common.suite import (
@@ -93,6 +94,7 @@ class BenchConfig:
     def __post_init__(self) -> None:
         check_suite_config(self)
         check_perception(self.perception)
+        check_number_fields(self, ("calibration_s",), strict=True)
         if self.record_dir is not None and Path(self.record_dir).exists():
             raise ValueError(
                 f"--record: {self.record_dir} exists; recordings are never overwritten"
