@@ -81,6 +81,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="warehouse suite: write each trial's mission as a ROS 2 bag under DIR "
         "(<method>/trial-<k>; docs/rosbag.md)",
     )
+    p.add_argument(
+        "--rerun",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="warehouse suite: write each trial as a rerun recording under DIR "
+        "(<method>/trial-<k>.rrd; docs/rerun.md)",
+    )
     add_perception_option(p, "each agent's own, realistic")
     add_run_options(p, "bench")
     p.set_defaults(func=_run)

@@ -47,6 +47,16 @@ def add_run_options(parser: argparse.ArgumentParser, folder: str) -> None:
     parser.add_argument("--json", action="store_true", help="print only the JSON summary")
 
 
+def run_printer(console: Console | None, command: str, header: str) -> Callable[..., None]:
+    """Print a run's header line ``dfm2 <command>: <header>`` (``header`` is rich
+    markup: escape the user's text in it) and return the printer of the run's further
+    lines: ``console.print``, or one that prints nothing when ``console`` is None
+    (``--json``: stdout carries only the JSON)."""
+    show = console.print if console is not None else (lambda *a, **k: None)
+    show(f"[bold]dfm2 {command}[/bold]: {header}")
+    return show
+
+
 def split_methods(text: str) -> tuple[str, ...]:
     """``--methods "a, b,"`` → ("a", "b")."""
     return tuple(m.strip() for m in text.split(",") if m.strip())

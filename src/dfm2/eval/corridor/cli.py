@@ -39,6 +39,9 @@ def run_corridor_cli(args: argparse.Namespace) -> int:
 
     if args.cruise_speed is not None:
         raise ValueError("--cruise-speed: only the warehouse suite takes it")
+    for flag in ("record", "rerun"):
+        if getattr(args, flag) is not None:
+            raise ValueError(f"--{flag}: only the warehouse suite records its trials (yet)")
     saved = RunConfig.read(args.config, "bench corridor") if args.config else None
     settings = suite_settings(args, CORRIDOR_DEFAULTS, GROUND_METHODS, saved)
     config = config_from_file(saved, **settings) if saved else CorridorBenchConfig(**settings)

@@ -4,8 +4,9 @@ Reads the bag (``--topics MAP.toml`` for other topic names), runs the experience
 pipeline over it (:mod:`dfm2.eval.rosbag.replay`) and writes a run folder:
 ``summary.json`` (the report and the agent's full summary), ``config.json``,
 ``library.db`` (unless ``--library`` names another) and ``signal.png`` (ν(t), θ and
-the events). ``--json`` prints the report, whose ``event_list`` has the same form as
-``dfm2 demo --json``'s.
+the events); ``--rerun PATH.rrd`` also writes a 3D recording (docs/rerun.md).
+``--json`` prints the report, whose ``event_list`` has the same form as ``dfm2 demo
+--json``'s.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from typing import Any
 from rich.console import Console
 
 from dfm2._text import shown as escape
-from dfm2.eval.common.cli import add_run_options
+from dfm2.eval.common.cli import add_run_options, run_printer
 from dfm2.eval.common.events import event_list
 from dfm2.eval.common.perception import add_perception_option, perception_label, with_perception
 from dfm2.eval.common.run_config import RunConfig
@@ -45,6 +46,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--calibrate-s", type=float, default=None, help="calibrate θ on the log's first S s"
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figure")
+    p.add_argument(
+        "--rerun",
+        type=Path,
+        default=None,
+        metavar="PATH.rrd",
+        help="also write a 3D recording of the replay for the rerun viewer (docs/rerun.md)",
+    )
     add_perception_option(p, "the method's own, realistic")
     add_run_options(p, "replay")
     p.set_defaults(func=_run_cli)
@@ -83,10 +91,13 @@ def _agent_config(args: argparse.Namespace) -> Any:
 def run_replay(args: argparse.Namespace, out: Path, console: Console | None) -> dict[str, Any]:
     """Replay ``args.bag`` into the run folder ``out``; the report."""
     from dfm2.eval.common.mission import sqlite_library
+    from dfm2.eval.common.rerun_log import RerunRecording, check_new_recording
     from dfm2.eval.rosbag.read import load_topic_map, read_mission_log
     from dfm2.eval.rosbag.replay import log_calibration, replay_log
 
     config = _agent_config(args)
+    if args.rerun is not None:
+        check_new_recording(args.rerun)  # before the work, not after it
     conventions = load_topic_map(args.topics) if args.topics is not None else None
     t0 = time.perf_counter()
     log = read_mission_log(args.bag, conventions)
@@ -94,15 +105,24 @@ def run_replay(args: argparse.Namespace, out: Path, console: Console | None) -> 
     out.mkdir(parents=True, exist_ok=True)
     lib_path = args.library or out / "library.db"
     encoder, library = sqlite_library(config, lib_path)
-    show = console.print if console is not None else (lambda *a, **k: None)
-    show(
-        f"[bold]dfm2 replay[/bold]: {escape(str(args.bag))}, {len(log.t_s)} states, "
-        f"{len(log.frames)} frames over {log.t_s[-1] - log.t_s[0]:.1f} s; method "
-        f"{args.method}, perception {perception_label(config)}, θ {calibration.threshold:.3f} m"
+    show = run_printer(
+        console,
+        "replay",
+        f"{escape(str(args.bag))}, {len(log.t_s)} states, {len(log.frames)} frames over "
+        f"{log.t_s[-1] - log.t_s[0]:.1f} s; method {args.method}, perception "
+        f"{perception_label(config)}, θ {calibration.threshold:.3f} m",
     )
     for note in log.notes:
         show(f"  note: {escape(note)}")
-    result = replay_log(log, config, calibration, library, encoder)
+    viz = None if args.rerun is None else RerunRecording(args.rerun)
+    try:
+        on_step = None if viz is None else viz.on_step
+        result = replay_log(log, config, calibration, library, encoder, on_step)
+        if viz is not None:
+            viz.finish(result.summary)
+    finally:
+        if viz is not None:
+            viz.close()
     wall_s = time.perf_counter() - t0
     summary = result.summary
     report = {
@@ -115,6 +135,7 @@ def run_replay(args: argparse.Namespace, out: Path, console: Console | None) -> 
         "library_entries": len(summary.get("library", [])),
         "library": None if library is None else str(lib_path),
         "notes": list(log.notes),
+        "rerun": None if args.rerun is None else str(args.rerun),
         "wall_time_s": wall_s,
         "real_time_factor": float(log.t_s[-1] - log.t_s[0]) / max(wall_s, 1e-9),
     }

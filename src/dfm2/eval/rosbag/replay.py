@@ -17,7 +17,7 @@ any other registered encoder replays any log.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dfm2.agent import AgentConfig, ExperienceAgent
-from dfm2.agent.base import MissionSpec
+from dfm2.agent.base import Agent, MissionSpec
 from dfm2.eval.rosbag.read import BagError, MissionLog
 from dfm2.library import DangerLibrary
 from dfm2.monitor import Calibration, calibrate
@@ -130,9 +130,12 @@ def replay_log(
     calibration: Calibration,
     library: DangerLibrary | None = None,
     encoder: DenseLanguageEncoder | None = None,
+    on_step: Callable[[Observation, Agent], None] | None = None,
 ) -> ReplayResult:
     """Run the experience pipeline of ``config`` over ``log`` (module docstring), with
-    a given ``library`` (and the ``encoder`` it was made for) or the config's own."""
+    a given ``library`` (and the ``encoder`` it was made for) or the config's own;
+    ``on_step(obs, agent)`` sees every observation right after the agent acted on it
+    (as a flown mission's, :func:`dfm2.eval.warehouse.mission.fly_mission`)."""
     if len(log.setpoint_t_s) == 0:
         raise BagError("the log has no setpoints: the tracking error ν needs them")
     agent = LogReplayAgent(config, log, library=library, encoder=encoder)
@@ -151,6 +154,8 @@ def replay_log(
         if k == 0:
             agent.start_mission(obs)
         agent.act(obs)
+        if on_step is not None:
+            on_step(obs, agent)
         nu = agent.tracking_error_m
         ts.append(obs.t_s)
         nus.append(0.0 if nu is None else float(nu))

@@ -72,7 +72,8 @@ class BenchConfig:
     agents: saved agent configs by method (``AgentConfig.to_dict()``, from a run's
     config.json): a method listed here is built from it, not from the registry;
     record_dir: write every trial's mission as a ROS 2 bag under this folder,
-    ``<method>/trial-<k>`` (docs/rosbag.md; None: no recording).
+    ``<method>/trial-<k>`` (docs/rosbag.md; None: no recording); rerun_dir: the same
+    as rerun recordings, ``<method>/trial-<k>.rrd`` (docs/rerun.md).
     """
 
     trials: int = 25
@@ -88,15 +89,15 @@ class BenchConfig:
     perception: str | None = None
     agents: dict[str, Any] = field(default_factory=dict)
     record_dir: str | None = None
+    rerun_dir: str | None = None
     split: str = "test"
 
     def __post_init__(self) -> None:
         check_suite_config(self)
         check_perception(self.perception)
-        if self.record_dir is not None and Path(self.record_dir).exists():
-            raise ValueError(
-                f"--record: {self.record_dir} exists; recordings are never overwritten"
-            )
+        for flag, folder in (("--record", self.record_dir), ("--rerun", self.rerun_dir)):
+            if folder is not None and Path(folder).exists():
+                raise ValueError(f"{flag}: {folder} exists; recordings are never overwritten")
         v = self.cruise_speed_mps
         if v is not None and not (isinstance(v, int | float) and 0.0 < v <= 5.0):
             raise ValueError(f"cruise_speed_mps: must be in (0, 5] m/s or None, got {v!r}")
@@ -160,28 +161,25 @@ def run_trial(
     """Calibrate (unless ``calibration`` is given), then fly the mission of ``trial``
     with ``method`` (a given agent keeps its danger library from earlier trials; a
     given world is reused)."""
-    from dfm2.eval.warehouse.mission import fly_mission
+    from dfm2.eval.warehouse.mission import MissionOutputs, fly_mission
     from dfm2.sim.drone.world import DroneWorld
 
     t0 = time.perf_counter()
     scenario, seed = trial_scenario(config, trial)
     own_world = world is None
-    recorder = None
+    outputs = None
     world = DroneWorld() if own_world else world
     try:
         agent = agent if agent is not None else make_bench_agent(config, method)
-        if config.record_dir is not None:
-            from dfm2.eval.rosbag import MissionRecorder
-
-            bag = Path(config.record_dir) / method / f"trial-{trial:03d}"
-            bag.parent.mkdir(parents=True, exist_ok=True)
-            recorder = MissionRecorder(bag)
-        on_step = None if recorder is None else recorder.step_hook(world.scene_truth)
+        bag = _trial_path(config.record_dir, method, trial)
+        rrd = _trial_path(config.rerun_dir, method, trial, ".rrd")
+        outputs = MissionOutputs(bag, rrd, world.scene_truth)
         run = fly_mission(
-            world, agent, scenario, seed, config.calibration_s, calibration, on_step=on_step
+            world, agent, scenario, seed, config.calibration_s, calibration, outputs.on_step
         )
         res = run.result
         summary = agent.summary()
+        outputs.finish(summary)
         site = None
         if res.outcome == "crash":
             site = crash_site(run.position_m, [h.position_m for h in scenario.hazards])
@@ -210,10 +208,19 @@ def run_trial(
             TrialResult, exc, method=method, trial=trial, seed=seed, wall_time_s=wall
         )
     finally:
-        if recorder is not None:
-            recorder.close()
+        if outputs is not None:
+            outputs.close()
         if own_world:
             world.close()
+
+
+def _trial_path(folder: str | None, method: str, trial: int, suffix: str = "") -> Path | None:
+    """``folder/<method>/trial-<k><suffix>`` (its method folder created), or None."""
+    if folder is None:
+        return None
+    path = Path(folder) / method / f"trial-{trial:03d}{suffix}"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
 
 
 def calibrate_trials(config: BenchConfig, trials: Sequence[int]) -> dict[int, Any]:

@@ -41,6 +41,7 @@ def run_warehouse_cli(args: argparse.Namespace) -> int:
     if args.cruise_speed is not None or saved is None:
         settings["cruise_speed_mps"] = args.cruise_speed
     settings["record_dir"] = None if args.record is None else str(args.record)
+    settings["rerun_dir"] = None if args.rerun is None else str(args.rerun)
     config = config_from_file(saved, **settings) if saved else BenchConfig(**settings)
     console = Console(stderr=True)
     out = run_folder(args.out, "bench")

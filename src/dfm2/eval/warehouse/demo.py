@@ -30,7 +30,7 @@ import numpy as np
 from rich.console import Console
 
 from dfm2._text import printable, shown
-from dfm2.eval.common.cli import add_run_options, parse_resolution
+from dfm2.eval.common.cli import add_run_options, parse_resolution, run_printer
 from dfm2.eval.common.events import event_list
 from dfm2.eval.common.mission import sqlite_library
 from dfm2.eval.common.perception import (
@@ -68,6 +68,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         metavar="BAG",
         help="also write the mission as a ROS 2 bag (rosbag2 folder, MCAP; docs/rosbag.md)",
+    )
+    p.add_argument(
+        "--rerun",
+        type=Path,
+        default=None,
+        metavar="PATH.rrd",
+        help="also write a 3D recording of the mission for the rerun viewer (docs/rerun.md)",
     )
     add_perception_option(p, "the method's own, realistic")
     add_run_options(p, "demo")
@@ -108,6 +115,7 @@ def _run_cli(args: argparse.Namespace) -> int:
         out_dir=out,
         figures=not args.no_figures,
         record_path=args.record,
+        rerun_path=args.rerun,
         console=None if args.json else console,
         agent_config=saved.agents.get(args.method) if saved is not None else None,
         perception=args.perception,
@@ -131,14 +139,16 @@ def run_mission_demo(
     agent_config: dict[str, Any] | None = None,
     perception: str | None = None,
     record_path: Path | None = None,
+    rerun_path: Path | None = None,
 ) -> dict[str, Any]:
     """Fly the demo mission; returns ``{"report", "summary", "record"}`` and writes
     the run folder (module docstring). ``agent_config``: a saved agent config
     (``AgentConfig.to_dict()``) to fly instead of the registered ``method``'s;
     ``perception``: the simulated perception preset (None: the config's own);
-    ``record_path``: a ROS 2 bag to write the mission to (must not exist)."""
+    ``record_path``: a ROS 2 bag to write the mission to, ``rerun_path``: a rerun
+    ``.rrd`` recording of it (docs/rerun.md; neither may exist)."""
     from dfm2.agent.methods import METHODS
-    from dfm2.eval.warehouse.mission import fly_mission
+    from dfm2.eval.warehouse.mission import MissionOutputs, fly_mission
     from dfm2.sim.drone.scenario_io import load_scenario
     from dfm2.sim.drone.world import DroneWorld
 
@@ -151,34 +161,33 @@ def run_mission_demo(
     lib_path = library_path or out_dir / "library.db"
     config = with_perception(_demo_agent_config(method, agent_config), perception, method)
     agent, library = _agent_with_library(config, lib_path)
-    log = console.print if console is not None else (lambda *a, **k: None)
-    log(
-        f"[bold]dfm2 demo[/bold]: {shown(scenario.name)} ({shown(path)}), method "
-        f"{shown(method)}, seed {seed}, "
+    run_printer(
+        console,
+        "demo",
+        f"{shown(scenario.name)} ({shown(path)}), method {shown(method)}, seed {seed}, "
         f"perception {perception_label(config)}, "
-        f"library {lib_path} ({len(library)} entries before the mission)"
+        f"library {lib_path} ({len(library)} entries before the mission)",
     )
-    recorder = None
-    if record_path is not None:
-        from dfm2.eval.rosbag import MissionRecorder
-
-        recorder = MissionRecorder(record_path)  # refuses an existing path before flying
     world = DroneWorld()
     t0 = time.perf_counter()
-    try:
-        on_step = None if recorder is None else recorder.step_hook(world.scene_truth)
-        record = fly_mission(world, agent, scenario, seed, calibration_s, on_step=on_step)
-        summary = agent.summary()
+    try:  # the recordings refuse an existing path before flying
+        with MissionOutputs(record_path, rerun_path, world.scene_truth) as outputs:
+            record = fly_mission(
+                world, agent, scenario, seed, calibration_s, on_step=outputs.on_step
+            )
+            summary = agent.summary()
+            outputs.finish(summary)
         fields = agent.hazard_fields() if hasattr(agent, "hazard_fields") else []
     finally:
         world.close()
-        if recorder is not None:
-            recorder.close()
     wall_s = time.perf_counter() - t0
     report = mission_report(scenario, record, summary, wall_s)
     report.update(scenario=str(path), seed=seed, method=method, library=str(lib_path))
-    if recorder is not None:
-        report["recording"] = {"path": str(record_path), "messages": dict(recorder.counts)}
+    if outputs.recorder is not None:
+        counts = dict(outputs.recorder.counts)
+        report["recording"] = {"path": str(record_path), "messages": counts}
+    if rerun_path is not None:
+        report["rerun"] = str(rerun_path)
     settings = {
         "scenario": str(path),
         "seed": seed,
@@ -188,6 +197,7 @@ def run_mission_demo(
         "library": str(lib_path),
         "perception": perception,
         "record": None if record_path is None else str(record_path),
+        "rerun": None if rerun_path is None else str(rerun_path),
     }
     RunConfig("demo", settings, {method: config.to_dict()}).write(out_dir)
     (out_dir / "summary.json").write_text(

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -155,3 +156,60 @@ def fly_mission(
         result=result,
         theta_m=0.0 if cal is None else float(cal.threshold),
     )
+
+
+class MissionOutputs:
+    """The opt-in recordings of one flown mission: a ROS 2 bag (``--record``,
+    :class:`~dfm2.eval.rosbag.MissionRecorder`, with the world's ``truth``) and a rerun
+    ``.rrd`` file (``--rerun``, :class:`~dfm2.eval.common.rerun_log.RerunRecording`).
+    Both paths are checked before either is opened, so a refused one leaves nothing
+    behind; use as a context manager around the flight."""
+
+    def __init__(self, bag: Path | None, rrd: Path | None, truth: Any = None) -> None:
+        from dfm2.eval.common.rerun_log import RerunRecording, check_new_recording
+
+        if rrd is not None:
+            check_new_recording(rrd)
+        self.recorder: Any = None
+        self.rerun: RerunRecording | None = None
+        if bag is not None:
+            from dfm2.eval.rosbag import MissionRecorder
+
+            self.recorder = MissionRecorder(bag)  # refuses an existing path
+        try:
+            self.rerun = None if rrd is None else RerunRecording(rrd)
+        except BaseException:
+            self.close()
+            raise
+        self._hooks: list[Callable[[Observation, Agent], None]] = []
+        if self.recorder is not None:
+            self._hooks.append(self.recorder.step_hook(truth))
+        if self.rerun is not None:
+            self._hooks.append(self.rerun.on_step)
+
+    @property
+    def on_step(self) -> Callable[[Observation, Agent], None] | None:
+        """The mission's ``on_step(obs, agent)`` feeding every recording (None: none)."""
+        return self._step if self._hooks else None
+
+    def _step(self, obs: Observation, agent: Agent) -> None:
+        for hook in self._hooks:
+            hook(obs, agent)
+
+    def finish(self, summary: dict[str, Any]) -> None:
+        """After the flight: what the rerun recording logs at the end (the events of
+        the agent ``summary``, the learned fields)."""
+        if self.rerun is not None:
+            self.rerun.finish(summary)
+
+    def close(self) -> None:
+        """Close every recording (what was written stays readable); idempotent."""
+        for recording in (self.recorder, self.rerun):
+            if recording is not None:
+                recording.close()
+
+    def __enter__(self) -> MissionOutputs:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
