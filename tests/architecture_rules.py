@@ -526,3 +526,25 @@ def truth_reads(
             if found is not None:
                 hits.append(f"{rel}:{getattr(node, 'lineno', 0)} {found}")
     return sorted(set(hits), key=lambda h: (h.split(":")[0], int(h.split(":")[1].split()[0]), h))
+
+
+def library_imports(tree: Tree, libraries: Iterable[str], allowed: Iterable[str]) -> list[str]:
+    """``dfm2/x.py:12 rerun.blueprint`` for every import statement of one of the
+    (outside) ``libraries`` — at the top, in a function, under ``TYPE_CHECKING`` — by a
+    module outside the ``allowed`` packages. Absolute imports only: a relative one
+    stays inside the tree."""
+    libs, ok = tuple(libraries), tuple(allowed)
+    hits: list[str] = []
+    for module, path in sorted(tree.modules.items()):
+        if any(within(module, a) for a in ok):
+            continue
+        rel = path.relative_to(tree.root.parent).as_posix()
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+                names = [node.module]
+            else:
+                continue
+            hits += [f"{rel}:{node.lineno} {n}" for n in names if any(within(n, b) for b in libs)]
+    return hits

@@ -23,6 +23,7 @@ from architecture_rules import (
     forbidden_imports,
     formatting_escapes,
     import_graph,
+    library_imports,
     long_modules,
     scan_tree,
     truth_reads,
@@ -50,6 +51,11 @@ UPSTREAM = ("dfm2.sim", "dfm2.eval", "dfm2.cli")
 TRUTH_ATTRIBUTES = ("labels", "label_names", "scene_truth")
 TRUTH_SYMBOLS = ("SceneTruth", "instance_image")
 TRUTH_ALLOWED = ("dfm2.sim", "dfm2.eval")
+
+# Libraries that write or read a run's recordings (rerun's .rrd, ROS bags) are the
+# evaluation's business: the robot's own packages never import them.
+RECORDING_LIBRARIES = ("rerun", "rosbags")
+RECORDING_ALLOWED = ("dfm2.eval",)
 
 # (source package or module, what neither it nor anything under it may import).
 # Every kind of import counts here, TYPE_CHECKING-only ones and module-name strings too.
@@ -157,6 +163,12 @@ def test_simulator_truth_stays_in_sim_and_eval() -> None:
     tree, _ = _real()
     hits = truth_reads(tree, TRUTH_ATTRIBUTES, TRUTH_SYMBOLS, TRUTH_ALLOWED)
     assert not hits, "simulator truth read outside dfm2.sim / dfm2.eval:\n" + "\n".join(hits)
+
+
+def test_recording_libraries_stay_in_eval() -> None:
+    tree, _ = _real()
+    hits = library_imports(tree, RECORDING_LIBRARIES, RECORDING_ALLOWED)
+    assert not hits, f"{RECORDING_LIBRARIES} imported outside dfm2.eval:\n" + "\n".join(hits)
 
 
 def test_collector_sees_the_real_tree() -> None:
@@ -437,4 +449,28 @@ def test_planted_truth_reads_are_each_reported(tmp_path: Path) -> None:
         "dfm2/library/typed.py:1 SceneTruth",
         "dfm2/planning/dyn.py:2 'scene_truth'",
         "dfm2/reasoning/kw.py:2 label_names=",
+    ]
+
+
+def test_planted_recording_library_imports_are_each_reported(tmp_path: Path) -> None:
+    tree = _plant(
+        tmp_path,
+        {
+            "agent/top.py": "import rerun as rr\n",
+            "agent/lazy.py": "def f():\n    from rerun.blueprint import Blueprint\n",
+            "mapping/typed.py": """
+                from typing import TYPE_CHECKING
+
+                if TYPE_CHECKING:
+                    import rosbags.rosbag2
+            """,
+            "mapping/fine.py": "import rerunx\nfrom . import rerun\n",
+            "eval/log.py": "import rerun\n",
+        },
+    )
+    hits = library_imports(tree, RECORDING_LIBRARIES, RECORDING_ALLOWED)
+    assert hits == [
+        "dfm2/agent/lazy.py:2 rerun.blueprint",
+        "dfm2/agent/top.py:1 rerun",
+        "dfm2/mapping/typed.py:4 rosbags.rosbag2",
     ]

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from rrd_helpers import read_rrd, values
 
 from dfm2.cli import main
 from dfm2.disturbance import VoxelKernelField
@@ -17,6 +16,7 @@ from dfm2.eval.rosbag.replay import log_calibration, replay_log
 from dfm2.eval.warehouse.mission import MissionOutputs
 from dfm2.library import DangerEntry, DangerLibrary
 from dfm2.monitor.buffer import Frame
+from rrd_helpers import read_rrd, values
 
 N, H, W = 20, 6, 8
 K = np.array([[10.0, 0.0, 3.5], [0.0, 10.0, 2.5], [0.0, 0.0, 1.0]])
