@@ -98,13 +98,15 @@ class RerunRecording:
     flag: the option named in errors.
     """
 
-    def __init__(self, path: str | Path, *, map_every_s: float = 1.0, flag: str = "--rerun"):
+    def __init__(
+        self, path: str | Path, *, map_every_s: float = 1.0, flag: str = "--rerun"
+    ) -> None:
         self.path = check_new_recording(path, flag)
         if not map_every_s > 0:
             raise ValueError(f"map_every_s: must be > 0 [s], got {map_every_s!r}")
         rr = self._rr = _rerun()
         self.map_every_s = float(map_every_s)
-        self.stream = rr.RecordingStream("dfm2")
+        self.stream: Any = rr.RecordingStream("dfm2")
         self.stream.save(self.path, default_blueprint=blueprint(rr))
         self._log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self._log("world/robot", rr.TransformAxes3D(0.5), static=True)
@@ -118,7 +120,7 @@ class RerunRecording:
         self._plan: Any = None
         self._map_t = -np.inf
         self._hot_shown = False
-        self._semantic_version = -1
+        self._semantic_version: tuple[int, int] = (0, -1)  # (id of the map, its version)
 
     # ------------------------------------------------------------------ writing
     def _log(self, entity: str, *archetypes: Any, static: bool = False) -> None:
@@ -195,12 +197,13 @@ class RerunRecording:
     def _log_hotspots(self, fast: Any, frame_t_s: float) -> None:
         """The voxels this frame's hot pixels were folded into (stamped with its time)."""
         semantic = fast.hazard_map.map
-        if semantic.version == self._semantic_version:
+        version = (id(semantic), semantic.version)
+        if version == self._semantic_version:
             if self._hot_shown:  # nothing was integrated: this frame has no hotspots
                 self._log("world/map/hotspots", self._rr.Clear(recursive=False))
                 self._hot_shown = False
             return
-        self._semantic_version = semantic.version
+        self._semantic_version = version
         voxels = semantic.voxels()
         hot = voxels.stamps == frame_t_s
         self._hot_shown = bool(hot.any())
