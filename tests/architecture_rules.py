@@ -54,7 +54,7 @@ import io
 import re
 import tokenize
 from collections import deque
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -498,6 +498,18 @@ def long_modules(root: Path, max_lines: int) -> dict[str, int]:
     }
 
 
+def _nodes_outside(tree: Tree, allowed: Iterable[str]) -> Iterator[tuple[str, ast.AST]]:
+    """(``dfm2/x.py``, node) for every AST node of every module outside the ``allowed``
+    packages, module by module in name order."""
+    ok = tuple(allowed)
+    for module, path in sorted(tree.modules.items()):
+        if any(within(module, a) for a in ok):
+            continue
+        rel = path.relative_to(tree.root.parent).as_posix()
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            yield rel, node
+
+
 def truth_reads(
     tree: Tree, attributes: Iterable[str], symbols: Iterable[str], allowed: Iterable[str]
 ) -> list[str]:
@@ -505,26 +517,22 @@ def truth_reads(
     ``allowed`` packages: one of ``attributes`` read or written (``frame.labels``),
     passed as a keyword (``f(label_names=…)``) or named in a string
     (``getattr(x, "scene_truth")``), or one of ``symbols`` (classes, functions) named."""
-    wanted, bare, ok = frozenset(attributes), frozenset(symbols), tuple(allowed)
+    wanted, bare = frozenset(attributes), frozenset(symbols)
     hits: list[str] = []
-    for module, path in sorted(tree.modules.items()):
-        if any(within(module, a) for a in ok):
-            continue
-        rel = path.relative_to(tree.root.parent).as_posix()
-        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
-            found = None
-            if isinstance(node, ast.Attribute) and node.attr in wanted:
-                found = f".{node.attr}"
-            elif isinstance(node, ast.keyword) and node.arg in wanted:
-                found = f"{node.arg}="
-            elif isinstance(node, ast.Name) and node.id in bare:
-                found = node.id
-            elif isinstance(node, ast.alias) and node.name.rsplit(".", 1)[-1] in bare:
-                found = node.name
-            elif isinstance(node, ast.Constant) and node.value in wanted:
-                found = repr(node.value)
-            if found is not None:
-                hits.append(f"{rel}:{getattr(node, 'lineno', 0)} {found}")
+    for rel, node in _nodes_outside(tree, allowed):
+        found = None
+        if isinstance(node, ast.Attribute) and node.attr in wanted:
+            found = f".{node.attr}"
+        elif isinstance(node, ast.keyword) and node.arg in wanted:
+            found = f"{node.arg}="
+        elif isinstance(node, ast.Name) and node.id in bare:
+            found = node.id
+        elif isinstance(node, ast.alias) and node.name.rsplit(".", 1)[-1] in bare:
+            found = node.name
+        elif isinstance(node, ast.Constant) and node.value in wanted:
+            found = repr(node.value)
+        if found is not None:
+            hits.append(f"{rel}:{getattr(node, 'lineno', 0)} {found}")
     return sorted(set(hits), key=lambda h: (h.split(":")[0], int(h.split(":")[1].split()[0]), h))
 
 
@@ -533,18 +541,14 @@ def library_imports(tree: Tree, libraries: Iterable[str], allowed: Iterable[str]
     (outside) ``libraries`` — at the top, in a function, under ``TYPE_CHECKING`` — by a
     module outside the ``allowed`` packages. Absolute imports only: a relative one
     stays inside the tree."""
-    libs, ok = tuple(libraries), tuple(allowed)
+    libs = tuple(libraries)
     hits: list[str] = []
-    for module, path in sorted(tree.modules.items()):
-        if any(within(module, a) for a in ok):
+    for rel, node in _nodes_outside(tree, allowed):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            names = [node.module]
+        else:
             continue
-        rel = path.relative_to(tree.root.parent).as_posix()
-        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
-                names = [node.module]
-            else:
-                continue
-            hits += [f"{rel}:{node.lineno} {n}" for n in names if any(within(n, b) for b in libs)]
+        hits += [f"{rel}:{node.lineno} {n}" for n in names if any(within(n, b) for b in libs)]
     return hits
