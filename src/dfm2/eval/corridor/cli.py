@@ -35,6 +35,9 @@ def run_corridor_cli(args: argparse.Namespace) -> int:
 
     if args.cruise_speed is not None:
         raise ValueError("--cruise-speed: only the warehouse suite takes it")
+    for flag in ("record", "rerun"):
+        if getattr(args, flag) is not None:
+            raise ValueError(f"--{flag}: only the warehouse suite records its trials (yet)")
     suite = CORRIDOR_SUITE
     saved = suite.saved_run(args)
     settings = suite_settings(args, suite.defaults, GROUND_METHODS, saved)

@@ -35,6 +35,7 @@ def run_warehouse_cli(args: argparse.Namespace) -> int:
     if args.cruise_speed is not None or saved is None:
         settings["cruise_speed_mps"] = args.cruise_speed
     settings["record_dir"] = None if args.record is None else str(args.record)
+    settings["rerun_dir"] = None if args.rerun is None else str(args.rerun)
     config = suite.config(settings, saved)
     console = Console(stderr=True)
     summary, out = suite.execute(config, args, console)
