@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dfm2._parse import loads_json
 from dfm2.monitor.buffer import Frame
 from dfm2.monitor.events import AdversityEvent
 from dfm2.perception.backprojection import backproject
@@ -293,7 +294,7 @@ def read_experience(directory: str | Path) -> Experience:
     root = Path(directory)
     path = root / "experience.json"
     try:
-        doc = json.loads(path.read_text())
+        doc = loads_json(path.read_text())
     except FileNotFoundError:
         raise FileNotFoundError(f"experience: {path} not found") from None
     except json.JSONDecodeError as exc:

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from dfm2._checks import check_positive
+from dfm2._parse import loads_json
 from dfm2.eval.common.perception import check_perception
 from dfm2.monitor.buffer import Frame
 from dfm2.perception.objects import ObjectDetector
@@ -381,7 +382,7 @@ def load_query(fdir: Path, q: dict[str, Any]) -> AnticipativeQuery:
 
 def read_json(path: Path, what: str) -> Any:
     try:
-        return json.loads(path.read_text())
+        return loads_json(path.read_text())
     except FileNotFoundError:
         raise FileNotFoundError(f"{what}: {path} not found") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
+from dfm2._parse import loads_json
+
 C = TypeVar("C")
 
 FORMAT = "dfm2-run-config"
@@ -52,13 +54,11 @@ class RunConfig:
         p = Path(path)
         p = p / "config.json" if p.is_dir() else p
         try:
-            doc = json.loads(p.read_text(encoding="utf-8"))
+            doc = loads_json(p.read_text(encoding="utf-8"))
         except OSError as exc:
             raise ValueError(f"--config: {p}: cannot read ({exc.strerror or exc})") from None
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise ValueError(f"--config: {p}: not valid JSON ({exc})") from None
-        except RecursionError:
-            raise ValueError(f"--config: {p}: not valid JSON (nested too deeply)") from None
         if not isinstance(doc, Mapping) or doc.get("format") != FORMAT:
             raise ValueError(f"--config: {p}: not a dfm2 run config (no format {FORMAT!r})")
         if doc.get("version") != VERSION:

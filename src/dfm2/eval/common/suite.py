@@ -19,6 +19,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
+from dfm2._parse import loads_json
 from dfm2.eval.common.workers import collect, spawn_pool
 from dfm2.sim.core.specs import CAMERA_BACKENDS
 from dfm2.sim.core.splits import check_seed_range, check_split, first_seed
@@ -175,7 +176,7 @@ def write_suite_run(
 def read_trials(directory: Path) -> list[dict[str, Any]]:
     """The per-trial objects of a run folder's trials.json (see :func:`write_suite_run`)."""
     path = Path(directory) / "trials.json"
-    doc = json.loads(path.read_text())
+    doc = loads_json(path.read_text())
     if not isinstance(doc, dict) or not isinstance(doc.get("trials"), list):
         raise ValueError(f"{path}: not a dfm2 trials.json (no 'trials' list)")
     return doc["trials"]

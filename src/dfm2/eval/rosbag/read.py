@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
+from dfm2._parse import loads_json, loads_toml
 from dfm2.eval.rosbag.conventions import RosConventions
 from dfm2.monitor.buffer import Frame
 
@@ -114,13 +115,11 @@ def load_topic_map(path: str | Path) -> RosConventions:
             f"--topics: no file {p} and no preset of that name; presets: {sorted(presets)}"
         )
     try:
-        doc = tomllib.loads(p.read_text())
+        doc = loads_toml(p.read_text())
     except (OSError, UnicodeDecodeError) as exc:
         raise BagError(f"--topics: cannot read {p}: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise BagError(f"--topics: {p} is not valid TOML: {exc}") from None
-    except RecursionError:
-        raise BagError(f"--topics: {p} is not valid TOML: nested too deeply") from None
     known = {f.name for f in fields(RosConventions)}
     table = doc.get("topics", doc)
     unknown = sorted(set(table) - known)
@@ -284,7 +283,7 @@ def _assemble(raw: dict[str, list[Any]], c: RosConventions) -> MissionLog:
 def _json(raw: dict[str, list[Any]], key: str, c: RosConventions) -> dict[str, Any]:
     """The JSON object of the last String message of a topic."""
     try:
-        value = json.loads(raw[key][-1].data)
+        value = loads_json(raw[key][-1].data)
     except json.JSONDecodeError as exc:
         raise BagError(f"{getattr(c, key)}: not JSON ({exc})") from None
     if not isinstance(value, dict):

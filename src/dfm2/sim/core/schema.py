@@ -27,6 +27,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
+from dfm2._parse import loads_toml as parse_toml
 from dfm2.sim.core.specs import CAMERA_BACKENDS, CameraSpec
 
 T = TypeVar("T")
@@ -304,11 +305,9 @@ def loads_toml(text: str, from_dict: Callable[[Any], T], source: str = "<string>
     if not isinstance(text, str):
         raise ScenarioError("text", f"expected a str, got {type(text).__name__}", source)
     try:
-        return from_dict(tomllib.loads(text))
+        return from_dict(parse_toml(text))
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError("", f"invalid TOML: {exc}", source) from None
-    except RecursionError:
-        raise ScenarioError("", "invalid TOML: nested too deeply to read", source) from None
     except ScenarioError as exc:
         raise ScenarioError(exc.key_path, exc.problem, source) from None
 
