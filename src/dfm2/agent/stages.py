@@ -31,6 +31,10 @@ class StageError(Exception):
         super().__init__(message)
         self.stage = stage
 
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:
+        # pickled by its own arguments, so it crosses a process pool intact
+        return type(self), (self.stage, str(self))
+
 
 def attribution_record(att: Attribution) -> dict[str, Any]:
     """JSON-able form of a reasoner's answer."""
