@@ -12,6 +12,7 @@ import sys
 from collections.abc import Callable, Sequence
 
 from rich.console import Console
+from rich.text import Text
 
 from dfm2._text import printable
 
@@ -49,16 +50,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def error_line(exc: BaseException) -> str:
+    """The one line a refused command prints for ``exc``: an OS error as ``path:
+    reason`` (``runs/x: Permission denied``; ``path -> other: reason`` for a
+    rename), anything else as its message; control characters and newlines escaped."""
+    if isinstance(exc, OSError) and exc.strerror:
+        where = [str(f) for f in (exc.filename, exc.filename2) if f is not None]
+        text = f"{' -> '.join(where)}: {exc.strerror}" if where else exc.strerror
+    else:
+        text = str(exc) or type(exc).__name__
+    return printable(text, keep="")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``dfm2`` console script; returns the process exit code."""
+    """Entry point of the ``dfm2`` console script; returns the process exit code.
+
+    The one error path of every command: a ``ValueError`` (the project's own errors
+    derive from it: ``ScenarioError``, ``BagError``, ``LibraryCorruptError`` …), an
+    ``OSError`` (a path that cannot be read or written) or a :class:`CliError` is
+    printed as one line, ``dfm2 COMMAND: error: …`` on stderr, with exit code 2 (as
+    for a malformed option). Anything else is a bug and keeps its traceback.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
-    err = Console(stderr=True)
     try:
         return int(args.func(args) or 0)
-    except (CliError, ValueError, OSError) as exc:  # OSError: a path that cannot be used
-        err.print(f"[bold red]dfm2 {args.command}: error:[/] ", end="")
-        err.print(printable(exc), markup=False, highlight=False)
+    except (CliError, ValueError, OSError) as exc:
+        err = Console(stderr=True, soft_wrap=True, highlight=False)
+        err.print(Text.assemble((f"dfm2 {args.command}: error: ", "bold red"), error_line(exc)))
         return 2
 
 

@@ -19,7 +19,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from dfm2._text import printable
+from dfm2._text import literal
 from dfm2.library.base import LibraryMismatchError
 from dfm2.library.entry import DangerEntry
 from dfm2.library.json_io import read_library_json, write_library_json
@@ -77,7 +77,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
             f"{args.db}: {len(entries)} entries, encoder_id={store.encoder_id}, "
             f"D={store.embedding_dim}"
         )
-    table = Table(title=Text(printable(title)))
+    table = Table(title=literal(title))
     for name, justify in (
         ("id", "left"),
         ("label / description", "left"),
@@ -105,9 +105,9 @@ def _cmd_list(args: argparse.Namespace) -> int:
             )
         )
         table.add_row(
-            e.entry_id[:8],
-            Text(printable(what)),
-            Text(printable(e.signal_kind)),
+            literal(e.entry_id[:8]),
+            literal(what),
+            literal(e.signal_kind),
             str(e.encounter_count),
             *field_cells,
             str(e.n_voxels),
@@ -157,11 +157,11 @@ def _cmd_show(args: argparse.Namespace) -> int:
         rows.append(("field", "not fitted"))
     else:
         rows.extend((f"field.{k}", json.dumps(v)) for k, v in entry.field.to_dict().items())
-    table = Table(show_header=False, title=Text(f"danger entry {entry.entry_id}"))
+    table = Table(show_header=False, title=literal(f"danger entry {entry.entry_id}"))
     table.add_column("key", style="bold")
     table.add_column("value")
     for key, value in rows:
-        table.add_row(key, Text(printable(value)))
+        table.add_row(key, literal(value))
     console.print(table)
     return 0
 
@@ -185,7 +185,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
     with SqliteLibraryStore.open_existing(args.db, read_only=True) as store:
         entries = store.load_all()
         path = write_library_json(args.file, store.encoder_id, store.embedding_dim, entries)
-    _console().print(f"exported {len(entries)} entries from {args.db} to {path}", markup=False)
+    _console().print(literal(f"exported {len(entries)} entries from {args.db} to {path}"))
     return 0
 
 
@@ -200,8 +200,9 @@ def _cmd_import(args: argparse.Namespace) -> int:
         store.upsert(dump.entries)
     replaced = sum(e.entry_id in existing for e in dump.entries)
     _console().print(
-        f"imported {len(dump.entries)} entries from {args.file} into {args.db} "
-        f"({len(dump.entries) - replaced} new, {replaced} replaced)",
-        markup=False,
+        literal(
+            f"imported {len(dump.entries)} entries from {args.file} into {args.db} "
+            f"({len(dump.entries) - replaced} new, {replaced} replaced)"
+        )
     )
     return 0

@@ -16,6 +16,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.text import Text
 
+from dfm2._text import literal
 from dfm2.sim.drone.scenario import HAZARD_KINDS, Scenario
 from dfm2.sim.drone.scenario_io import dump_scenario, load_scenario, save_scenario
 from dfm2.sim.drone.warehouse import generate
@@ -76,20 +77,21 @@ def scenario_summary(scenario: Scenario) -> str:
 def _cmd_generate(args: argparse.Namespace) -> int:
     scenario = generate(args.seed)
     err = Console(stderr=True, soft_wrap=True, highlight=False)
-    summary = Text(scenario_summary(scenario))
+    summary = literal(scenario_summary(scenario))
     if args.output is None:
         sys.stdout.write(dump_scenario(scenario))
         err.print(Text.assemble(("generated ", "bold green"), summary))
         return 0
     path = save_scenario(scenario, args.output)
-    err.print(Text.assemble(("wrote ", "bold green"), f"{path}: ", summary))
+    err.print(Text.assemble(("wrote ", "bold green"), literal(f"{path}: "), summary))
     return 0
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.file)
     out = Console(soft_wrap=True, highlight=False)
-    out.print(Text.assemble(("OK ", "bold green"), f"{args.file}: ", scenario_summary(scenario)))
+    text = literal(f"{args.file}: {scenario_summary(scenario)}")
+    out.print(Text.assemble(("OK ", "bold green"), text))
     return 0
 
 
@@ -116,6 +118,6 @@ def _cmd_show(args: argparse.Namespace) -> int:
     fig.savefig(out, dpi=110, bbox_inches="tight")
     plt.close(fig)
     Console(soft_wrap=True, highlight=False).print(
-        Text.assemble(("wrote ", "bold green"), str(out))
+        Text.assemble(("wrote ", "bold green"), literal(out))
     )
     return 0

@@ -17,6 +17,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from dfm2._text import literal, shown
 from dfm2.eval.attribution.dataset import (
     AttributionDatasetConfig,
     Dataset,
@@ -143,8 +144,8 @@ def load_or_build(
         (directory / "index.json").unlink(missing_ok=True)  # no stale index if interrupted
         for name in ("events", "flights"):
             shutil.rmtree(directory / name, ignore_errors=True)
-    console.print(f"building the attribution dataset in {directory} (a few minutes) ...")
-    build_dataset(directory, config, progress=lambda msg: console.print(f"  {msg}"))
+    console.print(f"building the attribution dataset in {shown(directory)} (a few minutes) ...")
+    build_dataset(directory, config, progress=lambda msg: console.print(f"  {shown(msg)}"))
     return load_dataset(directory)
 
 
@@ -211,7 +212,7 @@ def run_cli(args: argparse.Namespace) -> int:
         summaries[split] = summary
         if not args.json:
             _print_table(result, summary["models"], dataset, Console())
-            Console().print(f"results: {out / 'results.json'}")
+            Console().print(literal(f"results: {out / 'results.json'}"))
     if args.json:
         print(json.dumps(summaries[splits[0]] if len(splits) == 1 else summaries, indent=2))
     elif len(splits) > 1:
@@ -239,7 +240,7 @@ def _run_split(
     n = len(dataset.attributable_events)
     if n < args.events:
         err.print(
-            f"note: {dataset_dir} holds {n} attributable events (< --events {args.events}); "
+            f"note: {shown(dataset_dir)} holds {n} attributable events (< --events {args.events}); "
             "scoring those (--build to rebuild)",
             soft_wrap=True,
         )
@@ -281,7 +282,7 @@ def _splits_table(summaries: dict[str, dict[str, Any]]) -> Table:
                 continue
             post, anti = block["post_hoc"], block["anticipative"]
             cells += [str(post["n_events"]), f"{post['mrr']:.3f}", f"{anti['mrr']:.3f}"]
-        table.add_row(scene, *cells)
+        table.add_row(literal(scene), *cells)
     return table
 
 
@@ -290,9 +291,11 @@ def _print_table(
 ) -> None:
     scenes = ", ".join(f"{k} {v}" for k, v in sorted(result.by_scene_counts().items()))
     table = Table(
-        title=f"Causal attribution on {result.post_hoc.n_events} events ({scenes}), "
-        f"{dataset.index.config.get('split', 'tune')} split, perception "
-        f"{dataset.index.config.get('perception', '?')}, scored by {result.scoring}"
+        title=literal(
+            f"Causal attribution on {result.post_hoc.n_events} events ({scenes}), "
+            f"{dataset.index.config.get('split', 'tune')} split, perception "
+            f"{dataset.index.config.get('perception', '?')}, scored by {result.scoring}"
+        )
     )
     for col in ("Mechanism", "Model", "Prec@1 (%)", "Output prec. (%)", "MRR", "O_p"):
         table.add_column(col, justify="left" if col in ("Mechanism", "Model") else "right")
@@ -304,7 +307,7 @@ def _print_table(
         m = getattr(result, key)
         table.add_row(
             label,
-            models[key],
+            literal(models[key]),
             f"{100 * m.precision_at_1:.1f}",
             f"{100 * m.output_precision:.1f}",
             f"{m.mrr:.2f}",
@@ -316,7 +319,7 @@ def _print_table(
         "offline = the labels + geometry stand-in for a VLM (dfm2.reasoning.offline). "
         f"O_p = outputs per query (post-hoc: per event; anticipative: per {period:g}-s call); "
         f"anticipative library per event: {a.outputs_per_event:.1f} hazards over "
-        f"{a.n_queries} calls. Failures: {result.failures}."
+        f"{a.n_queries} calls. Failures: {shown(result.failures)}."
     )
     if result.by_other is not None:
         other = next(s for s in SCORINGS if s != result.scoring)

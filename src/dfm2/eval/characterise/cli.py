@@ -22,6 +22,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from dfm2._text import literal
 from dfm2.disturbance import KernelFieldConfig, VoxelKernelField
 from dfm2.eval.characterise.synthetic import (
     SyntheticFanConfig,
@@ -162,7 +163,7 @@ def _print_report(result: dict[str, Any], console: Console) -> None:
         f"{tr['heldout_rmse_after_5_samples']:.4f} after 5 online samples (N = {tr['n_samples']})"
     )
     if "figure" in result:
-        console.print(f"figure: {result['figure']}")
+        console.print(literal(f"figure: {result['figure']}"))
 
 
 def _plot(field: VoxelKernelField, data: SyntheticFanData, path: Path) -> Path:

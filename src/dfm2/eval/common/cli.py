@@ -13,6 +13,7 @@ from typing import Any, TypeVar
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from dfm2._text import printable
 from dfm2.eval.common.run_config import RunConfig
 
 R = TypeVar("R")
@@ -150,7 +151,7 @@ def print_footer(console: Console, out: Path, summary: dict[str, Any], note: str
     """The run folder, wall time and trial errors of a finished run."""
     errors = sum(s["errors"] for s in summary["methods"].values())
     console.print(
-        f"run folder: {out}  (wall {summary['wall_time_s']:.0f} s{note}"
+        f"run folder: {printable(out)}  (wall {summary['wall_time_s']:.0f} s{note}"
         + (f", {errors} trial errors — see trials.json)" if errors else ")"),
         markup=False,
         highlight=False,

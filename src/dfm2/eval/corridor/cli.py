@@ -13,6 +13,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from dfm2._text import literal
 from dfm2.eval.common.cli import (
     SuiteDefaults,
     print_footer,
@@ -72,9 +73,11 @@ def rich_table(summary: dict) -> Table:
     """Table IV in the terminal: mean ± std on successful trials, best in bold."""
     ms = summary["methods"]
     table = Table(
-        title=f"Corridor benchmark (Table IV): {summary['trials']} trials, perception "
-        f"{summary['config'].get('perception') or 'realistic (default)'}, "
-        "successful trials: mean ± std"
+        title=literal(
+            f"Corridor benchmark (Table IV): {summary['trials']} trials, perception "
+            f"{summary['config'].get('perception') or 'realistic (default)'}, "
+            "successful trials: mean ± std"
+        )
     )
     for col in (
         "Method",
@@ -95,5 +98,5 @@ def rich_table(summary: dict) -> Table:
         for k in METRIC_KEYS:
             text = fmts.get(k, "{:.2f} ± {:.2f}").format(s[k]["mean"], s[k]["std"])
             cells.append(f"[bold]{text}[/bold]" if best.get(k) == m and len(ms) > 1 else text)
-        table.add_row(m, *cells, f"{s['success_pct']:.1f}")
+        table.add_row(literal(m), *cells, f"{s['success_pct']:.1f}")
     return table

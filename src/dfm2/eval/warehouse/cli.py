@@ -9,6 +9,7 @@ import json
 from rich.console import Console
 from rich.table import Table
 
+from dfm2._text import literal
 from dfm2.eval.common.cli import (
     SuiteDefaults,
     print_footer,
@@ -58,8 +59,10 @@ def run_warehouse_cli(args: argparse.Namespace) -> int:
         print(json.dumps({k: v for k, v in summary.items() if k != "config"}, indent=2))
         return 0
     table = Table(
-        title=f"Warehouse benchmark: {config.trials} trials ({config.split} split), perception "
-        f"{config.perception or 'realistic (default)'} (successful trials: mean ± std)"
+        title=literal(
+            f"Warehouse benchmark: {config.trials} trials ({config.split} split), perception "
+            f"{config.perception or 'realistic (default)'} (successful trials: mean ± std)"
+        )
     )
     for col in (
         "Method",
@@ -72,7 +75,7 @@ def run_warehouse_cli(args: argparse.Namespace) -> int:
         table.add_column(col, justify="left" if col == "Method" else "right")
     for m, s in summary["methods"].items():
         table.add_row(
-            m,
+            literal(m),
             mean_std(s, "arrival_time_s"),
             mean_std(s, "path_length_m"),
             f"{s['survival_pct']:.1f}",
@@ -91,5 +94,5 @@ def outcome_rich_table(summary: dict) -> Table:
     for col in ("Method", *OUTCOME_COLUMNS):
         table.add_column(col, justify="left" if col == "Method" else "right")
     for m, s in summary["methods"].items():
-        table.add_row(m, *outcome_cells(s))
+        table.add_row(literal(m), *outcome_cells(s))
     return table

@@ -155,8 +155,8 @@ def run_mission_demo(
     log(
         f"[bold]dfm2 demo[/bold]: {shown(scenario.name)} ({shown(path)}), method "
         f"{shown(method)}, seed {seed}, "
-        f"perception {perception_label(config)}, "
-        f"library {lib_path} ({len(library)} entries before the mission)"
+        f"perception {shown(perception_label(config))}, "
+        f"library {shown(lib_path)} ({len(library)} entries before the mission)"
     )
     recorder = None
     if record_path is not None:
