@@ -155,3 +155,14 @@ def check_count_fields(
         v = getattr(obj, name)
         if isinstance(v, bool) or not isinstance(v, int) or v < low:
             raise ValueError(f"{prefix}{name}: must be an integer >= {low}, got {v!r}")
+
+
+def check_count(value: object, name: str, *, low: int = 1, high: int, limit: str = "") -> int:
+    """``value`` if it is an ``int`` (``bool`` refused) in ``[low, high]``; else
+    ``ValueError`` ``f"{name}: must be an integer in [{low}, {high}], got {value!r}"``,
+    with `` (the limit, {limit})`` after the range when ``limit`` names the constant
+    that sets ``high`` (a size checked before any work is sized by it)."""
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        named = f" (the limit, {limit})" if limit else ""
+        raise ValueError(f"{name}: must be an integer in [{low}, {high}]{named}, got {value!r}")
+    return value

@@ -79,7 +79,7 @@ def test_table_output(cli, tmp_path: Path, capsys) -> None:
 @pytest.mark.parametrize(
     ("setup", "message"),
     [
-        (lambda d: d.write_text("not a dir"), "is not a directory"),
+        (lambda d: d.write_text("not a dir"), "ds: not a directory (--dataset names a folder)"),
         (lambda d: (d.mkdir(), (d / "notes.txt").write_text("x")), "not an attribution dataset"),
         (lambda d: (d.mkdir(), (d / "index.json").write_text("{oops")), "not valid JSON"),
         (

@@ -4,6 +4,7 @@ work units run serially and in spawned workers with the same results."""
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 
 import pytest
@@ -43,6 +44,7 @@ class ToyConfig:
     library_mode: str = "carry"
     split: str = "tune"
     scenario_file: str | None = None
+    workers: int = 1
 
 
 def toy_job(method: str, trials: tuple[int, ...], *, report=None) -> list[Toy]:
@@ -75,8 +77,11 @@ def test_failed_trial_fills_required_fields() -> None:
 @pytest.mark.parametrize(
     ("bad", "message"),
     [
-        ({"trials": 0}, "trials: must be an integer >= 1"),
-        ({"trials": True}, "trials: must be an integer >= 1"),
+        ({"trials": 0}, r"trials: must be an integer in \[1, 10000\] \(the limit, MAX_TRIALS\)"),
+        ({"trials": True}, r"trials: must be an integer in \[1, 10000\]"),
+        ({"trials": 10_001, "scenario_file": "x.toml"}, r"trials: .* got 10001"),
+        ({"workers": 0}, r"workers: must be an integer in \[1, \d+\] \(the limit, MAX_WORKERS"),
+        ({"workers": 4 * (os.cpu_count() or 1) + 1}, "MAX_WORKERS_PER_CORE × cores"),
         ({"first_seed": 0}, "first_seed: must be an integer >= 1"),
         ({"split": "validation"}, r"split: must be one of \('tune', 'test'\)"),
         ({"split": "test"}, r"first_seed: seeds 1–2 are not all in the test split"),

@@ -17,6 +17,8 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from dfm2._checks import check_count
+from dfm2._files import check_output_dir, write_text_atomic
 from dfm2._text import literal, shown
 from dfm2.eval.attribution.dataset import (
     AttributionDatasetConfig,
@@ -42,6 +44,8 @@ from dfm2.sim.perception import PRESETS
 DEFAULT_DATASET = Path("dfm2-out/attribution-dataset")  # + /<split>-<perception preset>
 DEFAULT_OUT = Path("dfm2-out/attribution")  # + /<split>-<perception preset>
 _BUILD_LEFTOVERS = {"events", "flights", "index.json", "index.tmp"}
+MAX_EVENTS = 10_000  # --events at most (the paper's table has 40; a build flies ~1 per event)
+MAX_FLIGHTS = 10_000  # --max-flights at most
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -135,7 +139,7 @@ def load_or_build(
             )
         return dataset
     if directory.exists():
-        foreign = sorted(p.name for p in directory.iterdir() if p.name not in _BUILD_LEFTOVERS)
+        foreign = sorted(p.name for p in directory.iterdir() if not _build_leftover(p.name))
         if foreign:
             raise ValueError(
                 f"--dataset: {directory} is not an attribution dataset (no index.json, or "
@@ -147,6 +151,12 @@ def load_or_build(
     console.print(f"building the attribution dataset in {shown(directory)} (a few minutes) ...")
     build_dataset(directory, config, progress=lambda msg: console.print(f"  {shown(msg)}"))
     return load_dataset(directory)
+
+
+def _build_leftover(name: str) -> bool:
+    """Whether a file name in a dataset folder is one an interrupted build leaves (the
+    index's temporary files ``.index.json.*.tmp`` included)."""
+    return name in _BUILD_LEFTOVERS or (name.startswith(".index.json.") and name.endswith(".tmp"))
 
 
 def _backend(kind: str, name: str, model: str | None) -> Any:
@@ -183,19 +193,17 @@ def _config_doc(backend: Any) -> Any:
 def run_cli(args: argparse.Namespace) -> int:
     """Entry point of ``dfm2 attribution``."""
     err = Console(stderr=True)
-    if args.events < 1:
-        raise ValueError(f"--events: must be >= 1, got {args.events}")
-    if args.max_flights is not None and args.max_flights < 1:
-        raise ValueError(f"--max-flights: must be >= 1, got {args.max_flights}")
+    check_count(args.events, "--events", high=MAX_EVENTS, limit="MAX_EVENTS")
+    if args.max_flights is not None:
+        check_count(args.max_flights, "--max-flights", high=MAX_FLIGHTS, limit="MAX_FLIGHTS")
     lister_name = args.lister or (args.reasoner if args.reasoner in HAZARD_LISTERS else "offline")
     reasoner = _backend("reasoner", args.reasoner, args.model)
     lister = _backend("lister", lister_name, args.model if lister_name != "offline" else None)
     preset = args.perception or "realistic"
     splits = SPLITS if args.split == "both" else (args.split,)
-    summaries = {}
-    for split in splits:
-        # one split: --dataset / --out are its folders; both: parents of <split>/
-        dataset_dir, out = (
+    # one split: --dataset / --out are its folders; both: parents of <split>/
+    folders = {
+        split: (
             (
                 args.dataset or DEFAULT_DATASET / f"{split}-{preset}",
                 args.out or DEFAULT_OUT / f"{split}-{preset}",
@@ -206,6 +214,13 @@ def run_cli(args: argparse.Namespace) -> int:
                 args.out / split if args.out else DEFAULT_OUT / f"{split}-{preset}",
             )
         )
+        for split in splits
+    }
+    for dataset_dir, out in folders.values():  # before any flight
+        check_output_dir(dataset_dir, "--dataset")
+        check_output_dir(out, "--out")
+    summaries = {}
+    for split, (dataset_dir, out) in folders.items():
         result, dataset, summary = _run_split(
             args, split, preset, dataset_dir, out, reasoner, lister, lister_name, err
         )
@@ -250,7 +265,7 @@ def _run_split(
     summary = {**result.to_json(), "models": models, "dataset": str(dataset_dir), "split": split}
     out.mkdir(parents=True, exist_ok=True)
     details = {**result.to_json(details=True), "models": models, "counts": dataset.index.counts}
-    (out / "results.json").write_text(json.dumps(details, indent=2))
+    write_text_atomic(out / "results.json", json.dumps(details, indent=2))
     command = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
     command.pop("func", None)
     resolved = {
@@ -261,7 +276,7 @@ def _run_split(
         "reasoner_config": _config_doc(reasoner),
         "lister_config": _config_doc(lister),
     }
-    (out / "config.json").write_text(json.dumps(resolved, indent=2))
+    write_text_atomic(out / "config.json", json.dumps(resolved, indent=2))
     return result, dataset, summary
 
 

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from dfm2._checks import check_positive
+from dfm2._files import write_text_atomic
 from dfm2._parse import loads_json
 from dfm2.eval.common.perception import check_perception
 from dfm2.monitor.buffer import Frame
@@ -309,9 +310,7 @@ class QueryRecorder:
 
 def write_json(path: Path, doc: Any) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(doc, indent=2))
-    tmp.replace(path)
+    write_text_atomic(path, json.dumps(doc, indent=2))
 
 
 def save_frame(directory: Path, stem: str, frame: Frame) -> dict[str, Any]:

@@ -22,6 +22,8 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from dfm2._checks import check_count, check_positive
+from dfm2._files import check_output_dir, write_text_atomic
 from dfm2._text import literal
 from dfm2.disturbance import KernelFieldConfig, VoxelKernelField
 from dfm2.eval.characterise.synthetic import (
@@ -36,6 +38,9 @@ from dfm2.eval.characterise.synthetic import (
 # measured with 2 cm noise: the magnitudes a small quadrotor sees near a floor fan.
 DEMO_FAN = SyntheticFanConfig(intensity=0.06, offset=0.05, noise_std=0.02)
 SECOND_FAN_SHIFT_M = np.array([0.0, 6.0, 0.0])
+# --samples-per-pass at most: the fit holds ~2.6 kB per sample, so 100 000 per pass
+# is ~0.5 GB and ~10 s; 1e8 would ask for 500 GB.
+MAX_SAMPLES_PER_PASS = 100_000
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -60,10 +65,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _run_cli(args: argparse.Namespace) -> int:
     if args.seed < 1:
         raise ValueError(f"--seed: must be >= 1, got {args.seed}")
-    if args.noise_std <= 0:
-        raise ValueError(f"--noise-std: must be > 0, got {args.noise_std}")
-    if args.samples_per_pass < 2:
-        raise ValueError(f"--samples-per-pass: must be >= 2, got {args.samples_per_pass}")
+    check_positive(args.noise_std, "--noise-std")
+    check_count(
+        args.samples_per_pass,
+        "--samples-per-pass",
+        low=2,
+        high=MAX_SAMPLES_PER_PASS,
+        limit="MAX_SAMPLES_PER_PASS",
+    )
+    check_output_dir(args.out, "--out")
     fan = replace(DEMO_FAN, noise_std=args.noise_std, samples_per_pass=args.samples_per_pass)
     result = run_demo(fan, seed=args.seed, out_dir=args.out, figure=not args.no_figure)
     _print_report(result, Console())
@@ -138,7 +148,7 @@ def run_demo(
     }
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
-        (out_dir / "results.json").write_text(json.dumps(result, indent=2))
+        write_text_atomic(out_dir / "results.json", json.dumps(result, indent=2))
         if figure:
             result["figure"] = str(_plot(field, data, out_dir / "field.png"))
     return result

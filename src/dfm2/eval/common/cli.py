@@ -13,6 +13,7 @@ from typing import Any, TypeVar
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from dfm2._files import check_output_dir
 from dfm2._text import printable
 from dfm2.eval.common.run_config import RunConfig
 
@@ -143,8 +144,11 @@ def run_with_progress(
 
 
 def run_folder(out: Path | None, prefix: str) -> Path:
-    """``out``, or ``runs/<prefix>-<local time>``."""
-    return out or Path("runs") / time.strftime(f"{prefix}-%Y%m%d-%H%M%S")
+    """``out``, or ``runs/<prefix>-<local time>``, checked before the run starts: a
+    folder it can write or create (:func:`dfm2._files.check_output_dir`, an
+    ``OSError`` naming the path otherwise). Creates nothing."""
+    default = Path("runs") / time.strftime(f"{prefix}-%Y%m%d-%H%M%S")
+    return check_output_dir(out or default, "--out")
 
 
 def print_footer(console: Console, out: Path, summary: dict[str, Any], note: str = "") -> None:

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
+from dfm2._files import write_text_atomic
 from dfm2._parse import loads_json
 
 C = TypeVar("C")
@@ -44,7 +45,7 @@ class RunConfig:
         doc = {"format": FORMAT, "version": VERSION, "command": self.command}
         doc.update(settings=self.settings, agents=self.agents)
         path = Path(directory) / "config.json"
-        path.write_text(json.dumps(doc, indent=2))
+        write_text_atomic(path, json.dumps(doc, indent=2))
         return path
 
     @classmethod

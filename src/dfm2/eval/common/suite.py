@@ -14,11 +14,14 @@ import contextlib
 import dataclasses
 import json
 import math
+import os
 import typing
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
+from dfm2._checks import check_count
+from dfm2._files import write_text_atomic
 from dfm2._parse import loads_json
 from dfm2.eval.common.workers import collect, spawn_pool
 from dfm2.sim.core.specs import CAMERA_BACKENDS
@@ -26,16 +29,21 @@ from dfm2.sim.core.splits import check_seed_range, check_split, first_seed
 
 R = TypeVar("R")
 LIBRARY_MODES = ("fresh", "carry")
+MAX_TRIALS = 10_000  # trials per method of one run (the paper's tables use 25-40)
+# worker processes per core of this machine (each holds a simulator, ~0.3-0.5 GB;
+# more workers than cores only queue): --workers is at most this × the cores
+MAX_WORKERS_PER_CORE = 4
 
 
 def check_suite_config(config: Any) -> None:
     """Refuse a suite config whose shared settings are unusable, naming the field; a
     ``first_seed`` of None becomes its split's first seed (1 for tune, 100 001 for
     test), a given one must keep every trial's seed in the split (unless the trials
-    fly a scenario file)."""
-    trials = config.trials
-    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
-        raise ValueError(f"trials: must be an integer >= 1, got {trials!r}")
+    fly a scenario file); ``trials`` and ``workers`` are bounded by :data:`MAX_TRIALS`
+    and :data:`MAX_WORKERS_PER_CORE` × this machine's cores (``workers`` 1: no pool)."""
+    trials = check_count(config.trials, "trials", high=MAX_TRIALS, limit="MAX_TRIALS")
+    most = MAX_WORKERS_PER_CORE * (os.cpu_count() or 1)
+    check_count(config.workers, "workers", high=most, limit="MAX_WORKERS_PER_CORE × cores")
     check_split(config.split)
     if config.first_seed is None:
         object.__setattr__(config, "first_seed", first_seed(config.split))
@@ -164,10 +172,10 @@ def write_suite_run(
     ``figures`` into ``directory``. trials.json is ``{"configs": {method: its resolved
     agent config}, "trials": [one object per trial]}`` (:func:`read_trials`)."""
     directory.mkdir(parents=True, exist_ok=True)
-    (directory / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_text_atomic(directory / "summary.json", json.dumps(summary, indent=2))
     trials = {"configs": configs or {}, "trials": [dataclasses.asdict(r) for r in results]}
-    (directory / "trials.json").write_text(json.dumps(trials, indent=1))
-    (directory / "table.md").write_text(markdown(summary))
+    write_text_atomic(directory / "trials.json", json.dumps(trials, indent=1))
+    write_text_atomic(directory / "table.md", markdown(summary))
     if figures is not None:
         figures(directory, results, summary)
     return directory

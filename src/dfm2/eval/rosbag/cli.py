@@ -19,8 +19,9 @@ from typing import Any
 
 from rich.console import Console
 
+from dfm2._files import write_text_atomic
 from dfm2._text import shown as escape
-from dfm2.eval.common.cli import add_run_options
+from dfm2.eval.common.cli import add_run_options, run_folder
 from dfm2.eval.common.events import event_list
 from dfm2.eval.common.perception import add_perception_option, perception_label, with_perception
 from dfm2.eval.common.run_config import RunConfig
@@ -53,7 +54,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _run_cli(args: argparse.Namespace) -> int:
     if args.config is not None:
         raise ValueError("--config: not supported by replay yet; give the options again")
-    out = args.out or Path("runs") / time.strftime("replay-%Y%m%d-%H%M%S")
+    out = run_folder(args.out, "replay")
     console = Console(stderr=args.json)
     report = run_replay(args, out, None if args.json else console)
     if args.json:
@@ -122,7 +123,8 @@ def run_replay(args: argparse.Namespace, out: Path, console: Console | None) -> 
     settings = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
     settings = {k: v for k, v in settings.items() if k not in skip}
     RunConfig("replay", settings, {args.method: config.to_dict()}).write(out)
-    (out / "summary.json").write_text(json.dumps({"report": report, "agent": summary}, indent=2))
+    doc = {"report": report, "agent": summary}
+    write_text_atomic(out / "summary.json", json.dumps(doc, indent=2))
     if not args.no_figures:
         from dfm2.eval.common.figures import plot_signal
 

@@ -29,8 +29,9 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
+from dfm2._files import write_text_atomic
 from dfm2._text import printable, shown
-from dfm2.eval.common.cli import add_run_options, parse_resolution
+from dfm2.eval.common.cli import add_run_options, parse_resolution, run_folder
 from dfm2.eval.common.events import event_list
 from dfm2.eval.common.mission import sqlite_library
 from dfm2.eval.common.perception import (
@@ -96,7 +97,7 @@ def _run_cli(args: argparse.Namespace) -> int:
         raise ValueError(f"--seed: must be >= 1 (PyFlyt treats 0 as none), got {args.seed}")
     if args.calibration_s <= 0:
         raise ValueError(f"--calibration-s: must be > 0, got {args.calibration_s}")
-    out = args.out or Path("runs") / time.strftime("demo-%Y%m%d-%H%M%S")
+    out = run_folder(args.out, "demo")
     console = Console(stderr=args.json)
     result = run_mission_demo(
         scenario_path=args.scenario,
@@ -190,8 +191,8 @@ def run_mission_demo(
         "record": None if record_path is None else str(record_path),
     }
     RunConfig("demo", settings, {method: config.to_dict()}).write(out_dir)
-    (out_dir / "summary.json").write_text(
-        json.dumps({"report": report, "agent": summary}, indent=2)
+    write_text_atomic(
+        out_dir / "summary.json", json.dumps({"report": report, "agent": summary}, indent=2)
     )
     if figures:
         from dfm2.eval.common.figures import plot_signal

@@ -27,6 +27,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
+from dfm2 import _files as files
 from dfm2._parse import loads_toml as parse_toml
 from dfm2.sim.core.specs import CAMERA_BACKENDS, CameraSpec
 
@@ -325,16 +326,12 @@ def read_text(path: str | os.PathLike[str]) -> str:
 
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
     """Write ``text`` to ``path`` via a temporary file and a rename (no half-written
-    file on failure); errors name the file."""
-    p = Path(path)
-    tmp = p.with_name(f".{p.name}.tmp-{os.getpid()}")
+    file on failure, no device or pipe replaced: :func:`dfm2._files.write_text_atomic`);
+    errors are :class:`ScenarioError` s naming the file."""
     try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, p)
+        return files.write_text_atomic(path, text)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise ScenarioError("", f"cannot write ({exc.strerror or exc})", str(p)) from None
-    return p
+        raise ScenarioError("", f"cannot write ({exc.strerror or exc})", str(path)) from None
 
 
 @dataclasses.dataclass(frozen=True)
