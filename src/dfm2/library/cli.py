@@ -19,6 +19,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
+from dfm2._commands import command_group
 from dfm2._text import literal
 from dfm2.library.base import LibraryMismatchError
 from dfm2.library.entry import DangerEntry
@@ -30,13 +31,12 @@ _SHOW_CENTERS = 10  # cause centres printed by `show` without --full
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``library`` command group to the ``dfm2`` parser."""
-    parser = subparsers.add_parser(
+    actions = command_group(
+        subparsers,
         "library",
-        help="inspect, export and import a danger library",
-        description="Inspect, export and import a persistent danger library (SQLite).",
+        "inspect, export and import a danger library",
+        "Inspect, export and import a persistent danger library (SQLite).",
     )
-    actions = parser.add_subparsers(dest="library_command", metavar="ACTION")
-    actions.required = True
 
     def add(name: str, help_text: str) -> argparse.ArgumentParser:
         sub = actions.add_parser(name, help=help_text, description=help_text)

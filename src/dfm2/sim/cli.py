@@ -16,6 +16,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.text import Text
 
+from dfm2._commands import command_group
 from dfm2._text import literal
 from dfm2.sim.drone.scenario import HAZARD_KINDS, Scenario
 from dfm2.sim.drone.scenario_io import dump_scenario, load_scenario, save_scenario
@@ -24,13 +25,12 @@ from dfm2.sim.drone.warehouse import generate
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``scenario`` command group to the ``dfm2`` parser."""
-    parser = subparsers.add_parser(
+    actions = command_group(
+        subparsers,
         "scenario",
-        help="generate and validate simulation scenario files",
-        description="Generate seeded warehouse missions and validate scenario files (TOML).",
+        "generate and validate simulation scenario files",
+        "Generate seeded warehouse missions and validate scenario files (TOML).",
     )
-    actions = parser.add_subparsers(dest="scenario_command", metavar="ACTION")
-    actions.required = True
     gen = actions.add_parser(
         "generate",
         help="write the warehouse mission of a seed as TOML",

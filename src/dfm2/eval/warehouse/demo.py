@@ -81,6 +81,7 @@ def demo_scenario_path() -> Path:
 
 
 DEFAULTS = {"scenario": None, "seed": 1, "method": "dfm2", "resolution": "240x180"}
+MAX_CALIBRATION_S = 600.0  # --calibration-s at most: a ten-minute nominal flight
 _SAVED_DEFAULTS = {**DEFAULTS, "calibration_s": 8.0, "library": None, "perception": None}
 
 
@@ -95,8 +96,11 @@ def _run_cli(args: argparse.Namespace) -> int:
             setattr(args, key, Path(value) if key in ("scenario", "library") and value else value)
     if args.seed < 1:
         raise ValueError(f"--seed: must be >= 1 (PyFlyt treats 0 as none), got {args.seed}")
-    if args.calibration_s <= 0:
-        raise ValueError(f"--calibration-s: must be > 0, got {args.calibration_s}")
+    if not 0 < args.calibration_s <= MAX_CALIBRATION_S:  # NaN too
+        raise ValueError(
+            f"--calibration-s: must be in (0, {MAX_CALIBRATION_S:g}] s (the limit, "
+            f"MAX_CALIBRATION_S), got {args.calibration_s}"
+        )
     out = run_folder(args.out, "demo")
     console = Console(stderr=args.json)
     result = run_mission_demo(
