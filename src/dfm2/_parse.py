@@ -91,8 +91,9 @@ def loads_toml(text: str) -> dict[str, Any]:
 
 
 def _data_depth(data: Any) -> int:
-    """Levels of dicts and lists in parsed data, without recursion."""
-    deepest, stack = 0, [(data, 1)]
+    """Levels of dicts and lists below the document (a dict) in parsed data, without
+    recursion."""
+    deepest, stack = 0, [(data, 0)]
     while stack:
         value, depth = stack.pop()
         if isinstance(value, dict | list):

@@ -183,3 +183,22 @@ def test_an_output_path_that_cannot_be_used_is_an_error_naming_it(tmp_path, caps
         err = " ".join(capsys.readouterr().err.split())
         assert (why in err or "does not exist" in err) and "Traceback" not in err, err
         assert str(target.parent) in err  # the path is named
+
+
+def test_hostile_library_entries_are_listed_and_shown_literally(tmp_path, capsys) -> None:
+    import dataclasses
+
+    db = tmp_path / "a.db"
+    entry = dataclasses.replace(
+        make_entry(np.random.default_rng(3)),
+        description="fan [/bold] \x1b[31mred",
+        label="[red]x\x07",
+    )
+    with SqliteLibraryStore(db, ENCODER_ID, DIM) as store:
+        store.upsert([entry])
+    assert dfm2.cli.main(["library", "list", "--db", str(db)]) == 0
+    out = capsys.readouterr().out
+    assert "[red]x\\x07: fan [/bold] \\x1b[31mred" in " ".join(out.split())
+    assert dfm2.cli.main(["library", "show", "--db", str(db), entry.entry_id[:6]]) == 0
+    out = capsys.readouterr().out
+    assert "fan [/bold] \\x1b[31mred" in out and "\x1b" not in out and "\x07" not in out
