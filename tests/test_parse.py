@@ -21,7 +21,9 @@ def test_brackets_in_strings_and_comments_do_not_count() -> None:
         "y = '''[[[['''\n"
         "z = [1]\n"
     )
-    assert tomllib.loads(toml)["tables"][0]["x"] == ' [[[ """ ]""'  # what the scanner must step over
+    assert (
+        tomllib.loads(toml)["tables"][0]["x"] == ' [[[ """ ]""'
+    )  # what the scanner must step over
     assert nesting_depth(toml, "toml") == (2, 5)  # the second [ of a = [[
     assert nesting_depth('{"k": "[[[\\"[[", "l": [[]]}', "json") == (3, 23)
 

@@ -82,6 +82,13 @@ def _fields(cls: type) -> tuple[_Field, ...]:
     return tuple(out)
 
 
+# Every number in a scenario is an SI quantity (m, s, m/s, rad …) no larger than this in
+# magnitude: 1000 km, 11 days. Far beyond any world, it keeps squares and products of
+# coordinates (distances, box corners) well inside float range.
+MAX_MAGNITUDE = 1e6
+_TOO_LARGE = f"must be within ±{MAX_MAGNITUDE:g} (the limit, MAX_MAGNITUDE)"
+
+
 def _is_number(v: object) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
@@ -141,6 +148,8 @@ def _coerce(f: _Field, v: Any, path: str, points: _Points | None) -> Any:
             raise ScenarioError(path, f"expected {expected}, got {_describe(v)}")
         if f.kind == "float" and not math.isfinite(v := float(v)):
             raise ScenarioError(path, f"must be finite, got {v}")
+        if f.kind == "float" and abs(v) > MAX_MAGNITUDE:
+            raise ScenarioError(path, f"{_TOO_LARGE}, got {v:g}")
         return v
     if f.kind == "vec":
         if not isinstance(v, seq) or len(v) != f.length or not all(map(_is_number, v)):
@@ -148,6 +157,8 @@ def _coerce(f: _Field, v: Any, path: str, points: _Points | None) -> Any:
             raise ScenarioError(path, f"expected {what} of {f.length} numbers, got {_describe(v)}")
         if not all(map(math.isfinite, out := tuple(float(x) for x in v))):
             raise ScenarioError(path, f"must be finite, got {fmt_vec(out)}")
+        if any(abs(x) > MAX_MAGNITUDE for x in out):
+            raise ScenarioError(path, f"{_TOO_LARGE}, got {fmt_vec(out)}")
         return out
     if f.kind == "table":
         return _coerce_table(f.cls, v, path, points)
