@@ -8,7 +8,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from dfm2.sim.core.schema import ScenarioError, toml_dumps
@@ -46,7 +46,9 @@ def _check(fmt, text: str) -> None:
     except ScenarioError as exc:
         assert str(exc).startswith("fuzz.toml: "), str(exc)
         assert "Traceback" not in str(exc)
+        event("refused")
     else:
+        event("loaded")
         assert type(scenario) is fmt.cls
         assert fmt.loads(fmt.dumps(scenario)) == scenario
     assert time.perf_counter() - t0 < 2.0

@@ -111,24 +111,40 @@ class FieldParams:
         missing = [k for k in required if k not in data]
         if missing:
             raise ValueError(f"field params: missing key(s) {missing}")
-        try:
-            mean = np.asarray(data["weight_mean"], dtype=float).reshape(2)
-            cov = np.asarray(data["weight_cov"], dtype=float).reshape(2, 2)
-            gram = np.asarray(data["gram"], dtype=float).reshape(2, 2)
-            moment = np.asarray(data["moment"], dtype=float).reshape(2)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"field params: bad array value ({exc})") from None
+        shapes = {"weight_mean": (2,), "weight_cov": (2, 2), "gram": (2, 2), "moment": (2,)}
+        arrays = {}
+        for key, shape in shapes.items():
+            try:
+                arrays[key] = np.asarray(data[key], dtype=float).reshape(shape)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"field params: {key}: expected {shape} numbers ({exc})") from None
+        scalars = {}
+        for key in ("length_scale_xy_m", "length_scale_z_m", "noise_var", "sum_sq"):
+            v = data[key]
+            if isinstance(v, bool) or not isinstance(v, int | float | np.number):
+                raise ValueError(f"field params: {key}: expected a number, got {v!r}")
+            scalars[key] = float(v)
+        for key, value in [*arrays.items(), *scalars.items()]:
+            if not np.all(np.isfinite(value)):
+                raise ValueError(f"field params: {key} must be finite, got {value}")
+        n = data["n_samples"]
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
+            raise ValueError(f"field params: n_samples: expected an integer >= 0, got {n!r}")
+        config = data.get("config", {})
+        if not isinstance(config, dict):
+            raise ValueError(f"field params: config: expected a dict, got {config!r}")
+        mean, cov, gram, moment = (arrays[k] for k in shapes)
         params = cls(
-            length_scale_xy_m=float(data["length_scale_xy_m"]),
-            length_scale_z_m=float(data["length_scale_z_m"]),
+            length_scale_xy_m=scalars["length_scale_xy_m"],
+            length_scale_z_m=scalars["length_scale_z_m"],
             weight_mean=(float(mean[0]), float(mean[1])),
             weight_cov=((cov[0, 0], cov[0, 1]), (cov[1, 0], cov[1, 1])),
-            noise_var=float(data["noise_var"]),
-            n_samples=int(data["n_samples"]),
+            noise_var=scalars["noise_var"],
+            n_samples=int(n),
             gram=((gram[0, 0], gram[0, 1]), (gram[1, 0], gram[1, 1])),
             moment=(float(moment[0]), float(moment[1])),
-            sum_sq=float(data["sum_sq"]),
-            config=dict(data.get("config", {})),
+            sum_sq=scalars["sum_sq"],
+            config=dict(config),
         )
         for key in ("length_scale_xy_m", "length_scale_z_m", "noise_var"):
             value = getattr(params, key)

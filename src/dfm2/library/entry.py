@@ -39,12 +39,16 @@ _REQUIRED_KEYS = (
 
 def _normalised_embedding(value: Any) -> NDArray[np.float32]:
     arr = as_float_array(value, "embedding", ndim=1, min_rows=1)
+    peak = float(np.max(np.abs(arr)))
+    if peak == 0.0:
+        raise ValueError("embedding: must have a non-zero norm, got 0.0")
+    if peak > 2.0:  # not near unit norm, and maybe past float32: scale before casting
+        arr = arr / peak
     emb32 = arr.astype(np.float32)
     norm = float(np.linalg.norm(emb32.astype(np.float64)))
-    if not math.isfinite(norm) or norm == 0.0:
-        raise ValueError(f"embedding: must have a finite non-zero norm, got {norm}")
     if abs(norm - 1.0) > _UNIT_NORM_TOL:
-        emb32 = (arr / float(np.linalg.norm(arr))).astype(np.float32)
+        scaled = arr / float(np.max(np.abs(arr)))  # in [-1, 1]: the norm cannot overflow
+        emb32 = (scaled / float(np.linalg.norm(scaled))).astype(np.float32)
     return emb32
 
 
