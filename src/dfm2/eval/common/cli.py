@@ -15,7 +15,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from dfm2._files import check_output_dir
 from dfm2._text import printable
-from dfm2.eval.common.run_config import RunConfig
+from dfm2.eval.common.run_config import RunConfig, suite_config
 
 R = TypeVar("R")
 
@@ -47,6 +47,16 @@ def add_run_options(parser: argparse.ArgumentParser, folder: str) -> None:
         "--out", type=Path, default=None, help=f"run folder (default runs/{folder}-<time>)"
     )
     parser.add_argument("--json", action="store_true", help="print only the JSON summary")
+
+
+def run_printer(console: Console | None, command: str, header: str) -> Callable[..., None]:
+    """Print a run's header line ``dfm2 <command>: <header>`` (``header`` is rich
+    markup: escape the user's text in it) and return the printer of the run's further
+    lines: ``console.print``, or one that prints nothing when ``console`` is None
+    (``--json``: stdout carries only the JSON)."""
+    show = console.print if console is not None else (lambda *a, **k: None)
+    show(f"[bold]dfm2 {command}[/bold]: {header}")
+    return show
 
 
 def split_methods(text: str) -> tuple[str, ...]:
@@ -103,31 +113,62 @@ def suite_settings(
     }
 
 
+@dataclass(frozen=True)
+class SuiteCommand:
+    """One suite of ``dfm2 bench``: the name its config.json goes by (``kind``, e.g.
+    ``"bench warehouse"``), its run folder's prefix, its defaults and config class, and
+    the functions that run it (``run(config, progress=...)``), summarise its results
+    (``summarise(results, config, wall_time_s)``), write its run folder
+    (``write(folder, results, summary, agent_configs)``) and resolve its config.json
+    (``run_config(config)``)."""
+
+    kind: str
+    folder: str
+    defaults: SuiteDefaults
+    config_type: type
+    run: Callable[..., Sequence[Any]]
+    summarise: Callable[[Sequence[Any], Any, float], dict[str, Any]]
+    write: Callable[[Path, Sequence[Any], dict[str, Any], dict[str, Any]], Any]
+    run_config: Callable[[Any], RunConfig]
+
+    def saved_run(self, args: argparse.Namespace) -> RunConfig | None:
+        """The run folder's config.json that ``--config`` names, if any."""
+        return RunConfig.read(args.config, self.kind) if args.config else None
+
+    def config(self, settings: dict[str, Any], saved: RunConfig | None) -> Any:
+        """The suite config of ``settings``, over the ``saved`` run's when there is one."""
+        return (
+            suite_config(self.config_type, saved, **settings)
+            if saved
+            else self.config_type(**settings)
+        )
+
+    def execute(
+        self, config: Any, args: argparse.Namespace, console: Console
+    ) -> tuple[dict[str, Any], Path]:
+        """:func:`run_suite` into the run folder ``--out`` names (else a new one):
+        the summary and the folder."""
+        out = run_folder(args.out, self.folder)
+        return run_suite(config, self, out=out, console=console, quiet=args.json), out
+
+
 def run_suite(
-    config: Any,
-    run: Callable[..., Sequence[Any]],
-    summarise: Callable[[Sequence[Any], Any, float], dict[str, Any]],
-    write: Callable[[Path, Sequence[Any], dict[str, Any], dict[str, Any]], Any],
-    run_config: Callable[[Any], RunConfig],
-    *,
-    out: Path,
-    console: Console,
-    quiet: bool,
+    config: Any, suite: SuiteCommand, *, out: Path, console: Console, quiet: bool
 ) -> dict[str, Any]:
-    """``run(config, progress=...)`` under a progress bar, then its summary (with the
-    wall time) written by ``write`` (with every method's resolved agent config) into
-    the run folder ``out`` beside the run's config.json (``run_config(config)``);
-    returns the summary."""
+    """``suite.run(config, progress=...)`` under a progress bar, then its summary (with
+    the wall time) written by ``suite.write`` (with every method's resolved agent
+    config) into the run folder ``out`` beside the run's config.json
+    (``suite.run_config(config)``); returns the summary."""
     t0 = time.perf_counter()
     results = run_with_progress(
         config.trials * len(config.methods),
-        lambda advance: run(config, progress=advance),
+        lambda advance: suite.run(config, progress=advance),
         console,
         quiet=quiet,
     )
-    summary = summarise(results, config, time.perf_counter() - t0)
-    resolved = run_config(config)
-    write(out, results, summary, resolved.agents)
+    summary = suite.summarise(results, config, time.perf_counter() - t0)
+    resolved = suite.run_config(config)
+    suite.write(out, results, summary, resolved.agents)
     resolved.write(out)
     return summary
 

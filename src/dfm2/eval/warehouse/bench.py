@@ -21,7 +21,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +35,7 @@ from dfm2.eval.common.suite import (
     check_suite_config,
     failed_trial,
     in_method_order,
-    per_method,
+    suite_summary,
     write_suite_run,
 )
 from dfm2.eval.common.workers import finite_stat
@@ -72,7 +72,8 @@ class BenchConfig:
     agents: saved agent configs by method (``AgentConfig.to_dict()``, from a run's
     config.json): a method listed here is built from it, not from the registry;
     record_dir: write every trial's mission as a ROS 2 bag under this folder,
-    ``<method>/trial-<k>`` (docs/rosbag.md; None: no recording).
+    ``<method>/trial-<k>`` (docs/rosbag.md; None: no recording); rerun_dir: the same
+    as rerun recordings, ``<method>/trial-<k>.rrd`` (docs/rerun.md).
     """
 
     trials: int = 25
@@ -88,15 +89,15 @@ class BenchConfig:
     perception: str | None = None
     agents: dict[str, Any] = field(default_factory=dict)
     record_dir: str | None = None
+    rerun_dir: str | None = None
     split: str = "test"
 
     def __post_init__(self) -> None:
         check_suite_config(self)
         check_perception(self.perception)
-        if self.record_dir is not None and Path(self.record_dir).exists():
-            raise ValueError(
-                f"--record: {self.record_dir} exists; recordings are never overwritten"
-            )
+        for flag, folder in (("--record", self.record_dir), ("--rerun", self.rerun_dir)):
+            if folder is not None and Path(folder).exists():
+                raise ValueError(f"{flag}: {folder} exists; recordings are never overwritten")
         v = self.cruise_speed_mps
         if v is not None and not (isinstance(v, int | float) and 0.0 < v <= 5.0):
             raise ValueError(f"cruise_speed_mps: must be in (0, 5] m/s or None, got {v!r}")
@@ -160,28 +161,25 @@ def run_trial(
     """Calibrate (unless ``calibration`` is given), then fly the mission of ``trial``
     with ``method`` (a given agent keeps its danger library from earlier trials; a
     given world is reused)."""
-    from dfm2.eval.warehouse.mission import fly_mission
+    from dfm2.eval.warehouse.mission import MissionOutputs, fly_mission
     from dfm2.sim.drone.world import DroneWorld
 
     t0 = time.perf_counter()
     scenario, seed = trial_scenario(config, trial)
     own_world = world is None
-    recorder = None
+    outputs = None
     world = DroneWorld() if own_world else world
     try:
         agent = agent if agent is not None else make_bench_agent(config, method)
-        if config.record_dir is not None:
-            from dfm2.eval.rosbag import MissionRecorder
-
-            bag = Path(config.record_dir) / method / f"trial-{trial:03d}"
-            bag.parent.mkdir(parents=True, exist_ok=True)
-            recorder = MissionRecorder(bag)
-        on_step = None if recorder is None else recorder.step_hook(world.scene_truth)
+        bag = _trial_path(config.record_dir, method, trial)
+        rrd = _trial_path(config.rerun_dir, method, trial, ".rrd")
+        outputs = MissionOutputs(bag, rrd, world.scene_truth)
         run = fly_mission(
-            world, agent, scenario, seed, config.calibration_s, calibration, on_step=on_step
+            world, agent, scenario, seed, config.calibration_s, calibration, outputs.on_step
         )
         res = run.result
         summary = agent.summary()
+        outputs.finish(summary)
         site = None
         if res.outcome == "crash":
             site = crash_site(run.position_m, [h.position_m for h in scenario.hazards])
@@ -210,10 +208,19 @@ def run_trial(
             TrialResult, exc, method=method, trial=trial, seed=seed, wall_time_s=wall
         )
     finally:
-        if recorder is not None:
-            recorder.close()
+        if outputs is not None:
+            outputs.close()
         if own_world:
             world.close()
+
+
+def _trial_path(folder: str | None, method: str, trial: int, suffix: str = "") -> Path | None:
+    """``folder/<method>/trial-<k><suffix>`` (its method folder created), or None."""
+    if folder is None:
+        return None
+    path = Path(folder) / method / f"trial-{trial:03d}{suffix}"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
 
 
 def calibrate_trials(config: BenchConfig, trials: Sequence[int]) -> dict[int, Any]:
@@ -354,26 +361,21 @@ def summarise(
     results: Sequence[TrialResult], config: BenchConfig, wall_time_s: float
 ) -> dict[str, Any]:
     """The JSON summary: per method survival and metrics on successful trials."""
-    methods: dict[str, Any] = {}
-    for m, rs, ok in per_method(results, config.methods):
-        methods[m] = {
-            "survival_pct": 100.0 * len(ok) / max(len(rs), 1),
-            "arrival_time_s": finite_stat([r.arrival_time_s for r in ok]),
-            "path_length_m": finite_stat([r.path_length_m for r in ok]),
-            "cum_disturbance_m": finite_stat([r.cum_disturbance_m for r in ok]),
-            "norm_cum_disturbance_cm": finite_stat([r.norm_cum_disturbance_cm for r in ok]),
-            "cum_tracking_error_m": finite_stat([r.cum_tracking_error_m for r in ok]),
-            "trials": len(rs),
-            "crashes": sum(r.outcome == "crash" for r in rs),
-            "errors": sum(r.outcome == "error" for r in rs),
-            **outcome_breakdown(rs),
-        }
+    return suite_summary("warehouse", results, config, wall_time_s, _method_stats)
+
+
+def _method_stats(rs: list[TrialResult], ok: list[TrialResult]) -> dict[str, Any]:
     return {
-        "suite": "warehouse",
-        "trials": config.trials,
-        "wall_time_s": wall_time_s,
-        "methods": methods,
-        "config": asdict(config),
+        "survival_pct": 100.0 * len(ok) / max(len(rs), 1),
+        "arrival_time_s": finite_stat([r.arrival_time_s for r in ok]),
+        "path_length_m": finite_stat([r.path_length_m for r in ok]),
+        "cum_disturbance_m": finite_stat([r.cum_disturbance_m for r in ok]),
+        "norm_cum_disturbance_cm": finite_stat([r.norm_cum_disturbance_cm for r in ok]),
+        "cum_tracking_error_m": finite_stat([r.cum_tracking_error_m for r in ok]),
+        "trials": len(rs),
+        "crashes": sum(r.outcome == "crash" for r in rs),
+        "errors": sum(r.outcome == "error" for r in rs),
+        **outcome_breakdown(rs),
     }
 
 
