@@ -12,14 +12,14 @@ and float64 centres / field parameters come back bit-for-bit.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
 from typing import Any
 
+from dfm2._files import write_text_atomic
+from dfm2._parse import loads_json
 from dfm2.library.base import LibraryMismatchError, LibrarySchemaError, check_feature_space
 from dfm2.library.entry import DangerEntry
 
@@ -57,22 +57,13 @@ def write_library_json(
     embedding_dim: int,
     entries: Iterable[DangerEntry],
 ) -> Path:
-    """Write the export atomically (temporary file + rename); returns the path."""
+    """Write the export atomically (:func:`dfm2._files.write_text_atomic`: temporary
+    file + rename, never over a device, pipe or directory); returns the path."""
     target = Path(path)
     if not target.parent.is_dir():
         raise ValueError(f"path: directory {target.parent} does not exist")
     text = json.dumps(library_to_json_dict(encoder_id, embedding_dim, entries), indent=1)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return target
+    return write_text_atomic(target, text)
 
 
 def read_library_json(path: str | PathLike[str]) -> LibraryDump:
@@ -86,11 +77,9 @@ def read_library_json(path: str | PathLike[str]) -> LibraryDump:
     except UnicodeDecodeError as exc:
         raise ValueError(f"{source}: not a UTF-8 text file ({exc})") from None
     try:
-        data = json.loads(text)
+        data = loads_json(text)  # nesting past MAX_NESTING_DEPTH is a JSONDecodeError
     except json.JSONDecodeError as exc:
         raise ValueError(f"{source}: malformed JSON ({exc})") from None
-    except RecursionError:
-        raise ValueError(f"{source}: malformed JSON (nested too deeply to read)") from None
     if not isinstance(data, dict):
         raise ValueError(f"{source}: expected a JSON object, got {type(data).__name__}")
     for key in _TOP_KEYS:
