@@ -17,6 +17,9 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from dfm2._checks import check_count
+from dfm2._files import check_output_dir, write_text_atomic
+from dfm2._text import literal, shown
 from dfm2.eval.attribution.dataset import (
     AttributionDatasetConfig,
     Dataset,
@@ -41,6 +44,8 @@ from dfm2.sim.perception import PRESETS
 DEFAULT_DATASET = Path("dfm2-out/attribution-dataset")  # + /<split>-<perception preset>
 DEFAULT_OUT = Path("dfm2-out/attribution")  # + /<split>-<perception preset>
 _BUILD_LEFTOVERS = {"events", "flights", "index.json", "index.tmp"}
+MAX_EVENTS = 10_000  # --events at most (the paper's table has 40; a build flies ~1 per event)
+MAX_FLIGHTS = 10_000  # --max-flights at most
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -134,7 +139,7 @@ def load_or_build(
             )
         return dataset
     if directory.exists():
-        foreign = sorted(p.name for p in directory.iterdir() if p.name not in _BUILD_LEFTOVERS)
+        foreign = sorted(p.name for p in directory.iterdir() if not _build_leftover(p.name))
         if foreign:
             raise ValueError(
                 f"--dataset: {directory} is not an attribution dataset (no index.json, or "
@@ -143,9 +148,15 @@ def load_or_build(
         (directory / "index.json").unlink(missing_ok=True)  # no stale index if interrupted
         for name in ("events", "flights"):
             shutil.rmtree(directory / name, ignore_errors=True)
-    console.print(f"building the attribution dataset in {directory} (a few minutes) ...")
-    build_dataset(directory, config, progress=lambda msg: console.print(f"  {msg}"))
+    console.print(f"building the attribution dataset in {shown(directory)} (a few minutes) ...")
+    build_dataset(directory, config, progress=lambda msg: console.print(f"  {shown(msg)}"))
     return load_dataset(directory)
+
+
+def _build_leftover(name: str) -> bool:
+    """Whether a file name in a dataset folder is one an interrupted build leaves (the
+    index's temporary files ``.index.json.*.tmp`` included)."""
+    return name in _BUILD_LEFTOVERS or (name.startswith(".index.json.") and name.endswith(".tmp"))
 
 
 def _backend(kind: str, name: str, model: str | None) -> Any:
@@ -182,19 +193,17 @@ def _config_doc(backend: Any) -> Any:
 def run_cli(args: argparse.Namespace) -> int:
     """Entry point of ``dfm2 attribution``."""
     err = Console(stderr=True)
-    if args.events < 1:
-        raise ValueError(f"--events: must be >= 1, got {args.events}")
-    if args.max_flights is not None and args.max_flights < 1:
-        raise ValueError(f"--max-flights: must be >= 1, got {args.max_flights}")
+    check_count(args.events, "--events", high=MAX_EVENTS, limit="MAX_EVENTS")
+    if args.max_flights is not None:
+        check_count(args.max_flights, "--max-flights", high=MAX_FLIGHTS, limit="MAX_FLIGHTS")
     lister_name = args.lister or (args.reasoner if args.reasoner in HAZARD_LISTERS else "offline")
     reasoner = _backend("reasoner", args.reasoner, args.model)
     lister = _backend("lister", lister_name, args.model if lister_name != "offline" else None)
     preset = args.perception or "realistic"
     splits = SPLITS if args.split == "both" else (args.split,)
-    summaries = {}
-    for split in splits:
-        # one split: --dataset / --out are its folders; both: parents of <split>/
-        dataset_dir, out = (
+    # one split: --dataset / --out are its folders; both: parents of <split>/
+    folders = {
+        split: (
             (
                 args.dataset or DEFAULT_DATASET / f"{split}-{preset}",
                 args.out or DEFAULT_OUT / f"{split}-{preset}",
@@ -205,13 +214,20 @@ def run_cli(args: argparse.Namespace) -> int:
                 args.out / split if args.out else DEFAULT_OUT / f"{split}-{preset}",
             )
         )
+        for split in splits
+    }
+    for dataset_dir, out in folders.values():  # before any flight
+        check_output_dir(dataset_dir, "--dataset")
+        check_output_dir(out, "--out")
+    summaries = {}
+    for split, (dataset_dir, out) in folders.items():
         result, dataset, summary = _run_split(
             args, split, preset, dataset_dir, out, reasoner, lister, lister_name, err
         )
         summaries[split] = summary
         if not args.json:
             _print_table(result, summary["models"], dataset, Console())
-            Console().print(f"results: {out / 'results.json'}")
+            Console().print(literal(f"results: {out / 'results.json'}"))
     if args.json:
         print(json.dumps(summaries[splits[0]] if len(splits) == 1 else summaries, indent=2))
     elif len(splits) > 1:
@@ -239,7 +255,7 @@ def _run_split(
     n = len(dataset.attributable_events)
     if n < args.events:
         err.print(
-            f"note: {dataset_dir} holds {n} attributable events (< --events {args.events}); "
+            f"note: {shown(dataset_dir)} holds {n} attributable events (< --events {args.events}); "
             "scoring those (--build to rebuild)",
             soft_wrap=True,
         )
@@ -249,7 +265,7 @@ def _run_split(
     summary = {**result.to_json(), "models": models, "dataset": str(dataset_dir), "split": split}
     out.mkdir(parents=True, exist_ok=True)
     details = {**result.to_json(details=True), "models": models, "counts": dataset.index.counts}
-    (out / "results.json").write_text(json.dumps(details, indent=2))
+    write_text_atomic(out / "results.json", json.dumps(details, indent=2))
     command = {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()}
     command.pop("func", None)
     resolved = {
@@ -260,7 +276,7 @@ def _run_split(
         "reasoner_config": _config_doc(reasoner),
         "lister_config": _config_doc(lister),
     }
-    (out / "config.json").write_text(json.dumps(resolved, indent=2))
+    write_text_atomic(out / "config.json", json.dumps(resolved, indent=2))
     return result, dataset, summary
 
 
@@ -281,7 +297,7 @@ def _splits_table(summaries: dict[str, dict[str, Any]]) -> Table:
                 continue
             post, anti = block["post_hoc"], block["anticipative"]
             cells += [str(post["n_events"]), f"{post['mrr']:.3f}", f"{anti['mrr']:.3f}"]
-        table.add_row(scene, *cells)
+        table.add_row(literal(scene), *cells)
     return table
 
 
@@ -290,9 +306,11 @@ def _print_table(
 ) -> None:
     scenes = ", ".join(f"{k} {v}" for k, v in sorted(result.by_scene_counts().items()))
     table = Table(
-        title=f"Causal attribution on {result.post_hoc.n_events} events ({scenes}), "
-        f"{dataset.index.config.get('split', 'tune')} split, perception "
-        f"{dataset.index.config.get('perception', '?')}, scored by {result.scoring}"
+        title=literal(
+            f"Causal attribution on {result.post_hoc.n_events} events ({scenes}), "
+            f"{dataset.index.config.get('split', 'tune')} split, perception "
+            f"{dataset.index.config.get('perception', '?')}, scored by {result.scoring}"
+        )
     )
     for col in ("Mechanism", "Model", "Prec@1 (%)", "Output prec. (%)", "MRR", "O_p"):
         table.add_column(col, justify="left" if col in ("Mechanism", "Model") else "right")
@@ -304,7 +322,7 @@ def _print_table(
         m = getattr(result, key)
         table.add_row(
             label,
-            models[key],
+            literal(models[key]),
             f"{100 * m.precision_at_1:.1f}",
             f"{100 * m.output_precision:.1f}",
             f"{m.mrr:.2f}",
@@ -316,7 +334,7 @@ def _print_table(
         "offline = the labels + geometry stand-in for a VLM (dfm2.reasoning.offline). "
         f"O_p = outputs per query (post-hoc: per event; anticipative: per {period:g}-s call); "
         f"anticipative library per event: {a.outputs_per_event:.1f} hazards over "
-        f"{a.n_queries} calls. Failures: {result.failures}."
+        f"{a.n_queries} calls. Failures: {shown(result.failures)}."
     )
     if result.by_other is not None:
         other = next(s for s in SCORINGS if s != result.scoring)

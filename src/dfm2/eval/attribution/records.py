@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 
 from dfm2._checks import check_positive
+from dfm2._files import write_text_atomic
+from dfm2._parse import loads_json
 from dfm2.eval.common.perception import check_perception
 from dfm2.monitor.buffer import Frame
 from dfm2.perception.objects import ObjectDetector
@@ -308,9 +310,7 @@ class QueryRecorder:
 
 def write_json(path: Path, doc: Any) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(doc, indent=2))
-    tmp.replace(path)
+    write_text_atomic(path, json.dumps(doc, indent=2))
 
 
 def save_frame(directory: Path, stem: str, frame: Frame) -> dict[str, Any]:
@@ -381,7 +381,7 @@ def load_query(fdir: Path, q: dict[str, Any]) -> AnticipativeQuery:
 
 def read_json(path: Path, what: str) -> Any:
     try:
-        return json.loads(path.read_text())
+        return loads_json(path.read_text())
     except FileNotFoundError:
         raise FileNotFoundError(f"{what}: {path} not found") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:

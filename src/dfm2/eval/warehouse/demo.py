@@ -29,8 +29,9 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
+from dfm2._files import write_text_atomic
 from dfm2._text import printable, shown
-from dfm2.eval.common.cli import add_run_options, parse_resolution, run_printer
+from dfm2.eval.common.cli import add_run_options, parse_resolution, run_folder, run_printer
 from dfm2.eval.common.events import event_list
 from dfm2.eval.common.mission import sqlite_library
 from dfm2.eval.common.perception import (
@@ -87,6 +88,7 @@ def demo_scenario_path() -> Path:
 
 
 DEFAULTS = {"scenario": None, "seed": 1, "method": "dfm2", "resolution": "240x180"}
+MAX_CALIBRATION_S = 600.0  # --calibration-s at most: a ten-minute nominal flight
 _SAVED_DEFAULTS = {**DEFAULTS, "calibration_s": 8.0, "library": None, "perception": None}
 
 
@@ -101,9 +103,12 @@ def _run_cli(args: argparse.Namespace) -> int:
             setattr(args, key, Path(value) if key in ("scenario", "library") and value else value)
     if args.seed < 1:
         raise ValueError(f"--seed: must be >= 1 (PyFlyt treats 0 as none), got {args.seed}")
-    if args.calibration_s <= 0:
-        raise ValueError(f"--calibration-s: must be > 0, got {args.calibration_s}")
-    out = args.out or Path("runs") / time.strftime("demo-%Y%m%d-%H%M%S")
+    if not 0 < args.calibration_s <= MAX_CALIBRATION_S:  # NaN too
+        raise ValueError(
+            f"--calibration-s: must be in (0, {MAX_CALIBRATION_S:g}] s (the limit, "
+            f"MAX_CALIBRATION_S), got {args.calibration_s}"
+        )
+    out = run_folder(args.out, "demo")
     console = Console(stderr=args.json)
     result = run_mission_demo(
         scenario_path=args.scenario,
@@ -165,8 +170,8 @@ def run_mission_demo(
         console,
         "demo",
         f"{shown(scenario.name)} ({shown(path)}), method {shown(method)}, seed {seed}, "
-        f"perception {perception_label(config)}, "
-        f"library {lib_path} ({len(library)} entries before the mission)",
+        f"perception {shown(perception_label(config))}, "
+        f"library {shown(lib_path)} ({len(library)} entries before the mission)",
     )
     world = DroneWorld()
     t0 = time.perf_counter()
@@ -200,8 +205,8 @@ def run_mission_demo(
         "rerun": None if rerun_path is None else str(rerun_path),
     }
     RunConfig("demo", settings, {method: config.to_dict()}).write(out_dir)
-    (out_dir / "summary.json").write_text(
-        json.dumps({"report": report, "agent": summary}, indent=2)
+    write_text_atomic(
+        out_dir / "summary.json", json.dumps({"report": report, "agent": summary}, indent=2)
     )
     if figures:
         from dfm2.eval.common.figures import plot_signal

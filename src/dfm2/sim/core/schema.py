@@ -27,6 +27,8 @@ from functools import cache
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
+from dfm2 import _files as files
+from dfm2._parse import loads_toml as parse_toml
 from dfm2.sim.core.specs import CAMERA_BACKENDS, CameraSpec
 
 T = TypeVar("T")
@@ -78,6 +80,13 @@ def _fields(cls: type) -> tuple[_Field, ...]:
         required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
         out.append(_Field(f.name, kind, length, sub, optional, required))
     return tuple(out)
+
+
+# Every number in a scenario is an SI quantity (m, s, m/s, rad …) no larger than this in
+# magnitude: 1000 km, 11 days. Far beyond any world, it keeps squares and products of
+# coordinates (distances, box corners) well inside float range.
+MAX_MAGNITUDE = 1e6
+_TOO_LARGE = f"must be within ±{MAX_MAGNITUDE:g} (the limit, MAX_MAGNITUDE)"
 
 
 def _is_number(v: object) -> bool:
@@ -139,6 +148,8 @@ def _coerce(f: _Field, v: Any, path: str, points: _Points | None) -> Any:
             raise ScenarioError(path, f"expected {expected}, got {_describe(v)}")
         if f.kind == "float" and not math.isfinite(v := float(v)):
             raise ScenarioError(path, f"must be finite, got {v}")
+        if f.kind == "float" and abs(v) > MAX_MAGNITUDE:
+            raise ScenarioError(path, f"{_TOO_LARGE}, got {v:g}")
         return v
     if f.kind == "vec":
         if not isinstance(v, seq) or len(v) != f.length or not all(map(_is_number, v)):
@@ -146,6 +157,8 @@ def _coerce(f: _Field, v: Any, path: str, points: _Points | None) -> Any:
             raise ScenarioError(path, f"expected {what} of {f.length} numbers, got {_describe(v)}")
         if not all(map(math.isfinite, out := tuple(float(x) for x in v))):
             raise ScenarioError(path, f"must be finite, got {fmt_vec(out)}")
+        if any(abs(x) > MAX_MAGNITUDE for x in out):
+            raise ScenarioError(path, f"{_TOO_LARGE}, got {fmt_vec(out)}")
         return out
     if f.kind == "table":
         return _coerce_table(f.cls, v, path, points)
@@ -304,11 +317,9 @@ def loads_toml(text: str, from_dict: Callable[[Any], T], source: str = "<string>
     if not isinstance(text, str):
         raise ScenarioError("text", f"expected a str, got {type(text).__name__}", source)
     try:
-        return from_dict(tomllib.loads(text))
+        return from_dict(parse_toml(text))
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError("", f"invalid TOML: {exc}", source) from None
-    except RecursionError:
-        raise ScenarioError("", "invalid TOML: nested too deeply to read", source) from None
     except ScenarioError as exc:
         raise ScenarioError(exc.key_path, exc.problem, source) from None
 
@@ -326,16 +337,12 @@ def read_text(path: str | os.PathLike[str]) -> str:
 
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> Path:
     """Write ``text`` to ``path`` via a temporary file and a rename (no half-written
-    file on failure); errors name the file."""
-    p = Path(path)
-    tmp = p.with_name(f".{p.name}.tmp-{os.getpid()}")
+    file on failure, no device or pipe replaced: :func:`dfm2._files.write_text_atomic`);
+    errors are :class:`ScenarioError` s naming the file."""
     try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, p)
+        return files.write_text_atomic(path, text)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise ScenarioError("", f"cannot write ({exc.strerror or exc})", str(p)) from None
-    return p
+        raise ScenarioError("", f"cannot write ({exc.strerror or exc})", str(path)) from None
 
 
 @dataclasses.dataclass(frozen=True)
