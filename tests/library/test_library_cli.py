@@ -211,3 +211,22 @@ def test_import_refuses_unknown_top_level_keys_and_odd_versions(
     err = " ".join(capsys.readouterr().err.split())
     assert "lib.json" in err and message in err
     assert not db.exists()
+
+
+def test_hostile_library_entries_are_listed_and_shown_literally(tmp_path, capsys) -> None:
+    import dataclasses
+
+    db = tmp_path / "a.db"
+    entry = dataclasses.replace(
+        make_entry(np.random.default_rng(3)),
+        description="fan [/bold] \x1b[31mred",
+        label="[red]x\x07",
+    )
+    with SqliteLibraryStore(db, ENCODER_ID, DIM) as store:
+        store.upsert([entry])
+    assert dfm2.cli.main(["library", "list", "--db", str(db)]) == 0
+    out = capsys.readouterr().out
+    assert "[red]x\\x07: fan [/bold] \\x1b[31mred" in " ".join(out.split())
+    assert dfm2.cli.main(["library", "show", "--db", str(db), entry.entry_id[:6]]) == 0
+    out = capsys.readouterr().out
+    assert "fan [/bold] \\x1b[31mred" in out and "\x1b" not in out and "\x07" not in out

@@ -24,7 +24,8 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from dfm2._text import printable
+from dfm2._commands import command_group
+from dfm2._text import literal
 from dfm2.library.base import LibraryMismatchError
 from dfm2.library.entry import DangerEntry
 from dfm2.library.json_io import read_library_json, write_library_json
@@ -36,14 +37,13 @@ _SHOW_CENTERS = 10  # cause centres printed by `show` without --full
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``library`` command group to the ``dfm2`` parser."""
-    parser = subparsers.add_parser(
+    actions = command_group(
+        subparsers,
         "library",
-        help="inspect, export and import a danger library",
-        description="Inspect, export, import and sync a persistent danger library "
+        "inspect, export, import and sync a danger library",
+        "Inspect, export, import and sync a persistent danger library "
         "(a SQLite file or a PostgreSQL fleet database).",
     )
-    actions = parser.add_subparsers(dest="library_command", metavar="ACTION")
-    actions.required = True
 
     def add(name: str, help_text: str) -> argparse.ArgumentParser:
         sub = actions.add_parser(name, help=help_text, description=help_text)
@@ -101,7 +101,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
             f"{store.location}: {len(entries)} entries, encoder_id={store.encoder_id}, "
             f"D={store.embedding_dim}, embodiment={store.embodiment}"
         )
-    table = Table(title=Text(printable(title)))
+    table = Table(title=literal(title))
     for name, justify in (
         ("id", "left"),
         ("label / description", "left"),
@@ -129,9 +129,9 @@ def _cmd_list(args: argparse.Namespace) -> int:
             )
         )
         table.add_row(
-            e.entry_id[:8],
-            Text(printable(what)),
-            Text(printable(e.signal_kind)),
+            literal(e.entry_id[:8]),
+            literal(what),
+            literal(e.signal_kind),
             str(e.encounter_count),
             *field_cells,
             str(e.n_voxels),
@@ -181,11 +181,11 @@ def _cmd_show(args: argparse.Namespace) -> int:
         rows.append(("field", "not fitted"))
     else:
         rows.extend((f"field.{k}", json.dumps(v)) for k, v in entry.field.to_dict().items())
-    table = Table(show_header=False, title=Text(f"danger entry {entry.entry_id}"))
+    table = Table(show_header=False, title=literal(f"danger entry {entry.entry_id}"))
     table.add_column("key", style="bold")
     table.add_column("value")
     for key, value in rows:
-        table.add_row(key, Text(printable(value)))
+        table.add_row(key, literal(value))
     console.print(table)
     return 0
 
@@ -225,7 +225,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
         entries = store.load_all()
         path = write_library_json(args.file, store.encoder_id, store.embedding_dim, entries)
         where = store.location
-    _console().print(f"exported {len(entries)} entries from {where} to {path}", markup=False)
+    _console().print(literal(f"exported {len(entries)} entries from {where} to {path}"))
     return 0
 
 
@@ -253,9 +253,10 @@ def _cmd_import(args: argparse.Namespace) -> int:
         where = store.location
     replaced = sum(e.entry_id in existing for e in dump.entries)
     _console().print(
-        f"imported {len(dump.entries)} entries from {args.file} into {where} "
-        f"({len(dump.entries) - replaced} new, {replaced} replaced)",
-        markup=False,
+        literal(
+            f"imported {len(dump.entries)} entries from {args.file} into {where} "
+            f"({len(dump.entries) - replaced} new, {replaced} replaced)"
+        )
     )
     return 0
 
@@ -285,9 +286,10 @@ def _cmd_sync(args: argparse.Namespace) -> int:
             report = sync_stores(local, fleet)
             where = fleet.location
     _console().print(
-        f"synced {args.db} with {where}: {report.pushed} new to the fleet, {report.pulled} "
-        f"new to the robot, {report.updated_fleet} merged into the fleet, "
-        f"{report.updated_local} into the robot; both hold {report.entries} entries",
-        markup=False,
+        literal(
+            f"synced {args.db} with {where}: {report.pushed} new to the fleet, "
+            f"{report.pulled} new to the robot, {report.updated_fleet} merged into the "
+            f"fleet, {report.updated_local} into the robot; both hold {report.entries} entries"
+        )
     )
     return 0

@@ -13,6 +13,8 @@ from typing import Any, TypeVar
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from dfm2._files import check_output_dir
+from dfm2._text import printable
 from dfm2.eval.common.run_config import RunConfig, suite_config
 
 R = TypeVar("R")
@@ -45,6 +47,16 @@ def add_run_options(parser: argparse.ArgumentParser, folder: str) -> None:
         "--out", type=Path, default=None, help=f"run folder (default runs/{folder}-<time>)"
     )
     parser.add_argument("--json", action="store_true", help="print only the JSON summary")
+
+
+def run_printer(console: Console | None, command: str, header: str) -> Callable[..., None]:
+    """Print a run's header line ``dfm2 <command>: <header>`` (``header`` is rich
+    markup: escape the user's text in it) and return the printer of the run's further
+    lines: ``console.print``, or one that prints nothing when ``console`` is None
+    (``--json``: stdout carries only the JSON)."""
+    show = console.print if console is not None else (lambda *a, **k: None)
+    show(f"[bold]dfm2 {command}[/bold]: {header}")
+    return show
 
 
 def split_methods(text: str) -> tuple[str, ...]:
@@ -173,15 +185,18 @@ def run_with_progress(
 
 
 def run_folder(out: Path | None, prefix: str) -> Path:
-    """``out``, or ``runs/<prefix>-<local time>``."""
-    return out or Path("runs") / time.strftime(f"{prefix}-%Y%m%d-%H%M%S")
+    """``out``, or ``runs/<prefix>-<local time>``, checked before the run starts: a
+    folder it can write or create (:func:`dfm2._files.check_output_dir`, an
+    ``OSError`` naming the path otherwise). Creates nothing."""
+    default = Path("runs") / time.strftime(f"{prefix}-%Y%m%d-%H%M%S")
+    return check_output_dir(out or default, "--out")
 
 
 def print_footer(console: Console, out: Path, summary: dict[str, Any], note: str = "") -> None:
     """The run folder, wall time and trial errors of a finished run."""
     errors = sum(s["errors"] for s in summary["methods"].values())
     console.print(
-        f"run folder: {out}  (wall {summary['wall_time_s']:.0f} s{note}"
+        f"run folder: {printable(out)}  (wall {summary['wall_time_s']:.0f} s{note}"
         + (f", {errors} trial errors — see trials.json)" if errors else ")"),
         markup=False,
         highlight=False,

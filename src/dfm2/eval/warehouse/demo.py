@@ -29,8 +29,9 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
+from dfm2._files import write_text_atomic
 from dfm2._text import printable, shown
-from dfm2.eval.common.cli import add_run_options, parse_resolution
+from dfm2.eval.common.cli import add_run_options, parse_resolution, run_folder, run_printer
 from dfm2.eval.common.events import event_list
 from dfm2.eval.common.mission import agent_library
 from dfm2.eval.common.perception import (
@@ -74,6 +75,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="BAG",
         help="also write the mission as a ROS 2 bag (rosbag2 folder, MCAP; docs/rosbag.md)",
     )
+    p.add_argument(
+        "--rerun",
+        type=Path,
+        default=None,
+        metavar="PATH.rrd",
+        help="also write a 3D recording of the mission for the rerun viewer (docs/rerun.md)",
+    )
     add_perception_option(p, "the method's own, realistic")
     add_run_options(p, "demo")
     p.set_defaults(func=_run_cli)
@@ -85,6 +93,7 @@ def demo_scenario_path() -> Path:
 
 
 DEFAULTS = {"scenario": None, "seed": 1, "method": "dfm2", "resolution": "240x180"}
+MAX_CALIBRATION_S = 600.0  # --calibration-s at most: a ten-minute nominal flight
 _SAVED_DEFAULTS = {**DEFAULTS, "calibration_s": 8.0, "library": None, "perception": None}
 
 
@@ -99,9 +108,12 @@ def _run_cli(args: argparse.Namespace) -> int:
             setattr(args, key, Path(value) if key == "scenario" and value else value)
     if args.seed < 1:
         raise ValueError(f"--seed: must be >= 1 (PyFlyt treats 0 as none), got {args.seed}")
-    if args.calibration_s <= 0:
-        raise ValueError(f"--calibration-s: must be > 0, got {args.calibration_s}")
-    out = args.out or Path("runs") / time.strftime("demo-%Y%m%d-%H%M%S")
+    if not 0 < args.calibration_s <= MAX_CALIBRATION_S:  # NaN too
+        raise ValueError(
+            f"--calibration-s: must be in (0, {MAX_CALIBRATION_S:g}] s (the limit, "
+            f"MAX_CALIBRATION_S), got {args.calibration_s}"
+        )
+    out = run_folder(args.out, "demo")
     console = Console(stderr=args.json)
     result = run_mission_demo(
         scenario_path=args.scenario,
@@ -113,6 +125,7 @@ def _run_cli(args: argparse.Namespace) -> int:
         out_dir=out,
         figures=not args.no_figures,
         record_path=args.record,
+        rerun_path=args.rerun,
         console=None if args.json else console,
         agent_config=saved.agents.get(args.method) if saved is not None else None,
         perception=args.perception,
@@ -136,14 +149,16 @@ def run_mission_demo(
     agent_config: dict[str, Any] | None = None,
     perception: str | None = None,
     record_path: Path | None = None,
+    rerun_path: Path | None = None,
 ) -> dict[str, Any]:
     """Fly the demo mission; returns ``{"report", "summary", "record"}`` and writes
     the run folder (module docstring). ``agent_config``: a saved agent config
     (``AgentConfig.to_dict()``) to fly instead of the registered ``method``'s;
     ``perception``: the simulated perception preset (None: the config's own);
-    ``record_path``: a ROS 2 bag to write the mission to (must not exist)."""
+    ``record_path``: a ROS 2 bag to write the mission to, ``rerun_path``: a rerun
+    ``.rrd`` recording of it (docs/rerun.md; neither may exist)."""
     from dfm2.agent.methods import METHODS
-    from dfm2.eval.warehouse.mission import fly_mission
+    from dfm2.eval.warehouse.mission import MissionOutputs, fly_mission
     from dfm2.sim.drone.scenario_io import load_scenario
     from dfm2.sim.drone.world import DroneWorld
 
@@ -157,34 +172,33 @@ def run_mission_demo(
     lib_shown = shown_location(lib_path)
     config = with_perception(_demo_agent_config(method, agent_config), perception, method)
     agent, library = _agent_with_library(config, lib_path)
-    log = console.print if console is not None else (lambda *a, **k: None)
-    log(
-        f"[bold]dfm2 demo[/bold]: {shown(scenario.name)} ({shown(path)}), method "
-        f"{shown(method)}, seed {seed}, "
-        f"perception {perception_label(config)}, "
-        f"library {shown(lib_shown)} ({len(library)} entries before the mission)"
+    run_printer(
+        console,
+        "demo",
+        f"{shown(scenario.name)} ({shown(path)}), method {shown(method)}, seed {seed}, "
+        f"perception {shown(perception_label(config))}, "
+        f"library {shown(lib_shown)} ({len(library)} entries before the mission)",
     )
-    recorder = None
-    if record_path is not None:
-        from dfm2.eval.rosbag import MissionRecorder
-
-        recorder = MissionRecorder(record_path)  # refuses an existing path before flying
     world = DroneWorld()
     t0 = time.perf_counter()
-    try:
-        on_step = None if recorder is None else recorder.step_hook(world.scene_truth)
-        record = fly_mission(world, agent, scenario, seed, calibration_s, on_step=on_step)
-        summary = agent.summary()
+    try:  # the recordings refuse an existing path before flying
+        with MissionOutputs(record_path, rerun_path, world.scene_truth) as outputs:
+            record = fly_mission(
+                world, agent, scenario, seed, calibration_s, on_step=outputs.on_step
+            )
+            summary = agent.summary()
+            outputs.finish(summary)
         fields = agent.hazard_fields() if hasattr(agent, "hazard_fields") else []
     finally:
         world.close()
-        if recorder is not None:
-            recorder.close()
     wall_s = time.perf_counter() - t0
     report = mission_report(scenario, record, summary, wall_s)
     report.update(scenario=str(path), seed=seed, method=method, library=lib_shown)
-    if recorder is not None:
-        report["recording"] = {"path": str(record_path), "messages": dict(recorder.counts)}
+    if outputs.recorder is not None:
+        counts = dict(outputs.recorder.counts)
+        report["recording"] = {"path": str(record_path), "messages": counts}
+    if rerun_path is not None:
+        report["rerun"] = str(rerun_path)
     settings = {
         "scenario": str(path),
         "seed": seed,
@@ -194,10 +208,11 @@ def run_mission_demo(
         "library": lib_shown,
         "perception": perception,
         "record": None if record_path is None else str(record_path),
+        "rerun": None if rerun_path is None else str(rerun_path),
     }
     RunConfig("demo", settings, {method: config.to_dict()}).write(out_dir)
-    (out_dir / "summary.json").write_text(
-        json.dumps({"report": report, "agent": summary}, indent=2)
+    write_text_atomic(
+        out_dir / "summary.json", json.dumps({"report": report, "agent": summary}, indent=2)
     )
     if figures:
         from dfm2.eval.common.figures import plot_signal
