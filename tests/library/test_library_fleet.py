@@ -16,6 +16,7 @@ from library_factories import (
     merge_all,
     run_writers,
 )
+
 from pg_helpers import need_psycopg, sql
 
 need_psycopg()

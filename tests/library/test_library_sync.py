@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from library_factories import DIM, ENCODER_ID, make_entries, make_entry, make_field
+
 from pg_helpers import need_psycopg, sql
 
 need_psycopg()
