@@ -11,7 +11,7 @@ import argparse
 from collections.abc import Callable
 from pathlib import Path
 
-from dfm2.eval.common.cli import add_run_options
+from dfm2.eval.common.cli import add_executor_options, add_run_options
 from dfm2.eval.common.perception import add_perception_option
 from dfm2.eval.common.run_config import RunConfig
 from dfm2.eval.corridor.cli import run_corridor_cli
@@ -82,6 +82,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(<method>/trial-<k>; docs/rosbag.md)",
     )
     add_perception_option(p, "each agent's own, realistic")
+    add_executor_options(p)
     add_run_options(p, "bench")
     p.set_defaults(func=_run)
 

@@ -8,8 +8,8 @@ from dataclasses import dataclass, field
 
 import pytest
 
+from dfm2.eval.common.executors import ProcessExecutor
 from dfm2.eval.common.suite import (
-    JobRunner,
     check_suite_config,
     failed_trial,
     in_method_order,
@@ -93,10 +93,10 @@ def test_suite_settings_are_checked_by_name(bad: dict, message: str) -> None:
 def test_serial_and_spawned_runs_give_the_same_results() -> None:
     jobs = [("bb", (0, 1, 2)), ("a", (0, 1))]
     seen: list[Toy] = []
-    with JobRunner(1) as runner:
+    with ProcessExecutor(1) as runner:
         serial = runner.run(toy_job, jobs, seen.append)
     assert len(seen) == 5
-    with JobRunner(2) as runner:
+    with ProcessExecutor(2) as runner:
         spawned = runner.run(toy_job, jobs)
         squares = runner.map(pow, [2, 3], [2, 2])
     assert squares == [4, 9]

@@ -98,6 +98,37 @@ def suite_settings(
         "library_mode": pick(args.library_mode, "library_mode", "carry"),
         "perception": pick(getattr(args, "perception", None), "perception", None),
         "camera_backend": pick(getattr(args, "camera_backend", None), "camera_backend", None),
+        **executor_settings(args, old),
+    }
+
+
+def add_executor_options(parser: argparse.ArgumentParser) -> None:
+    """``--executor NAME`` and ``--address ADDR``: what runs the trials
+    (:mod:`dfm2.eval.common.executors`)."""
+    from dfm2.eval.common.executors import EXECUTORS
+
+    parser.add_argument(
+        "--executor",
+        default=None,
+        help=f"what runs the trials: {', '.join(EXECUTORS)} (default process: worker "
+        "processes on this machine; ray: Ray tasks; docs/bench.md)",
+    )
+    parser.add_argument(
+        "--address",
+        default=None,
+        metavar="ADDR",
+        help="with --executor ray: the Ray cluster to run on (auto, HOST:6379; "
+        "default: a local Ray runtime)",
+    )
+
+
+def executor_settings(args: argparse.Namespace, saved: dict[str, Any]) -> dict[str, Any]:
+    """``executor`` (``--executor``, else the ``saved`` run's, else process) and
+    ``address`` (``--address``: like ``--workers``, always this machine's)."""
+    executor = getattr(args, "executor", None)
+    return {
+        "executor": executor if executor is not None else saved.get("executor", "process"),
+        "address": getattr(args, "address", None),
     }
 
 

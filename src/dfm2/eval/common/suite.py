@@ -1,25 +1,27 @@
 """The skeleton every benchmark suite shares: its settings checks, trial scenarios at
-the configured camera resolution, failed-trial records, running the work units
-(serially or in spawned workers) and writing a run folder.
+the configured camera resolution, failed-trial records (a broken trial, a lost
+worker's) and writing a run folder; the work units run on an executor
+(:mod:`dfm2.eval.common.executors`).
 
 A suite supplies its own config (a frozen dataclass with ``trials``, ``methods``,
-``first_seed``, ``workers``, ``library_mode``), its trial result dataclass (``method``,
+``first_seed``, ``workers``, ``library_mode``, and optionally ``executor`` and
+``address``), its trial result dataclass (``method``,
 ``trial``, ``seed``, ``outcome``, ``wall_time_s``, ``error`` and metric fields) and a
 job function ``job(*args, report=callback) -> list[result]`` that flies one work unit.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import math
 import typing
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
-from dfm2.eval.common.workers import collect, spawn_pool
+from dfm2.agent.config_tree import config_from_dict
+from dfm2.eval.common.executors import check_executor
 from dfm2.sim.core.specs import CAMERA_BACKENDS
 from dfm2.sim.core.splits import check_seed_range, check_split, first_seed
 
@@ -45,6 +47,7 @@ def check_suite_config(config: Any) -> None:
         )
     if getattr(config, "scenario_file", None) is None:
         check_seed_range(config.split, seed, trials)
+    check_executor(config)
     if config.library_mode not in LIBRARY_MODES:
         raise ValueError(f"library_mode: 'fresh' or 'carry', got {config.library_mode!r}")
     if not config.methods:
@@ -54,6 +57,28 @@ def check_suite_config(config: Any) -> None:
         raise ValueError(
             f"camera_backend: one of {', '.join(CAMERA_BACKENDS)} or None, got {backend!r}"
         )
+
+
+def world_config(cls: type[R], config: Any) -> R | None:
+    """The world generator's config ``cls`` with a suite config's ``world`` overrides
+    (field → value; lists are read as the fields' tuples), None without overrides;
+    every problem names ``world.<field>``. A scenario file is flown as it is, so it
+    takes no overrides."""
+    world = getattr(config, "world", None) or {}
+    if not isinstance(world, Mapping):
+        raise ValueError(f"world: expected a mapping of generator fields, got {world!r}")
+    if not world:
+        return None
+    if getattr(config, "scenario_file", None) is not None:
+        raise ValueError(
+            "world: shapes generated worlds only; a scenario file is flown as it is "
+            f"(got overrides {sorted(world)} and scenario_file {config.scenario_file!r})"
+        )
+    defaults = cls()
+    nested = [k for k in world if dataclasses.is_dataclass(getattr(defaults, str(k), None))]
+    if nested:
+        raise ValueError(f"world.{nested[0]}: set by the bench itself (resolution, camera_backend)")
+    return config_from_dict(cls, world, "world")
 
 
 def at_resolution(scenario: R, resolution: tuple[int, int], backend: str | None = None) -> R:
@@ -79,56 +104,31 @@ def failed_trial(cls: type[R], exc: BaseException, **known: Any) -> R:
     return cls(**values, **known)
 
 
-class JobRunner:
-    """Runs a suite's work units in this process (``workers <= 1``) or in a spawned
-    pool of ``pool_size`` processes (default ``workers``) that exit with this one; use
-    as a context manager. Results do not depend on which: each work unit is
-    deterministic and runs whole in one process."""
-
-    def __init__(self, workers: int, pool_size: int | None = None) -> None:
-        self.workers = int(workers)
-        self.pool_size = max(1, pool_size if pool_size is not None else self.workers)
-        self._stack = contextlib.ExitStack()
-        self._pool: Any = None
-        self._queue: Any = None
-
-    def __enter__(self) -> JobRunner:
-        if self.workers > 1:
-            self._pool, self._queue = self._stack.enter_context(spawn_pool(self.pool_size))
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._stack.close()
-
-    def map(self, fn: Callable[..., R], *iterables: Sequence[Any]) -> list[R]:
-        """``[fn(*args) for args in zip(*iterables)]``, in the pool when there is one."""
-        if self._pool is None:
-            return [fn(*args) for args in zip(*iterables, strict=True)]
-        return list(self._pool.map(fn, *iterables))
-
-    def run(
-        self,
-        job: Callable[..., list[R]],
-        jobs: Sequence[tuple[Any, ...]],
-        progress: Callable[[R], None] | None = None,
-    ) -> list[R]:
-        """Every work unit's results, ``job(*args, report=...)`` for each ``args`` in
-        ``jobs``; ``progress`` gets each trial's result as it finishes."""
-        if self._pool is None:
-            results: list[R] = []
-            for args in jobs:
-                results += job(*args, report=progress)
-            return results
-        futures = [self._pool.submit(_queued_job, job, args, self._queue) for args in jobs]
-        return collect(futures, self._queue, progress)
+class WorkerLostError(RuntimeError):
+    """The process running a trial was lost (it died, or its machine did)."""
 
 
-def _queued_job(job: Callable[..., list[R]], args: tuple[Any, ...], queue: Any) -> list[R]:
-    def report(result: R) -> None:
-        with contextlib.suppress(OSError, EOFError):  # progress channel gone: keep working
-            queue.put(result)
-
-    return job(*args, report=report)
+def lost_trials(
+    cls: type[R],
+    units: Sequence[tuple[str, int]],
+    done: Sequence[Any],
+    first_seed: int,
+    reason: str,
+) -> list[R]:
+    """Error records of ``cls`` for the (method, trial) ``units`` of a work unit whose
+    worker was lost for good (``reason``) and that are not among its ``done``
+    results: the first one is the trial it was lost in, the others did not run."""
+    finished = {(r.method, r.trial) for r in done}  # type: ignore[attr-defined]
+    missing = [u for u in units if u not in finished]
+    out = []
+    for k, (method, trial) in enumerate(missing):
+        text = reason if k == 0 else f"not run: the worker of its work unit was lost ({reason})"
+        exc = WorkerLostError(text)
+        seed = first_seed + trial
+        out.append(
+            failed_trial(cls, exc, method=method, trial=trial, seed=seed, wall_time_s=math.nan)
+        )
+    return out
 
 
 def in_method_order(results: Sequence[R], methods: Sequence[str]) -> list[R]:

@@ -8,8 +8,8 @@ drives its trials in order and keeps its danger library, so ``dwa+dfm2`` meets
 sheets it has learned in earlier trials (the paper's setting: the robot has met
 bedsheets before); ``"fresh"`` — every trial starts with an empty library and
 ``dwa+dfm2`` can only learn from the first sheet of a corridor for the later ones.
-Trials run in spawn-context worker processes (one job per method with a carried
-library, one per (method, trial) otherwise).
+Trials run on the config's executor (:mod:`dfm2.eval.common.executors`; one job
+per method with a carried library, one per (method, trial) otherwise).
 
 Metrics on successful trials (mean ± std): inlier ratio ↑, covariance trace Tr(Σ)
 ↓, degradation time (s, Tr(Σ) above θ) ↓; success (%) on all trials.
@@ -24,11 +24,12 @@ from typing import Any
 
 import numpy as np
 
+from dfm2.eval.common.executors import open_executor
 from dfm2.eval.common.run_config import RunConfig, suite_run_config
 from dfm2.eval.common.suite import (
-    JobRunner,
     failed_trial,
     in_method_order,
+    lost_trials,
     outcome_counts,
     suite_summary,
     write_suite_run,
@@ -129,12 +130,23 @@ def corridor_jobs(config: CorridorBenchConfig) -> list[tuple[str, tuple[int, ...
 def run_corridor_bench(
     config: CorridorBenchConfig, progress: Callable[[CorridorTrialResult], None] | None = None
 ) -> list[CorridorTrialResult]:
-    """Every (method, trial) pair, in spawn-context worker processes when workers > 1
-    (a forked child of a process holding torch threads can deadlock)."""
+    """Every (method, trial) pair, on the config's executor (in parallel when workers
+    > 1); ``progress`` is called once per finished trial."""
     jobs = corridor_jobs(config)
-    with JobRunner(config.workers, min(config.workers, len(jobs))) as runner:
-        results = runner.run(run_trials, [(m, ts, config) for m, ts in jobs], progress)
+    with open_executor(config, min(config.workers, len(jobs))) as runner:
+        units = [(m, ts, config) for m, ts in jobs]
+        results = runner.run(run_trials, units, progress, lost_corridor_job)
     return in_method_order(results, config.methods)
+
+
+def lost_corridor_job(
+    args: tuple[Any, ...], done: list[CorridorTrialResult], reason: str
+) -> list[CorridorTrialResult]:
+    """The error records of a :func:`run_trials` work unit ``args`` whose worker was
+    lost for good: its trials not ``done``."""
+    method, trials, config = args[0], args[1], args[2]
+    units = [(method, t) for t in trials]
+    return lost_trials(CorridorTrialResult, units, done, config.first_seed, reason)
 
 
 def summarise_corridor(

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from dfm2.eval.common.perception import check_perception, with_perception
-from dfm2.eval.common.suite import at_resolution, check_suite_config
+from dfm2.eval.common.suite import at_resolution, check_suite_config, world_config
 
 CORRIDOR_METHODS = ("dwa", "dwa+dfm2")
 METRIC_KEYS = ("inlier_ratio", "cov_trace", "degradation_time_s")
@@ -28,7 +28,10 @@ class CorridorBenchConfig:
     preset (None: the agents' own, ``realistic`` by default); agents: saved agent
     configs by method
     (``GroundAgentConfig.to_dict()``, from a run's config.json), used instead of the
-    registry's."""
+    registry's; executor, address: what runs the trials (as the warehouse
+    :class:`~dfm2.eval.warehouse.bench.BenchConfig`'s); world: overrides of the
+    corridor generator's :class:`~dfm2.sim.ground.corridor_gen.CorridorGenConfig`
+    fields (``{"n_legs": (2, 2)}``; not with a scenario file)."""
 
     trials: int = 40
     methods: tuple[str, ...] = CORRIDOR_METHODS
@@ -42,11 +45,16 @@ class CorridorBenchConfig:
     perception: str | None = None
     agents: dict[str, Any] = field(default_factory=dict)
     split: str = "test"
+    executor: str = "process"
+    address: str | None = None
+    world: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         from dfm2.agent.ground.agent import GROUND_METHODS
+        from dfm2.sim.ground.corridor_gen import CorridorGenConfig
 
         check_suite_config(self)
+        world_config(CorridorGenConfig, self)
         check_perception(self.perception)
         unknown = [m for m in self.methods if m not in GROUND_METHODS and m not in self.agents]
         if unknown:
@@ -57,7 +65,8 @@ class CorridorBenchConfig:
 
 @dataclass(frozen=True)
 class CorridorTrialResult:
-    """One method on one trial (metrics of the mission, see the module docstring)."""
+    """One method on one trial (metrics of the mission, see the module docstring);
+    worker_lost: set when the worker running it was lost and its work unit ran again."""
 
     method: str
     trial: int
@@ -76,6 +85,7 @@ class CorridorTrialResult:
     trajectory_xy: list[list[float]] = field(default_factory=list)
     cov_trace_trace: list[float] = field(default_factory=list)
     error: str | None = None
+    worker_lost: str | None = None
 
     @property
     def success(self) -> bool:
@@ -100,9 +110,12 @@ def ground_agent_config(config: CorridorBenchConfig, method: str) -> Any:
 
 def trial_scenario(config: CorridorBenchConfig, trial: int) -> tuple[Any, int]:
     """(scenario, seed) of one trial, camera at the configured resolution."""
-    from dfm2.sim.ground.corridor_gen import generate_corridor
+    from dfm2.sim.ground.corridor_gen import CorridorGenConfig, generate_corridor
     from dfm2.sim.ground.corridor_io import load_corridor
 
     seed = config.first_seed + trial
-    sc = load_corridor(config.scenario_file) if config.scenario_file else generate_corridor(seed)
+    if config.scenario_file:
+        sc = load_corridor(config.scenario_file)
+    else:
+        sc = generate_corridor(seed, world_config(CorridorGenConfig, config))
     return at_resolution(sc, config.resolution, config.camera_backend), seed

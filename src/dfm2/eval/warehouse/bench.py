@@ -27,15 +27,17 @@ from typing import Any
 
 import numpy as np
 
+from dfm2.eval.common.executors import open_executor
 from dfm2.eval.common.perception import check_perception, with_perception
 from dfm2.eval.common.run_config import RunConfig, suite_config, suite_run_config
 from dfm2.eval.common.suite import (
-    JobRunner,
     at_resolution,
     check_suite_config,
     failed_trial,
     in_method_order,
+    lost_trials,
     suite_summary,
+    world_config,
     write_suite_run,
 )
 from dfm2.eval.common.workers import finite_stat
@@ -72,7 +74,12 @@ class BenchConfig:
     agents: saved agent configs by method (``AgentConfig.to_dict()``, from a run's
     config.json): a method listed here is built from it, not from the registry;
     record_dir: write every trial's mission as a ROS 2 bag under this folder,
-    ``<method>/trial-<k>`` (docs/rosbag.md; None: no recording).
+    ``<method>/trial-<k>`` (docs/rosbag.md; None: no recording); executor: what runs
+    the trials, ``"process"`` (this machine's worker processes) or ``"ray"`` (Ray
+    tasks; :mod:`dfm2.eval.common.executors`); address: the Ray cluster to run on
+    (None: a local Ray runtime; only with ``executor="ray"``); world: overrides of the
+    warehouse generator's :class:`~dfm2.sim.drone.warehouse.WarehouseConfig` fields
+    (``{"hazards_per_aisle": (1, 1)}``; not with a scenario file).
     """
 
     trials: int = 25
@@ -89,10 +96,16 @@ class BenchConfig:
     agents: dict[str, Any] = field(default_factory=dict)
     record_dir: str | None = None
     split: str = "test"
+    executor: str = "process"
+    address: str | None = None
+    world: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        from dfm2.sim.drone.warehouse import WarehouseConfig
+
         check_suite_config(self)
         check_perception(self.perception)
+        world_config(WarehouseConfig, self)
         if self.record_dir is not None and Path(self.record_dir).exists():
             raise ValueError(
                 f"--record: {self.record_dir} exists; recordings are never overwritten"
@@ -111,7 +124,8 @@ class BenchConfig:
 
 @dataclass(frozen=True)
 class TrialResult:
-    """One method on one trial."""
+    """One method on one trial; worker_lost: set when the worker running it was lost
+    and its work unit ran again (:mod:`dfm2.eval.common.ray_executor`)."""
 
     method: str
     trial: int
@@ -131,6 +145,7 @@ class TrialResult:
     cum_tracking_error_m: float = float("nan")
     theta_m: float = float("nan")
     crash_site: str | None = None
+    worker_lost: str | None = None
 
     @property
     def success(self) -> bool:
@@ -141,10 +156,13 @@ class TrialResult:
 def trial_scenario(config: BenchConfig, trial: int):
     """The scenario of one trial (a generated warehouse, or the given file)."""
     from dfm2.sim.drone.scenario_io import load_scenario
-    from dfm2.sim.drone.warehouse import generate
+    from dfm2.sim.drone.warehouse import WarehouseConfig, generate
 
     seed = config.first_seed + trial
-    scenario = load_scenario(config.scenario_file) if config.scenario_file else generate(seed)
+    if config.scenario_file:
+        scenario = load_scenario(config.scenario_file)
+    else:
+        scenario = generate(seed, world_config(WarehouseConfig, config))
     return at_resolution(scenario, config.resolution, config.camera_backend), seed
 
 
@@ -334,20 +352,29 @@ def bench_jobs(config: BenchConfig) -> list[tuple[tuple[str, ...], tuple[int, ..
 def run_bench(
     config: BenchConfig, progress: Callable[[TrialResult], None] | None = None
 ) -> list[TrialResult]:
-    """Every (method, trial) pair, in parallel worker processes when workers > 1;
-    ``progress`` is called once per finished trial. With a carried library the
+    """Every (method, trial) pair, on the config's executor (in parallel when workers
+    > 1); ``progress`` is called once per finished trial. With a carried library the
     calibration flights are flown first, in parallel, and shared by the methods."""
     jobs = bench_jobs(config)
     n = max(1, config.workers)
-    with JobRunner(config.workers, min(n, max(len(jobs), config.trials))) as runner:
+    with open_executor(config, min(n, max(len(jobs), config.trials))) as runner:
         cal = None
         if config.library_mode == "carry":
             chunks = [range(config.trials)[i::n] for i in range(n)]
             cal = {}
             for part in runner.map(calibrate_trials, [config] * len(chunks), chunks):
                 cal.update(part)
-        results = runner.run(run_job, [(m, ts, config, cal) for m, ts in jobs], progress)
+        units = [(m, ts, config, cal) for m, ts in jobs]
+        results = runner.run(run_job, units, progress, lost_job)
     return in_method_order(results, config.methods)
+
+
+def lost_job(args: tuple[Any, ...], done: list[TrialResult], reason: str) -> list[TrialResult]:
+    """The error records of a :func:`run_job` work unit ``args`` whose worker was lost
+    for good: its (method, trial) pairs not ``done``, in the order it flies them."""
+    methods, trials, config = args[0], args[1], args[2]
+    units = [(m, t) for t in trials for m in methods]
+    return lost_trials(TrialResult, units, done, config.first_seed, reason)
 
 
 def summarise(
