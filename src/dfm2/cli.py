@@ -23,6 +23,7 @@ _COMMAND_GROUPS: tuple[tuple[str, str], ...] = (
     ("dfm2.sim.cli", "register"),
     ("dfm2.eval.attribution.cli", "register"),
     ("dfm2.eval.bench_cli", "register"),
+    ("dfm2.eval.sweep_cli", "register"),
     ("dfm2.eval.rosbag.cli", "register"),
 )
 
