@@ -84,6 +84,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="N",
         help="run at most N of the cells not finished yet, then stop (run again to go on)",
     )
+    p.add_argument(
+        "--cells-at-once",
+        type=int,
+        default=None,
+        metavar="N",
+        help="cells run at the same time on the workers (default: --workers)",
+    )
     p.add_argument("--list", action="store_true", help="print the cells and exit")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     add_executor_options(p)
@@ -102,13 +109,24 @@ def run_sweep_cli(args: argparse.Namespace) -> int:
             Console().print(cell.name, markup=False, highlight=False)
         return 0
     target = targets[sweep.suite]
-    done = run_sweep(sweep, target, out, console=console, limit=args.limit, quiet=args.quiet)
+    if args.cells_at_once is not None and args.cells_at_once < 1:
+        raise ValueError(f"--cells-at-once: must be >= 1, got {args.cells_at_once}")
+    done = run_sweep(
+        sweep,
+        target,
+        out,
+        console=console,
+        limit=args.limit,
+        cells_at_once=args.cells_at_once,
+        quiet=args.quiet,
+    )
     Console().print(_rich_table(done.rows, sweep.swept, target))
     console.print(
         f"sweep folder: {out}  ({len(done.ran)} cells run, {len(done.skipped)} finished "
         f"before, {len(done.left)} left)",
         markup=False,
         highlight=False,
+        soft_wrap=True,
     )
     return 0
 

@@ -37,7 +37,11 @@ reported before), the first of them the trial it was lost in; ``reason`` says ho
 
 
 class Executor(Protocol):
-    """Runs work units; a context manager (its workers live inside the ``with``)."""
+    """Runs work units; a context manager (its workers live inside the ``with``).
+    parallel: whether several threads may call :meth:`run` at once (several runs
+    sharing the workers, e.g. a sweep's cells)."""
+
+    parallel: bool
 
     def __enter__(self) -> Executor: ...
 
@@ -77,7 +81,8 @@ class ProcessExecutor:
     """Runs a suite's work units in this process (``workers <= 1``) or in a spawned
     pool of ``pool_size`` processes (default ``workers``) that exit with this one
     (:func:`~dfm2.eval.common.workers.spawn_pool`). A worker that dies breaks the
-    pool and fails the run (``lost`` is not used)."""
+    pool and fails the run (``lost`` is not used). With a pool, runs may share it from
+    several threads (each has its own progress queue); without, they run here."""
 
     def __init__(self, workers: int, pool_size: int | None = None, address: None = None) -> None:
         if address is not None:
@@ -86,11 +91,16 @@ class ProcessExecutor:
         self.pool_size = max(1, pool_size if pool_size is not None else self.workers)
         self._stack = contextlib.ExitStack()
         self._pool: Any = None
-        self._queue: Any = None
+        self._manager: Any = None
+
+    @property
+    def parallel(self) -> bool:
+        """Whether there is a pool that several threads' runs may share."""
+        return self._pool is not None
 
     def __enter__(self) -> ProcessExecutor:
         if self.workers > 1:
-            self._pool, self._queue = self._stack.enter_context(spawn_pool(self.pool_size))
+            self._pool, self._manager = self._stack.enter_context(spawn_pool(self.pool_size))
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -115,8 +125,9 @@ class ProcessExecutor:
             for args in jobs:
                 results += job(*args, report=progress)
             return results
-        futures = [self._pool.submit(_queued_job, job, args, self._queue) for args in jobs]
-        return collect(futures, self._queue, progress)
+        queue = self._manager.Queue()
+        futures = [self._pool.submit(_queued_job, job, args, queue) for args in jobs]
+        return collect(futures, queue, progress)
 
 
 def _queued_job(job: Callable[..., list[R]], args: tuple[Any, ...], queue: Any) -> list[R]:

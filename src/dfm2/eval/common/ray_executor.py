@@ -135,7 +135,10 @@ class _Unit:
 
 
 class RayExecutor:
-    """Work units as Ray tasks (module docstring); use as a context manager."""
+    """Work units as Ray tasks (module docstring); use as a context manager. Runs
+    from several threads at once share the runtime (each has its own queue)."""
+
+    parallel = True
 
     def __init__(self, workers: int, pool_size: int | None = None, address: str | None = None):
         self.workers = max(1, int(workers))

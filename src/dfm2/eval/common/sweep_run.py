@@ -14,7 +14,9 @@ A cell runs into ``cells/.<cell>.partial`` and is renamed to ``cells/<cell>`` on
 run folder is complete, so a cell folder is always finished: an interrupted sweep
 run again skips those and runs the rest (a partial folder left by a kill is run
 again). Every cell runs on one executor kept open for the whole sweep
-(:func:`~dfm2.eval.common.executors.shared_executor`).
+(:func:`~dfm2.eval.common.executors.shared_executor`), several cells at once when
+it has a pool of workers (a cell with a carried library is one work unit per
+method: alone it would leave the other workers idle).
 """
 
 from __future__ import annotations
@@ -27,7 +29,8 @@ import os
 import re
 import shutil
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -61,11 +64,14 @@ def run_sweep(
     *,
     console: Console,
     limit: int | None = None,
+    cells_at_once: int | None = None,
     quiet: bool = False,
 ) -> SweepRun:
     """Run the cells of ``sweep`` not finished in ``out`` yet (at most ``limit`` of
-    them; None: all), each a bench run of ``target.suite``; then write the combined
-    table and the figures over every finished cell."""
+    them; None: all), each a bench run of ``target.suite``, up to ``cells_at_once``
+    of them at once on the shared executor (None: as many as the cells' workers; one
+    at a time without a pool); then write the combined table and the figures over
+    every finished cell."""
     if limit is not None and (isinstance(limit, bool) or not isinstance(limit, int) or limit < 0):
         raise ValueError(f"--limit: must be an integer >= 0, got {limit!r}")
     cells_dir = out / "cells"
@@ -80,21 +86,51 @@ def run_sweep(
     ran: list[str] = []
     if now:
         first = now[0].config
-        with shared_executor(first.executor, first.workers, first.address):
-            for cell in now:
-                n = len(finished) + len(ran) + 1
-                if not quiet:
-                    console.print(f"cell {n}/{len(sweep.cells)}: {cell.name}", markup=False)
-                wall = _run_cell(cell, target, cells_dir, console, quiet)
+        with shared_executor(first.executor, first.workers, first.address) as executor:
+            at_once = cells_at_once if cells_at_once is not None else first.workers
+            at_once = max(1, min(at_once, len(now))) if executor.parallel else 1
+            for cell, wall in _run_cells(now, target, cells_dir, console, quiet, at_once):
                 ran.append(cell.name)
+                if not quiet:
+                    n = len(finished) + len(ran)
+                    console.print(
+                        f"cell {n}/{len(sweep.cells)} done: {cell.name}",
+                        markup=False,
+                        soft_wrap=True,
+                    )
                 _log(out, f"ran {cell.name} (wall {wall:.0f} s)")
                 _write_index(out, sweep, [*finished, *ran])
-                rows = combined_rows(sweep, target, cells_dir)
-                write_table(out, rows)
+                write_table(out, combined_rows(sweep, target, cells_dir))
     rows = combined_rows(sweep, target, cells_dir)
     write_table(out, rows)
     plot_fields(out, sweep, target, rows)
     return SweepRun(tuple(ran), tuple(finished), tuple(c.name for c in left), tuple(rows))
+
+
+def _run_cells(
+    cells: Sequence[Cell],
+    target: SweepTarget,
+    cells_dir: Path,
+    console: Console,
+    quiet: bool,
+    at_once: int,
+) -> Iterator[tuple[Cell, float]]:
+    """(cell, its wall [s]) as each of ``cells`` finishes: one after the other here
+    (with its progress bar), or ``at_once`` in threads sharing the executor."""
+    if at_once == 1:
+        for cell in cells:
+            if not quiet:
+                console.print(f"cell: {cell.name}", markup=False, soft_wrap=True)
+            yield cell, _run_cell(cell, target, cells_dir, console, quiet)
+        return
+    with ThreadPoolExecutor(at_once, thread_name_prefix="sweep-cell") as threads:
+        futures = {threads.submit(_run_cell, c, target, cells_dir, console, True): c for c in cells}
+        try:
+            for future in as_completed(futures):
+                yield futures[future], future.result()
+        except BaseException:
+            threads.shutdown(wait=False, cancel_futures=True)
+            raise
 
 
 def _run_cell(

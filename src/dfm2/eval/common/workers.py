@@ -67,9 +67,9 @@ def exit_with_parent(parent_pid: int, poll_s: float = 2.0) -> None:
 
 @contextlib.contextmanager
 def spawn_pool(workers: int) -> Iterator[tuple[ProcessPoolExecutor, Any]]:
-    """(pool, queue): ``workers`` spawned processes that exit with this one, each with
-    its share of the cores for math-library threads, and a manager queue the jobs put
-    their per-trial progress reports on."""
+    """(pool, manager): ``workers`` spawned processes that exit with this one, each
+    with its share of the cores for math-library threads, and a manager whose queues
+    (``manager.Queue()``, one per run) the jobs put their per-trial progress reports on."""
     context = multiprocessing.get_context("spawn")
     n_threads = max(1, (os.cpu_count() or 1) // max(1, workers))
     with (
@@ -81,7 +81,7 @@ def spawn_pool(workers: int) -> Iterator[tuple[ProcessPoolExecutor, Any]]:
             initargs=(os.getpid(), n_threads),
         ) as pool,
     ):
-        yield pool, manager.Queue()
+        yield pool, manager
 
 
 def collect(
