@@ -5,6 +5,7 @@ gets error records while the others finish; a job's own exception fails the run.
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import json
 import os
@@ -16,8 +17,8 @@ import pytest
 ray = pytest.importorskip("ray")
 
 from dfm2.eval.common.executors import ProcessExecutor, open_executor  # noqa: E402
-from dfm2.eval.common.ray_executor import RayExecutor  # noqa: E402
-from dfm2.eval.common.suite import in_method_order, lost_trials  # noqa: E402
+from dfm2.eval.common.ray_executor import RayExecutor, local_runtime_options  # noqa: E402
+from dfm2.eval.common.suite import in_method_order, lost_trials, read_trials  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 SRC = HERE.parents[2] / "src"
@@ -28,13 +29,8 @@ def ray_runtime():
     """One local runtime for the module; the executors use it as it is. Its workers
     import this module by name, as pytest does (so its records' classes are the same)."""
     path = os.pathsep.join(p for p in (str(HERE), os.environ.get("PYTHONPATH")) if p)
-    ray.init(
-        num_cpus=2,
-        object_store_memory=80 * 1024**2,
-        include_dashboard=False,
-        log_to_driver=False,
-        runtime_env={"env_vars": {"PYTHONPATH": path}},
-    )
+    options = {**local_runtime_options(2), "object_store_memory": 80 * 1024**2}
+    ray.init(**options, runtime_env={"env_vars": {"PYTHONPATH": path}})
     yield
     ray.shutdown()
 
@@ -145,26 +141,32 @@ class _Config:
 
 
 @pytest.mark.slow
-def test_a_tiny_corridor_bench_gives_the_process_pools_trials(tmp_path) -> None:
-    from dfm2.eval.corridor.bench import run_corridor_bench
-    from dfm2.eval.corridor.config import CorridorBenchConfig
+def test_the_tiny_sweep_gives_the_same_tables_and_trials_on_both_executors(
+    tmp_path, monkeypatch
+) -> None:
+    """2 hazard weights × 2 methods × 2 seeds (sweeps/corridor-tiny.toml): on the
+    process executor in this process (its cells one after the other) and on Ray, two
+    cells at a time."""
+    from dfm2.cli import main
 
-    world = {"n_legs": [2, 2], "leg_length_m": [3.0, 3.0], "objects_per_leg": [1, 1]}
-    runs = {}
-    for executor in ("process", "ray"):
-        config = CorridorBenchConfig(
-            trials=1,
-            workers=1 if executor == "process" else 2,
-            resolution=(64, 48),
-            split="tune",
-            calibration_s=5.0,
-            world=world,
-            executor=executor,
-        )
-        seen: list = []
-        results = run_corridor_bench(config, seen.append)
-        assert len(seen) == 2
-        runs[executor] = [dataclasses.replace(r, wall_time_s=0.0) for r in results]
-    assert [r.outcome for r in runs["ray"]] == ["goal", "goal"], [r.error for r in runs["ray"]]
-    as_json = {k: json.dumps([dataclasses.asdict(r) for r in rs]) for k, rs in runs.items()}
-    assert as_json["ray"] == as_json["process"]
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    tiny = HERE.parents[2] / "sweeps" / "corridor-tiny.toml"
+    for executor, workers in (("process", "1"), ("ray", "2")):
+        args = ["sweep", str(tiny), "--out", str(tmp_path / executor), "--workers", workers]
+        assert main([*args, "--executor", executor, "--quiet"]) == 0
+    tables = {e: (tmp_path / e / "table.csv").read_text() for e in ("process", "ray")}
+    assert tables["ray"] == tables["process"]
+    assert len(tables["ray"].splitlines()) == 1 + 8
+    with (tmp_path / "ray" / "table.csv").open() as f:
+        assert {(r["errors"], r["success_pct"]) for r in csv.DictReader(f)} == {("0", "100.0")}
+    cells = sorted(p.name for p in (tmp_path / "ray" / "cells").iterdir())
+    assert len(cells) == 4
+    for name in cells:
+        trials = {}
+        for e in ("process", "ray"):
+            rows = read_trials(tmp_path / e / "cells" / name)
+            trials[e] = [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rows]
+            config = json.loads((tmp_path / e / "cells" / name / "config.json").read_text())
+            assert config["settings"]["executor"] == e
+        assert json.dumps(trials["ray"]) == json.dumps(trials["process"])
+        assert [t["outcome"] for t in trials["ray"]] == ["goal", "goal"]

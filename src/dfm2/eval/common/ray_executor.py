@@ -9,9 +9,9 @@ Each task takes ``cores // workers`` of this machine's cores (at least 1) as its
 workers do (:func:`~dfm2.eval.common.workers.limit_threads`); a local runtime gets
 ``workers`` tasks' worth of CPUs, so ``workers`` run at once.
 
-Progress: each task puts its finished trials on a Ray queue (an actor) that the
-driver drains while it waits on the tasks, so the callback sees every trial as it
-finishes, as with the process pool.
+Progress: each task puts its finished trials on a Ray queue (an actor, one per
+executor, started before the first task) that the driver drains while it waits on
+the tasks, so the callback sees every trial as it finishes, as with the process pool.
 
 A lost worker (the process died, its node went down, it ran out of memory): the
 work unit runs again from its start, once; its trials are deterministic, so the
@@ -25,8 +25,10 @@ fails the run, as with the process pool.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import logging
 import os
+import threading
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
@@ -40,6 +42,29 @@ LOCAL_OBJECT_STORE_BYTES = 256 * 1024**2
 the machine's memory) would only take memory from the simulators."""
 RETRIES = 1
 """Times a work unit whose worker was lost runs again."""
+WORKER_NICENESS = 0
+"""Niceness of a local runtime's workers. Ray's default, 15, lets every other
+process of the machine go first: on a loaded machine its trials ran 3-5 times
+slower than the process pool's (docs/bench.md, "Executors")."""
+
+
+def local_runtime_options(num_cpus: int) -> dict[str, Any]:
+    """``ray.init`` options of a local runtime for trials: ``num_cpus`` CPUs, a small
+    object store, workers at :data:`WORKER_NICENESS`, idle workers kept up to two
+    beyond the CPUs (the progress queue's process and a spare: by default an idle
+    worker beyond ``num_cpus`` is stopped after a second, and the next work unit
+    starts a cold one, which loads its models again), no dashboard, worker output in
+    Ray's log files (not mixed into the progress bar)."""
+    return {
+        "num_cpus": num_cpus,
+        "object_store_memory": LOCAL_OBJECT_STORE_BYTES,
+        "include_dashboard": False,
+        "log_to_driver": False,
+        "_system_config": {
+            "worker_niceness": WORKER_NICENESS,
+            "num_workers_soft_limit": num_cpus + 2,
+        },
+    }
 
 
 def _ray() -> Any:
@@ -126,6 +151,15 @@ class _Unit:
         self.current = []
         return finished
 
+    def finish(self, results: list[Any], tell: Callable[[Any], None]) -> list[Any]:
+        """The unit's results (noted) once its attempt returned; any trial progress has
+        not seen yet (its report was lost on the way) is passed to ``tell`` now."""
+        results = self.noted(results)
+        for result in results[self.told :]:
+            tell(result)
+        self.told = max(self.told, len(results))
+        return results
+
     def noted(self, results: list[Any]) -> list[Any]:
         """``results`` (the unit's trials in order) with the loss notes."""
         for k, note in self.notes.items():
@@ -135,8 +169,8 @@ class _Unit:
 
 
 class RayExecutor:
-    """Work units as Ray tasks (module docstring); use as a context manager. Runs
-    from several threads at once share the runtime (each has its own queue)."""
+    """Work units as Ray tasks (module docstring); use as a context manager. Several
+    threads' runs may share it: their reports go through one queue, each to its run."""
 
     parallel = True
 
@@ -145,24 +179,34 @@ class RayExecutor:
         self.address = address
         self.threads = max(1, (os.cpu_count() or 1) // self.workers)
         self._owns_runtime = False
+        self._queue: Any = None
+        self._lock = threading.RLock()
+        self._routes: dict[int, Callable[[int, int, int, Any], None]] = {}
+        self._run_ids = itertools.count()
 
     def __enter__(self) -> RayExecutor:
         ray = _ray()
         if not ray.is_initialized():
-            options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+            options: dict[str, Any] = {"log_to_driver": False}
             if self.address is None:
-                options.update(
-                    num_cpus=self.workers * self.threads,
-                    object_store_memory=LOCAL_OBJECT_STORE_BYTES,
-                )
+                options = local_runtime_options(self.workers * self.threads)
             try:
                 ray.init(address=self.address, **options)
             except ConnectionError as exc:
                 raise ValueError(f"address: no Ray cluster at {self.address!r} ({exc})") from None
             self._owns_runtime = True
+        from ray.util.queue import Queue
+
+        # one progress queue (an actor: a process of its own) for every run; waited
+        # for here, so no trial's report waits on its start
+        self._queue = Queue(actor_options={"num_cpus": 0})
+        self._queue.qsize()
         return self
 
     def __exit__(self, *exc: object) -> None:
+        if self._queue is not None:
+            self._queue.shutdown()
+            self._queue = None
         if self._owns_runtime:
             _ray().shutdown()
             self._owns_runtime = False
@@ -177,6 +221,15 @@ class RayExecutor:
         refs = [task.remote(fn, self.threads, args) for args in zip(*iterables, strict=True)]
         return list(_ray().get(refs))
 
+    def _drain(self) -> None:
+        """Pass every queued report to its run's route."""
+        with self._lock:
+            n = self._queue.qsize()
+            for (run, i, attempt), index, result in self._queue.get_nowait_batch(n) if n else []:
+                route = self._routes.get(run)
+                if route is not None:
+                    route(i, attempt, index, result)
+
     def run(
         self,
         job: Callable[..., list[R]],
@@ -186,47 +239,52 @@ class RayExecutor:
     ) -> list[R]:
         """Every work unit's results (:class:`~dfm2.eval.common.executors.Executor`);
         a lost worker as in the module docstring."""
+        if self._queue is None:
+            raise RuntimeError("RayExecutor.run: use the executor inside a with block")
         ray = _ray()
-        from ray.util.queue import Queue
-
-        queue = Queue(actor_options={"num_cpus": 0})
         task = self._remote(_run_reporting, 0)  # retries are ours: a loss is noted
+        run_id = next(self._run_ids)
         units = [_Unit(args) for args in jobs]
         pending: dict[Any, int] = {}
         results: list[R] = []
-
-        def submit(i: int) -> None:
-            key = (i, units[i].attempt)
-            pending[task.remote(job, units[i].args, queue, key, self.threads)] = i
 
         def tell(result: Any) -> None:
             if progress is not None:
                 progress(result)
 
-        def drain() -> None:
-            n = queue.qsize()
-            for (i, attempt), index, result in queue.get_nowait_batch(n) if n else []:
-                told = units[i].report(attempt, index, result)
-                if told is not None:
-                    tell(told)
+        def route(i: int, attempt: int, index: int, result: Any) -> None:
+            told = units[i].report(attempt, index, result)
+            if told is not None:
+                tell(told)
 
+        def submit(i: int) -> None:
+            key = (run_id, i, units[i].attempt)
+            pending[task.remote(job, units[i].args, self._queue, key, self.threads)] = i
+
+        with self._lock:
+            self._routes[run_id] = route
         try:
             for i in range(len(units)):
                 submit(i)
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
-                drain()
+                self._drain()
                 for ref in ready:
                     i = pending.pop(ref)
                     try:
-                        results += units[i].noted(list(ray.get(ref)))
+                        out = list(ray.get(ref))
                     except ray.exceptions.RayTaskError:
                         raise  # the job's own exception (as the process pool raises it)
                     except ray.exceptions.RayError as exc:
-                        drain()
-                        results += self._lost(i, units[i], exc, submit, tell, lost)
+                        self._drain()
+                        with self._lock:
+                            results += self._lost(i, units[i], exc, submit, tell, lost)
+                    else:
+                        with self._lock:
+                            results += units[i].finish(out, tell)
         finally:
-            queue.shutdown()
+            with self._lock:
+                self._routes.pop(run_id, None)
         return results
 
     @staticmethod
