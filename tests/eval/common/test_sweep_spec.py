@@ -3,10 +3,13 @@ configs; every malformed file refused naming the file and the key (nothing runs)
 
 from __future__ import annotations
 
+import importlib.util
+import json
 from pathlib import Path
 
 import pytest
 
+from dfm2.agent import method_config
 from dfm2.eval.common.sweep_spec import identity, read_sweep
 from dfm2.eval.sweep_cli import sweep_targets
 
@@ -164,3 +167,23 @@ def test_malformed_sweep_files_are_refused_naming_file_and_key(
 def test_a_missing_file_is_named(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"nope\.toml: cannot read"):
         _read(tmp_path / "nope.toml")
+
+
+def test_the_tune_grid_sweep_file_is_benchmarks_tune_grid() -> None:
+    """sweeps/tune-grid.toml flies exactly the agents of benchmarks/tune_grid.py."""
+    spec = importlib.util.spec_from_file_location("tune_grid", REPO / "benchmarks" / "tune_grid.py")
+    tune_grid = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tune_grid)
+    sweep = _read(REPO / "sweeps" / "tune-grid.toml")
+    flown = sorted(
+        json.dumps({"method": m, **a}, sort_keys=True)
+        for c in sweep.cells
+        for m, a in c.config.agents.items()
+    )
+    grid = tune_grid.cells()
+    expected = [{"method": "droan-gl", **method_config("droan-gl").to_dict()}]
+    expected += [{"method": m, **cfg} for m, _f, _v, cfg in grid.values()]
+    assert flown == sorted(json.dumps(e, sort_keys=True) for e in expected)
+    assert len(sweep.cells) == 1 + len(grid) == 18
+    config = sweep.cells[0].config
+    assert (config.trials, config.split, config.first_seed) == (10, "tune", tune_grid.FIRST_SEED)
