@@ -3,6 +3,7 @@ the command line and config.json round trip, a registered executor."""
 
 from __future__ import annotations
 
+import socket
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -131,3 +132,15 @@ def test_the_process_executor_refuses_an_address_and_runs_inline_without_a_pool(
     with ProcessExecutor(1) as ex:
         assert not ex.parallel
         assert ex.run(_double, [("b", (3,))]) == [("b", 6)]
+
+
+def test_an_unreachable_cluster_is_refused_naming_the_address() -> None:
+    from dfm2.eval.common.ray_executor import RayExecutor
+
+    with socket.socket() as s:  # a port nothing listens on: bound, never listening
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        with pytest.raises(
+            ValueError, match=rf"^address: no Ray cluster answers at '127.0.0.1:{port}'"
+        ):
+            RayExecutor(2, address=f"127.0.0.1:{port}").__enter__()

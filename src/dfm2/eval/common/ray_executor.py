@@ -28,6 +28,7 @@ import dataclasses
 import itertools
 import logging
 import os
+import socket
 import threading
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
@@ -168,6 +169,19 @@ class _Unit:
         return results
 
 
+def check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Refuse a cluster ``address`` of the form ``HOST:PORT`` (or ``ray://HOST:PORT``)
+    that does not accept a connection within ``timeout_s``, naming it (``ray.init``
+    would retry for minutes); ``auto`` and other forms are left to Ray."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise ValueError(f"address: no Ray cluster answers at {address!r} ({exc})") from None
+
+
 class RayExecutor:
     """Work units as Ray tasks (module docstring); use as a context manager. Several
     threads' runs may share it: their reports go through one queue, each to its run."""
@@ -190,6 +204,8 @@ class RayExecutor:
             options: dict[str, Any] = {"log_to_driver": False}
             if self.address is None:
                 options = local_runtime_options(self.workers * self.threads)
+            else:
+                check_reachable(self.address)
             try:
                 ray.init(address=self.address, **options)
             except ConnectionError as exc:
