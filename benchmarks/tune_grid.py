@@ -9,6 +9,11 @@ pick per (method, field); writes the bench run folder (trials.json, summary.json
 under ``--out``.
 
     HF_HUB_OFFLINE=1 .venv/bin/python benchmarks/tune_grid.py --trials 10 --out runs/tune-grid
+
+The same cells as a sweep file: ``sweeps/tune-grid.toml`` (``dfm2 sweep``, either
+executor, resumable; a test checks it flies these agents). This script stays one
+bench run: its cells share each trial's calibration flight, where a sweep's cells,
+each a bench run of its own, fly their own.
 """
 
 from __future__ import annotations
