@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 ray = pytest.importorskip("ray")
+pytestmark = pytest.mark.slow  # a Ray runtime's start and its workers' imports: > 10 s
 
 from dfm2.eval.common.executors import ProcessExecutor, open_executor  # noqa: E402
 from dfm2.eval.common.ray_executor import RayExecutor, local_runtime_options  # noqa: E402
@@ -140,7 +141,6 @@ class _Config:
     address: str | None = None
 
 
-@pytest.mark.slow
 def test_the_tiny_sweep_gives_the_same_tables_and_trials_on_both_executors(
     tmp_path, monkeypatch
 ) -> None:

@@ -19,7 +19,11 @@ retry repeats the trials the first attempt reported (not reported again) and car
 on from the one it was lost in, whose record notes the loss (``worker_lost``). A
 unit lost twice gets the suite's ``lost`` records for its unfinished trials; the
 other units are not affected. An exception a job raises is not a lost worker: it
-fails the run, as with the process pool.
+fails the run, as with the process pool. A :meth:`RayExecutor.map` task (the
+warehouse's calibration flights) lost twice fails the run.
+
+Ray is an optional dependency (``pip install 'dfm2[ray]'``), imported only here and
+only when an executor is made.
 """
 
 from __future__ import annotations
@@ -71,8 +75,8 @@ def local_runtime_options(num_cpus: int) -> dict[str, Any]:
 def _ray() -> Any:
     try:
         import ray
-    except ImportError:  # pragma: no cover - ray is installed with dfm2's dependencies
-        raise ValueError("executor: 'ray' needs the ray package (pip install ray)") from None
+    except ImportError:  # pragma: no cover - ray comes with dfm2[ray] (and [all])
+        raise ValueError("executor: 'ray' needs ray (pip install 'dfm2[ray]')") from None
     return ray
 
 
