@@ -12,6 +12,12 @@ from collections.abc import Iterable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+CONSTANT_RTOL = 1e-9
+"""Relative tolerance of "constant": values whose spread is at most this fraction of
+their magnitude differ by rounding and accumulated float error, not by information
+(a float64 carries ~16 digits; a signal computed through a simulator or a filter
+keeps far fewer). Used wherever a spread or a scale is compared with "zero"."""
+
 
 def as_float_array(
     value: ArrayLike,
@@ -56,6 +62,23 @@ def as_points(value: ArrayLike, name: str, *, min_rows: int = 1) -> NDArray[np.f
     if arr.shape == (3,):
         arr = arr[None, :]
     return as_float_array(arr, name, ndim=2, last_dim=3, min_rows=min_rows)
+
+
+def is_constant(values: NDArray[np.float64], rtol: float = CONSTANT_RTOL) -> bool:
+    """Whether the finite ``values`` (any shape) are constant to within ``rtol`` of
+    their largest magnitude: ``max − min <= rtol · max|v|``. Scale-free (``v`` and
+    ``1e200 · v`` answer alike); empty, single-valued and all-zero arrays are constant.
+    A bare ``ptp == 0`` misses constants that rounding left a few ulps apart."""
+    if values.size == 0:
+        return True
+    spread = float(np.max(values)) - float(np.min(values))
+    return spread <= rtol * float(np.max(np.abs(values)))
+
+
+def is_negligible(value: float, reference: float, rtol: float = CONSTANT_RTOL) -> bool:
+    """Whether ``|value| <= rtol · |reference|``: a spread or scale ``value`` that is
+    rounding noise next to the magnitude ``reference`` (both in the same unit)."""
+    return abs(value) <= rtol * abs(reference)
 
 
 def check_same_length(a: np.ndarray, a_name: str, b: np.ndarray, b_name: str) -> None:
@@ -122,7 +145,8 @@ def check_number_fields(
 
     with ``bound`` ``"> low"`` (``strict``), ``"in [low, high]"`` (finite ``high``)
     or ``">= low"``, the bounds printed as given (``0`` → ``"> 0"``, ``0.0`` →
-    ``"> 0.0"``). So::
+    ``"> 0.0"``); with no bound at all (``low=-math.inf``) it is
+    ``f"{prefix}{name}: must be {what}, got {value!r}"``. So::
 
         check_number_fields(cfg, ("timeout_s",), strict=True)  # finite and > 0
         check_number_fields(cfg, ("weight",))                  # finite and >= 0
@@ -130,6 +154,7 @@ def check_number_fields(
         check_number_fields(cfg, ("threshold",), low=-1, high=1, what="a cosine similarity")
         check_number_fields(cfg, ("latency_s",), optional=True,
                             what="None or a finite number", prefix="reasoner.")
+        check_number_fields(cfg, ("offset",), low=-math.inf)  # any finite number
 
     ``prefix`` makes the name a dotted path (``"planner."``) in nested configs.
     """
@@ -142,7 +167,27 @@ def check_number_fields(
             bound = (
                 f"> {low}" if strict else f">= {low}" if high == math.inf else f"in [{low}, {high}]"
             )
-            raise ValueError(f"{prefix}{name}: must be {what} {bound}, got {v!r}")
+            if low == -math.inf and high == math.inf:
+                bound = ""
+            raise ValueError(f"{prefix}{name}: must be {what}{bound and ' '}{bound}, got {v!r}")
+
+
+def check_finite_tuple_fields(obj: object, names: Iterable[str], *, prefix: str = "") -> None:
+    """Check that each attribute ``names`` of ``obj`` is a (possibly nested) tuple or
+    list of finite real numbers (``int`` or ``float``, not ``bool``) — a point
+    (x, y, z), a (min, max) range, a list of pairs; else ``ValueError``
+    ``f"{prefix}{name}: must hold finite numbers, got {value!r}"``. Lengths and
+    ranges are the caller's to check."""
+    for name in names:
+        v = getattr(obj, name)
+        if not (isinstance(v, tuple | list) and _finite_leaves(v)):
+            raise ValueError(f"{prefix}{name}: must hold finite numbers, got {v!r}")
+
+
+def _finite_leaves(value: object) -> bool:
+    if isinstance(value, tuple | list):
+        return all(_finite_leaves(item) for item in value)
+    return not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
 
 
 def check_count_fields(
@@ -155,3 +200,14 @@ def check_count_fields(
         v = getattr(obj, name)
         if isinstance(v, bool) or not isinstance(v, int) or v < low:
             raise ValueError(f"{prefix}{name}: must be an integer >= {low}, got {v!r}")
+
+
+def check_count(value: object, name: str, *, low: int = 1, high: int, limit: str = "") -> int:
+    """``value`` if it is an ``int`` (``bool`` refused) in ``[low, high]``; else
+    ``ValueError`` ``f"{name}: must be an integer in [{low}, {high}], got {value!r}"``,
+    with `` (the limit, {limit})`` after the range when ``limit`` names the constant
+    that sets ``high`` (a size checked before any work is sized by it)."""
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        named = f" (the limit, {limit})" if limit else ""
+        raise ValueError(f"{name}: must be an integer in [{low}, {high}]{named}, got {value!r}")
+    return value

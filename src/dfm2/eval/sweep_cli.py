@@ -15,6 +15,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
+from dfm2._files import check_output_dir
 from dfm2.eval.common.cli import add_executor_options, executor_settings
 from dfm2.eval.common.sweep_fields import SweepTarget
 from dfm2.eval.common.sweep_run import run_sweep
@@ -102,7 +103,7 @@ def run_sweep_cli(args: argparse.Namespace) -> int:
     run = executor_settings(args, {})
     targets = sweep_targets()
     sweep = read_sweep(args.file, targets, workers=args.workers, **run)
-    out = args.out or Path("runs") / f"sweep-{args.file.stem}"
+    out = check_output_dir(args.out or Path("runs") / f"sweep-{args.file.stem}", "--out")
     console = Console(stderr=True)
     if args.list:
         for cell in sweep.cells:

@@ -37,6 +37,7 @@ from typing import Any
 
 from rich.console import Console
 
+from dfm2._files import write_text_atomic
 from dfm2.eval.common.cli import run_suite
 from dfm2.eval.common.executors import shared_executor
 from dfm2.eval.common.figures import plot_sweep
@@ -76,7 +77,7 @@ def run_sweep(
         raise ValueError(f"--limit: must be an integer >= 0, got {limit!r}")
     cells_dir = out / "cells"
     cells_dir.mkdir(parents=True, exist_ok=True)
-    _write(out / "sweep.toml", sweep.text)
+    write_text_atomic(out / "sweep.toml", sweep.text)
     finished = [c.name for c in sweep.cells if _finished(cells_dir / c.name)]
     todo = [c for c in sweep.cells if c.name not in finished]
     stop = len(todo) if limit is None else limit
@@ -203,10 +204,10 @@ def write_table(out: Path, rows: Sequence[dict[str, Any]]) -> None:
     writer = csv.DictWriter(text, fieldnames=columns, lineterminator="\n")
     writer.writeheader()
     writer.writerows(flat)
-    _write(out / "table.csv", text.getvalue())
+    write_text_atomic(out / "table.csv", text.getvalue())
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     lines += ["| " + " | ".join(_shown(r[k]) for k in columns) + " |" for r in flat]
-    _write(out / "table.md", "\n".join(lines) + "\n")
+    write_text_atomic(out / "table.md", "\n".join(lines) + "\n")
     try:
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -298,16 +299,9 @@ def _write_index(out: Path, sweep: Sweep, finished: Sequence[str]) -> None:
             for c in sweep.cells
         ],
     }
-    _write(out / "sweep.json", json.dumps(doc, indent=1))
+    write_text_atomic(out / "sweep.json", json.dumps(doc, indent=1))
 
 
 def _log(out: Path, line: str) -> None:
     with (out / "sweep.log").open("a", encoding="utf-8") as f:
         f.write(f"{time.strftime('%Y-%m-%dT%H:%M:%S')} {line}\n")
-
-
-def _write(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` whole or not at all (a temporary file renamed)."""
-    partial = path.with_name(f".{path.name}.partial")
-    partial.write_text(text, encoding="utf-8")
-    os.replace(partial, path)

@@ -13,6 +13,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from dfm2._text import literal
 from dfm2.eval.common.cli import SuiteCommand, SuiteDefaults, print_footer, suite_settings
 from dfm2.eval.corridor import bench
 from dfm2.eval.corridor.config import CORRIDOR_METHODS, METRIC_KEYS, CorridorBenchConfig
@@ -35,6 +36,9 @@ def run_corridor_cli(args: argparse.Namespace) -> int:
 
     if args.cruise_speed is not None:
         raise ValueError("--cruise-speed: only the warehouse suite takes it")
+    for flag in ("record", "rerun"):
+        if getattr(args, flag) is not None:
+            raise ValueError(f"--{flag}: only the warehouse suite records its trials (yet)")
     suite = CORRIDOR_SUITE
     saved = suite.saved_run(args)
     settings = suite_settings(args, suite.defaults, GROUND_METHODS, saved)
@@ -59,9 +63,11 @@ def rich_table(summary: dict) -> Table:
     """Table IV in the terminal: mean ± std on successful trials, best in bold."""
     ms = summary["methods"]
     table = Table(
-        title=f"Corridor benchmark (Table IV): {summary['trials']} trials, perception "
-        f"{summary['config'].get('perception') or 'realistic (default)'}, "
-        "successful trials: mean ± std"
+        title=literal(
+            f"Corridor benchmark (Table IV): {summary['trials']} trials, perception "
+            f"{summary['config'].get('perception') or 'realistic (default)'}, "
+            "successful trials: mean ± std"
+        )
     )
     for col in (
         "Method",
@@ -82,5 +88,5 @@ def rich_table(summary: dict) -> Table:
         for k in METRIC_KEYS:
             text = fmts.get(k, "{:.2f} ± {:.2f}").format(s[k]["mean"], s[k]["std"])
             cells.append(f"[bold]{text}[/bold]" if best.get(k) == m and len(ms) > 1 else text)
-        table.add_row(m, *cells, f"{s['success_pct']:.1f}")
+        table.add_row(literal(m), *cells, f"{s['success_pct']:.1f}")
     return table
