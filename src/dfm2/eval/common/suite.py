@@ -18,14 +18,16 @@ import math
 import os
 import typing
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
-from dfm2._checks import check_count
+from dfm2._checks import check_count, check_number_fields
 from dfm2._files import write_text_atomic
 from dfm2._parse import loads_json
 from dfm2.agent.config_tree import config_from_dict
 from dfm2.eval.common.executors import check_executor
+from dfm2.eval.common.perception import check_perception
 from dfm2.sim.core.specs import CAMERA_BACKENDS
 from dfm2.sim.core.splits import check_seed_range, check_split, first_seed
 
@@ -35,6 +37,60 @@ MAX_TRIALS = 10_000  # trials per method of one run (the paper's tables use 25-4
 # worker processes per core of this machine (each holds a simulator, ~0.3-0.5 GB;
 # more workers than cores only queue): --workers is at most this × the cores
 MAX_WORKERS_PER_CORE = 4
+
+
+@dataclass(frozen=True)
+class SuiteSettings:
+    """The settings every benchmark suite's config has; a suite subclasses it with its
+    own defaults (trials, methods, resolution), its own fields and its world
+    generator's config class (:meth:`world_type`).
+
+    trials: worlds (trial k's seed is ``first_seed + k``); methods: registered agent
+    names; first_seed: seed of trial 0 (None: the split's first, 1 or 100 001; every
+    trial's seed must lie in the split); workers: processes or Ray tasks at once;
+    resolution: camera (width, height) [px]; camera_backend: draw every trial's frames
+    with this ``CameraSpec.backend`` (None: the scenarios' own, ``raycast`` by
+    default); scenario_file: this scenario file in every trial instead of generated
+    worlds (its seed varied per trial); calibration_s: length of the calibration run
+    [s]; library_mode: ``"carry"`` (a learning method's library carries over its
+    trials, in order, within one work unit) or ``"fresh"`` (empty every trial);
+    perception: every agent's simulated perception preset (``oracle``,
+    ``realistic``, ``harsh``; None: each agent's own, ``realistic`` by default);
+    agents: saved agent configs by method (their ``to_dict()``, from a run's
+    config.json), used instead of the registry's; split: ``"test"`` (reported
+    results) or ``"tune"`` (development; docs/bench.md "Protocol"); executor: what
+    runs the trials, ``"process"`` (this machine's worker processes) or ``"ray"``
+    (Ray tasks; :mod:`dfm2.eval.common.executors`); address: the Ray cluster to run on
+    (None: a local runtime); world: overrides of the world generator's config fields
+    (:func:`world_config`; not with a scenario file).
+    """
+
+    trials: int = 25
+    methods: tuple[str, ...] = ()
+    first_seed: int | None = None
+    workers: int = max(1, os.cpu_count() or 1)
+    resolution: tuple[int, int] = (240, 180)
+    camera_backend: str | None = None
+    scenario_file: str | None = None
+    calibration_s: float = 10.0
+    library_mode: str = "carry"
+    perception: str | None = None
+    agents: dict[str, Any] = field(default_factory=dict)
+    split: str = "test"
+    executor: str = "process"
+    address: str | None = None
+    world: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        check_suite_config(self)
+        check_perception(self.perception)
+        world_config(self.world_type(), self)
+        check_number_fields(self, ("calibration_s",), strict=True)
+
+    @staticmethod
+    def world_type() -> type:
+        """The suite's world generator config class (``world``'s fields)."""
+        raise NotImplementedError
 
 
 def check_suite_config(config: Any) -> None:

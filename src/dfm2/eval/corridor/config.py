@@ -2,63 +2,45 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from typing import Any
 
-from dfm2._checks import check_number_fields
-from dfm2.eval.common.perception import check_perception, with_perception
-from dfm2.eval.common.suite import at_resolution, check_suite_config, world_config
+from dfm2.eval.common.perception import with_perception
+from dfm2.eval.common.suite import SuiteSettings, at_resolution, world_config
 
 CORRIDOR_METHODS = ("dwa", "dwa+dfm2")
 METRIC_KEYS = ("inlier_ratio", "cov_trace", "degradation_time_s")
 
 
 @dataclass(frozen=True)
-class CorridorBenchConfig:
-    """trials: corridors; methods: ground-agent names; split: ``"test"`` or ``"tune"``
-    (docs/bench.md "Protocol"); first_seed: seed of trial 0 (None: the split's first;
-    every trial's seed must lie in the split); workers: processes; resolution:
-    camera (width, height) [px]; camera_backend: draw every trial's frames with this
-    ``CameraSpec.backend`` (None: the scenarios' own, ``raycast`` by default);
-    scenario_file: drive this corridor file in every trial; calibration_s: length of
-    the calibration run [s]; library_mode: ``"carry"`` or ``"fresh"``
-    (:mod:`dfm2.eval.corridor.bench`); perception: every agent's simulated perception
-    preset (None: the agents' own, ``realistic`` by default); agents: saved agent
-    configs by method
-    (``GroundAgentConfig.to_dict()``, from a run's config.json), used instead of the
-    registry's; executor, address: what runs the trials (as the warehouse
-    :class:`~dfm2.eval.warehouse.bench.BenchConfig`'s); world: overrides of the
-    corridor generator's :class:`~dfm2.sim.ground.corridor_gen.CorridorGenConfig`
-    fields (``{"n_legs": (2, 2)}``; not with a scenario file)."""
+class CorridorBenchConfig(SuiteSettings):
+    """The corridor suite's settings (the shared ones: :class:`SuiteSettings`).
+
+    trials: corridors; methods: ground-agent names (default ``dwa``, ``dwa+dfm2``);
+    scenario_file: drive this corridor file in every trial; library_mode:
+    :mod:`dfm2.eval.corridor.bench`; agents: ``GroundAgentConfig.to_dict()`` by
+    method; world: overrides of
+    :class:`~dfm2.sim.ground.corridor_gen.CorridorGenConfig` fields
+    (``{"n_legs": (2, 2)}``)."""
 
     trials: int = 40
     methods: tuple[str, ...] = CORRIDOR_METHODS
-    first_seed: int | None = None
-    workers: int = max(1, os.cpu_count() or 1)
     resolution: tuple[int, int] = (160, 120)
-    camera_backend: str | None = None
-    scenario_file: str | None = None
-    calibration_s: float = 10.0
-    library_mode: str = "carry"
-    perception: str | None = None
-    agents: dict[str, Any] = field(default_factory=dict)
-    split: str = "test"
-    executor: str = "process"
-    address: str | None = None
-    world: dict[str, Any] = field(default_factory=dict)
+
+    @staticmethod
+    def world_type() -> type:
+        """:class:`~dfm2.sim.ground.corridor_gen.CorridorGenConfig`."""
+        from dfm2.sim.ground.corridor_gen import CorridorGenConfig
+
+        return CorridorGenConfig
 
     def __post_init__(self) -> None:
         from dfm2.agent.ground.agent import GROUND_METHODS
-        from dfm2.sim.ground.corridor_gen import CorridorGenConfig
 
-        check_suite_config(self)
-        world_config(CorridorGenConfig, self)
-        check_perception(self.perception)
+        super().__post_init__()
         unknown = [m for m in self.methods if m not in GROUND_METHODS and m not in self.agents]
         if unknown:
             raise ValueError(f"methods: unknown {unknown}; known: {sorted(GROUND_METHODS)}")
-        check_number_fields(self, ("calibration_s",), strict=True)
 
 
 @dataclass(frozen=True)
@@ -108,12 +90,12 @@ def ground_agent_config(config: CorridorBenchConfig, method: str) -> Any:
 
 def trial_scenario(config: CorridorBenchConfig, trial: int) -> tuple[Any, int]:
     """(scenario, seed) of one trial, camera at the configured resolution."""
-    from dfm2.sim.ground.corridor_gen import CorridorGenConfig, generate_corridor
+    from dfm2.sim.ground.corridor_gen import generate_corridor
     from dfm2.sim.ground.corridor_io import load_corridor
 
     seed = config.first_seed + trial
     if config.scenario_file:
         sc = load_corridor(config.scenario_file)
     else:
-        sc = generate_corridor(seed, world_config(CorridorGenConfig, config))
+        sc = generate_corridor(seed, world_config(config.world_type(), config))
     return at_resolution(sc, config.resolution, config.camera_backend), seed

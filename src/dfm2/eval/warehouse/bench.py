@@ -49,13 +49,13 @@ __all__ = ["DEFAULT_METHODS", "BenchConfig", "TrialResult", "run_bench", "summar
 def trial_scenario(config: BenchConfig, trial: int):
     """The scenario of one trial (a generated warehouse, or the given file)."""
     from dfm2.sim.drone.scenario_io import load_scenario
-    from dfm2.sim.drone.warehouse import WarehouseConfig, generate
+    from dfm2.sim.drone.warehouse import generate
 
     seed = config.first_seed + trial
     if config.scenario_file:
         scenario = load_scenario(config.scenario_file)
     else:
-        scenario = generate(seed, world_config(WarehouseConfig, config))
+        scenario = generate(seed, world_config(config.world_type(), config))
     return at_resolution(scenario, config.resolution, config.camera_backend), seed
 
 

@@ -4,14 +4,11 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from dfm2._checks import check_number_fields
-from dfm2.eval.common.perception import check_perception
-from dfm2.eval.common.suite import check_suite_config, world_config
+from dfm2.eval.common.suite import SuiteSettings
 
 DEFAULT_METHODS = (
     "droan-gl",
@@ -25,60 +22,39 @@ DEFAULT_METHODS = (
 
 
 @dataclass(frozen=True)
-class BenchConfig:
-    """trials: random warehouses; methods: registered agent names; split: the worlds'
-    split, ``"test"`` (reported results) or ``"tune"`` (development; docs/bench.md
-    "Protocol"); first_seed: seed of trial 0 (None: the split's first, 1 or 100 001;
-    every trial's seed must lie in the split); workers: processes; resolution:
-    camera (width, height) [px]; camera_backend: draw every trial's frames with this
-    ``CameraSpec.backend`` (None: the scenarios' own, ``raycast`` by default);
-    scenario_file: fly this scenario instead of generated warehouses (its seed
-    varies per trial); calibration_s: calibration flight length; library_mode:
-    "carry" (default: a learning method's library carries over its trials in
-    order, within one worker — the experience the danger library is for) or
-    "fresh" (every trial starts with an empty library; docs/bench.md);
+class BenchConfig(SuiteSettings):
+    """The warehouse suite's settings (the shared ones: :class:`SuiteSettings`).
+
+    trials: random warehouses; methods: registered agent names (default the six of
+    Table I and ``dfm2-anticipative``); scenario_file: fly this scenario instead of
+    generated warehouses; calibration_s: calibration flight length; library_mode:
+    ``"carry"`` is the experience the danger library is for (docs/bench.md);
     cruise_speed_mps: every method's (and the calibration flight's) planner top speed
     (None: the agents' default 1.5 m/s; docs/bench.md has the paper's ≈ 1 m/s);
-    perception: every agent's simulated perception preset (``oracle``, ``realistic``,
-    ``harsh``; None: each agent's own encoder settings, ``realistic`` by default);
-    agents: saved agent configs by method (``AgentConfig.to_dict()``, from a run's
-    config.json): a method listed here is built from it, not from the registry;
-    record_dir: write every trial's mission as a ROS 2 bag under this folder,
-    ``<method>/trial-<k>`` (docs/rosbag.md; None: no recording); rerun_dir: the same
-    as rerun recordings, ``<method>/trial-<k>.rrd`` (docs/rerun.md); executor: what
-    runs the trials, ``"process"`` (this machine's worker processes) or ``"ray"`` (Ray
-    tasks; :mod:`dfm2.eval.common.executors`); address: the Ray cluster to run on
-    (None: a local Ray runtime; only with ``executor="ray"``); world: overrides of the
-    warehouse generator's :class:`~dfm2.sim.drone.warehouse.WarehouseConfig` fields
-    (``{"hazards_per_aisle": (1, 1)}``; not with a scenario file).
+    agents: ``AgentConfig.to_dict()`` by method; record_dir: write every trial's
+    mission as a ROS 2 bag under this folder, ``<method>/trial-<k>`` (docs/rosbag.md;
+    None: no recording); rerun_dir: the same as rerun recordings,
+    ``<method>/trial-<k>.rrd`` (docs/rerun.md); world: overrides of
+    :class:`~dfm2.sim.drone.warehouse.WarehouseConfig` fields
+    (``{"hazards_per_aisle": (1, 1)}``).
     """
 
     trials: int = 25
     methods: tuple[str, ...] = DEFAULT_METHODS
-    first_seed: int | None = None
-    workers: int = max(1, os.cpu_count() or 1)
     resolution: tuple[int, int] = (240, 180)
-    camera_backend: str | None = None
-    scenario_file: str | None = None
-    calibration_s: float = 10.0
-    library_mode: str = "carry"
     cruise_speed_mps: float | None = None
-    perception: str | None = None
-    agents: dict[str, Any] = field(default_factory=dict)
     record_dir: str | None = None
     rerun_dir: str | None = None
-    split: str = "test"
-    executor: str = "process"
-    address: str | None = None
-    world: dict[str, Any] = field(default_factory=dict)
 
-    def __post_init__(self) -> None:
+    @staticmethod
+    def world_type() -> type:
+        """:class:`~dfm2.sim.drone.warehouse.WarehouseConfig`."""
         from dfm2.sim.drone.warehouse import WarehouseConfig
 
-        check_suite_config(self)
-        check_perception(self.perception)
-        world_config(WarehouseConfig, self)
-        check_number_fields(self, ("calibration_s",), strict=True)
+        return WarehouseConfig
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
         for flag, folder in (("--record", self.record_dir), ("--rerun", self.rerun_dir)):
             if folder is not None and Path(folder).exists():
                 raise ValueError(f"{flag}: {folder} exists; recordings are never overwritten")
