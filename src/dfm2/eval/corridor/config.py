@@ -2,60 +2,51 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from typing import Any
 
-from dfm2._checks import check_number_fields
-from dfm2.eval.common.perception import check_perception, with_perception
-from dfm2.eval.common.suite import at_resolution, check_suite_config
+from dfm2.eval.common.perception import with_perception
+from dfm2.eval.common.suite import SuiteSettings, at_resolution, world_config
 
 CORRIDOR_METHODS = ("dwa", "dwa+dfm2")
 METRIC_KEYS = ("inlier_ratio", "cov_trace", "degradation_time_s")
 
 
 @dataclass(frozen=True)
-class CorridorBenchConfig:
-    """trials: corridors; methods: ground-agent names; split: ``"test"`` or ``"tune"``
-    (docs/bench.md "Protocol"); first_seed: seed of trial 0 (None: the split's first;
-    every trial's seed must lie in the split); workers: processes; resolution:
-    camera (width, height) [px]; camera_backend: draw every trial's frames with this
-    ``CameraSpec.backend`` (None: the scenarios' own, ``raycast`` by default);
-    scenario_file: drive this corridor file in every trial; calibration_s: length of
-    the calibration run [s]; library_mode: ``"carry"`` or ``"fresh"``
-    (:mod:`dfm2.eval.corridor.bench`); perception: every agent's simulated perception
-    preset (None: the agents' own, ``realistic`` by default); agents: saved agent
-    configs by method
-    (``GroundAgentConfig.to_dict()``, from a run's config.json), used instead of the
-    registry's."""
+class CorridorBenchConfig(SuiteSettings):
+    """The corridor suite's settings (the shared ones: :class:`SuiteSettings`).
+
+    trials: corridors; methods: ground-agent names (default ``dwa``, ``dwa+dfm2``);
+    scenario_file: drive this corridor file in every trial; library_mode:
+    :mod:`dfm2.eval.corridor.bench`; agents: ``GroundAgentConfig.to_dict()`` by
+    method; world: overrides of
+    :class:`~dfm2.sim.ground.corridor_gen.CorridorGenConfig` fields
+    (``{"n_legs": (2, 2)}``)."""
 
     trials: int = 40
     methods: tuple[str, ...] = CORRIDOR_METHODS
-    first_seed: int | None = None
-    workers: int = max(1, os.cpu_count() or 1)
     resolution: tuple[int, int] = (160, 120)
-    camera_backend: str | None = None
-    scenario_file: str | None = None
-    calibration_s: float = 10.0
-    library_mode: str = "carry"
-    perception: str | None = None
-    agents: dict[str, Any] = field(default_factory=dict)
-    split: str = "test"
+
+    @staticmethod
+    def world_type() -> type:
+        """:class:`~dfm2.sim.ground.corridor_gen.CorridorGenConfig`."""
+        from dfm2.sim.ground.corridor_gen import CorridorGenConfig
+
+        return CorridorGenConfig
 
     def __post_init__(self) -> None:
         from dfm2.agent.ground.agent import GROUND_METHODS
 
-        check_suite_config(self)
-        check_perception(self.perception)
+        super().__post_init__()
         unknown = [m for m in self.methods if m not in GROUND_METHODS and m not in self.agents]
         if unknown:
             raise ValueError(f"methods: unknown {unknown}; known: {sorted(GROUND_METHODS)}")
-        check_number_fields(self, ("calibration_s",), strict=True)
 
 
 @dataclass(frozen=True)
 class CorridorTrialResult:
-    """One method on one trial (metrics of the mission, see the module docstring)."""
+    """One method on one trial (metrics of the mission, see the module docstring);
+    worker_lost: set when the worker running it was lost and its work unit ran again."""
 
     method: str
     trial: int
@@ -74,6 +65,7 @@ class CorridorTrialResult:
     trajectory_xy: list[list[float]] = field(default_factory=list)
     cov_trace_trace: list[float] = field(default_factory=list)
     error: str | None = None
+    worker_lost: str | None = None
 
     @property
     def success(self) -> bool:
@@ -102,5 +94,8 @@ def trial_scenario(config: CorridorBenchConfig, trial: int) -> tuple[Any, int]:
     from dfm2.sim.ground.corridor_io import load_corridor
 
     seed = config.first_seed + trial
-    sc = load_corridor(config.scenario_file) if config.scenario_file else generate_corridor(seed)
+    if config.scenario_file:
+        sc = load_corridor(config.scenario_file)
+    else:
+        sc = generate_corridor(seed, world_config(config.world_type(), config))
     return at_resolution(sc, config.resolution, config.camera_backend), seed
