@@ -55,6 +55,7 @@ from dfm2.sim.perception.catalogue import (
     classes_of,
 )
 from dfm2.sim.perception.config import PRESETS, PerceptionModelConfig
+from dfm2.sim.perception.noise import add_standard_normal_f32
 from dfm2.sim.perception.views import (
     LabelIndex,
     blur_cells,
@@ -67,6 +68,44 @@ from dfm2.sim.perception.views import (
 )
 
 _VIEW_CACHE = 64  # frames whose perception is kept (the slow loop revisits recent frames)
+
+
+class _DeferredFeatures(DenseFeatures):
+    """The :class:`DenseFeatures` of a view, its (h, w, D) grid computed when first
+    read: ``weights @ table`` (cell weights (h·w, R) over R looks (R, D)), plus the
+    per-frame noise drawn from ``noise_seed`` (as the former label encoder drew it),
+    normalised. A frame's grid is the same whenever it is read (its draws depend on
+    the frame alone); a frame whose grid nobody reads (the fast loop's, while the
+    danger library is empty) costs none of this."""
+
+    def __init__(
+        self,
+        weights: NDArray[np.float32],
+        table: NDArray[np.float32],
+        noise_seed: tuple[int, int, int] | None,
+        noise_std: float,
+        grid: tuple[int, int],
+        stride_px: int,
+        image_shape: tuple[int, int],
+    ) -> None:
+        object.__setattr__(self, "_inputs", (weights, table, noise_seed, noise_std, grid))
+        object.__setattr__(self, "_grid", None)
+        object.__setattr__(self, "stride_px", stride_px)
+        object.__setattr__(self, "image_shape", image_shape)
+
+    @property  # type: ignore[override]
+    def features(self) -> NDArray[np.float32]:
+        """(h, w, D) float32, L2-normalised along D."""
+        if self._grid is None:
+            weights, table, noise_seed, noise_std, (h, w) = self._inputs
+            feats = weights @ table
+            if noise_seed is not None:
+                rng = np.random.default_rng(list(noise_seed))
+                add_standard_normal_f32(feats, noise_std / math.sqrt(feats.shape[1]), rng)
+            feats /= np.maximum(np.linalg.norm(feats, axis=1, keepdims=True), 1e-12)
+            object.__setattr__(self, "_grid", feats.reshape(h, w, -1))
+            object.__setattr__(self, "_inputs", None)
+        return self._grid
 
 
 @dataclass(frozen=True)
@@ -281,13 +320,8 @@ class SimulatedPerception(DenseLanguageEncoder, ObjectDetector):
         if cfg.feature_blur_cells > 0:  # linear, so blurring the weights blurs the features
             grid = blur_cells(weights.reshape(h, w, -1), cfg.feature_blur_cells)
             weights = grid.reshape(h * w, -1)
-        feats = weights @ table
-        if cfg.noise_std > 0:  # drawn exactly as the former label encoder did
-            noise_rng = np.random.default_rng([int(cfg.seed), crc, t_bits])
-            scale = cfg.noise_std / math.sqrt(feats.shape[1])
-            feats += noise_rng.standard_normal(feats.shape, dtype=np.float32) * np.float32(scale)
-        feats /= np.maximum(np.linalg.norm(feats, axis=1, keepdims=True), 1e-12)
-        return DenseFeatures(feats.reshape(h, w, MINILM_DIM), s, (H, W))
+        noise = (int(cfg.seed), crc, t_bits) if cfg.noise_std > 0 else None
+        return _DeferredFeatures(weights, table, noise, cfg.noise_std, (h, w), s, (H, W))
 
     def _table(
         self,
