@@ -106,14 +106,26 @@ def check_rgb(value: ArrayLike, name: str) -> NDArray[np.uint8]:
     return arr
 
 
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_LAST_ROW.setflags(write=False)
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)
+
+
+def all_close(a: NDArray[np.float64], b: NDArray[np.float64], atol: float = 1e-8) -> bool:
+    """``np.allclose(a, b, atol=atol)`` (rtol 1e-5, NaN never close) for finite ``b``,
+    without its per-call overhead (the checks run on every frame and pose)."""
+    return bool(np.all(np.abs(a - b) <= atol + 1e-5 * np.abs(b)))
+
+
 def check_rigid_transform(T: NDArray[np.float64], name: str, atol: float) -> None:
     """Raise unless the (4, 4) float ``T`` (shape and finiteness checked by the caller)
     is a rigid transform: last row [0, 0, 0, 1], rotation block orthonormal with
     det +1, each within ``atol``."""
     R = T[:3, :3]
     if not (
-        np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=atol)
-        and np.allclose(R.T @ R, np.eye(3), atol=atol)
+        all_close(T[3], _LAST_ROW, atol)
+        and all_close(R.T @ R, _EYE3, atol)
         and abs(np.linalg.det(R) - 1.0) <= atol
     ):
         raise ValueError(

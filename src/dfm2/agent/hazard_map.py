@@ -20,7 +20,7 @@ stride, range, smallest instance, track radius).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -90,11 +90,18 @@ class InstanceTrack:
     last_seen_s: float
     seeded: bool = False
     version: int = 0
+    _centroid: tuple[FloatArray, FloatArray] | None = field(
+        default=None, init=False, repr=False, compare=False
+    )
 
     @property
     def centroid_m(self) -> FloatArray:
-        """(3,) mean voxel centre [m]."""
-        return self.centers_m.mean(axis=0)
+        """(3,) mean voxel centre [m] (kept while ``centers_m`` is the same array: the
+        fast loop asks for it every step). A copy: the caller may change it."""
+        kept = self._centroid
+        if kept is None or kept[0] is not self.centers_m:
+            kept = self._centroid = (self.centers_m, self.centers_m.mean(axis=0))
+        return kept[1].copy()
 
     @property
     def n_voxels(self) -> int:

@@ -24,7 +24,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from dfm2._checks import check_positive, check_rgb, check_rigid_transform
+from dfm2._checks import all_close, check_positive, check_rgb, check_rigid_transform
 
 
 @dataclass(frozen=True, eq=False)
@@ -86,6 +86,10 @@ class BufferConfig:
         check_positive(self.rotation_atol, "rotation_atol")
 
 
+_K_LAST_ROW = np.array([0.0, 0.0, 1.0])
+_K_LAST_ROW.setflags(write=False)
+
+
 def _frozen(value: object, dtype: type) -> np.ndarray:
     arr = np.array(value, dtype=dtype, copy=True)
     arr.setflags(write=False)
@@ -112,7 +116,7 @@ def _validated(frame: Frame, atol: float) -> Frame:
     K = np.asarray(frame.K, dtype=np.float64)
     if K.shape != (3, 3) or not np.all(np.isfinite(K)):
         raise ValueError(f"frame.K: expected finite (3, 3) intrinsics, got shape {K.shape}")
-    if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0.0, 0.0, 1.0]):
+    if K[0, 0] <= 0 or K[1, 1] <= 0 or not all_close(K[2], _K_LAST_ROW):
         raise ValueError("frame.K: needs fx, fy > 0 and last row [0, 0, 1]")
     T = np.asarray(frame.T_world_cam, dtype=np.float64)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
