@@ -82,6 +82,14 @@ def _check_stride(pixel_stride: int) -> int:
     return int(pixel_stride)
 
 
+def _in_range(depth: NDArray[np.floating], max_range: float) -> NDArray[np.bool_]:
+    """Depths with a return: > 0, ≤ ``max_range`` and finite."""
+    valid = (depth > 0) & (depth <= max_range)
+    if np.isinf(max_range):
+        valid &= depth < np.inf
+    return valid
+
+
 def backproject(
     depth_m: ArrayLike,
     K: ArrayLike,
@@ -121,15 +129,15 @@ def backproject(
         raise ValueError(f"max_range_m: must be > 0, got {max_range_m!r}")
     stride = _check_stride(pixel_stride)
     sub = depth[::stride, ::stride]
-    valid = (sub > 0) & (sub <= max_range)
-    if np.isinf(max_range):
-        valid &= sub < np.inf
-    if mask is not None:
+    if mask is None:
+        r_sub, c_sub = np.nonzero(_in_range(sub, max_range))
+    else:  # the masked pixels first (a detection's mask is a small part of the image)
         m = np.asarray(mask)
         if m.dtype != np.bool_ or m.shape != depth.shape:
             raise ValueError(f"mask: expected {depth.shape} bool, got {m.shape} {m.dtype}")
-        valid &= m[::stride, ::stride]
-    r_sub, c_sub = np.nonzero(valid)
+        r_sub, c_sub = np.nonzero(m[::stride, ::stride])
+        keep = _in_range(sub[r_sub, c_sub], max_range)
+        r_sub, c_sub = r_sub[keep], c_sub[keep]
     z = sub[r_sub, c_sub].astype(np.float64)
     rows = r_sub.astype(np.int64) * stride
     cols = c_sub.astype(np.int64) * stride
