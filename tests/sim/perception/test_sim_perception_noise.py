@@ -1,0 +1,118 @@
+"""The simulated encoder's feature noise: the compiled draws are NumPy's float32
+``standard_normal`` to the last bit, and the encoder's features are those of the
+former NumPy formulation, bit for bit."""
+
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+import pytest
+
+from dfm2.monitor.buffer import Frame
+from dfm2.sim.core.geometry import BoxSet
+from dfm2.sim.core.truth import SceneTruth
+from dfm2.sim.perception import SimulatedPerception, model, perception_preset
+from dfm2.sim.perception.noise import add_standard_normal_f32
+
+ZIGGURAT_R = 3.6541528853610087963519472518  # |z| beyond it only from the tail branch
+
+
+def _numpy(out: np.ndarray, scale: float, seed: list[int]) -> np.ndarray:
+    """The former formulation: ``out + standard_normal(float32) * float32(scale)``."""
+    noise = np.random.default_rng(seed).standard_normal(out.shape, dtype=np.float32)
+    return out + noise * np.float32(scale)
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 384, 264_960])
+def test_the_draws_are_numpys_to_the_last_bit(n: int) -> None:
+    for s in range(6):
+        base = np.random.default_rng(s).standard_normal(n).astype(np.float32)
+        got = add_standard_normal_f32(base.copy(), 0.05 / 19.6, np.random.default_rng([3, s]))
+        want = _numpy(base, 0.05 / 19.6, [3, s])
+        assert np.array_equal(got.view(np.uint32), want.view(np.uint32)), (n, s)
+
+
+def test_every_branch_of_the_ziggurat_matches_over_millions_of_draws() -> None:
+    # [7, 72] and [7, 74]: streams whose rejection test comes out differently in
+    # float32 and in double (NumPy's C compares in double) within 300 000 draws
+    seeds = [[7, 72], [7, 74], *([11, s] for s in range(12))]
+    tail = 0
+    for seed in seeds:
+        out = np.zeros(300_000, np.float32)
+        add_standard_normal_f32(out, 1.0, np.random.default_rng(seed))
+        want = np.random.default_rng(seed).standard_normal(out.shape, dtype=np.float32)
+        assert np.array_equal(out, want), seed
+        assert np.array_equal(np.signbit(out), np.signbit(want) & (want != 0)), seed
+        tail += int(np.count_nonzero(np.abs(want) > ZIGGURAT_R))
+    assert tail > 100  # the tail branch ran (≈ 2.6e-4 of the draws)
+
+
+def test_a_two_dimensional_block_takes_the_draws_in_row_major_order() -> None:
+    out = np.ones((23, 384), np.float32)
+    add_standard_normal_f32(out, 0.01, np.random.default_rng([1, 2, 3]))
+    assert np.array_equal(out, _numpy(np.ones((23, 384), np.float32), 0.01, [1, 2, 3]))
+
+
+def test_what_it_cannot_draw_from_or_into_is_refused() -> None:
+    with pytest.raises(ValueError, match="out: a C-contiguous float32"):
+        add_standard_normal_f32(np.zeros(4), 1.0, np.random.default_rng(1))
+    with pytest.raises(ValueError, match="out: a C-contiguous float32"):
+        add_standard_normal_f32(np.zeros((4, 4), np.float32).T, 1.0, np.random.default_rng(1))
+    used = np.random.default_rng(1)
+    used.integers(0, 2**32, dtype=np.uint32)  # leaves half a 64-bit output kept
+    with pytest.raises(ValueError, match="rng: a fresh PCG64"):
+        add_standard_normal_f32(np.zeros(4, np.float32), 1.0, used)
+    with pytest.raises(ValueError, match="rng: a fresh PCG64"):
+        mt = np.random.Generator(np.random.MT19937(1))
+        add_standard_normal_f32(np.zeros(4, np.float32), 1.0, mt)
+
+
+class _TextStub:
+    """Unit (T, 384) text vectors seeded by the text (the MiniLM model is not needed
+    to compare two formulations of the same features)."""
+
+    def encode(self, texts) -> np.ndarray:
+        rows = [np.random.default_rng(zlib.crc32(t.encode())).standard_normal(384) for t in texts]
+        v = np.asarray(rows, np.float32).reshape(-1, 384)
+        return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def _frames(truth: SceneTruth) -> list[Frame]:
+    """Three views of a fan and a shelf, 4 m ahead (camera at the origin, RDF)."""
+    H, W = 60, 80
+    K = np.array([[60.0, 0.0, W / 2], [0.0, 60.0, H / 2], [0.0, 0.0, 1.0]])
+    frames = []
+    for k in range(3):
+        labels = np.full((H, W), 1, np.int32)
+        labels[10 + k : 40, 5:30] = 2
+        labels[20:55, 45 - k : 75] = 3
+        depth = np.full((H, W), 4.0, np.float32)
+        f = Frame(0.1 * k, np.zeros((H, W, 3), np.uint8), depth, K, np.eye(4))
+        truth.record(f.t_s, labels, f.T_world_cam)
+        frames.append(f)
+    return frames
+
+
+def test_the_encoders_features_are_the_numpy_formulations_bit_for_bit(monkeypatch) -> None:
+    truth = SceneTruth()
+    boxes = [((-1.0, 0.0, 4.0), (1.0, 1.0, 1.0), 0.0), ((1.5, 0.0, 4.0), (1.0, 2.0, 1.0), 0.0)]
+    truth.reset({1: "floor", 2: "industrial floor fan", 3: "metal shelf"}, BoxSet.from_boxes(boxes))
+    frames = _frames(truth)
+    embedder = _TextStub()
+
+    def grids(fresh_draws) -> list[np.ndarray]:
+        monkeypatch.setattr(model, "add_standard_normal_f32", fresh_draws)
+        enc = SimulatedPerception(perception_preset("realistic"), embedder, truth)
+        return [enc.encode_frame(f).features.copy() for f in frames]
+
+    def former(out, scale, rng):  # the former NumPy line of SimulatedPerception._features
+        out += rng.standard_normal(out.shape, dtype=np.float32) * np.float32(scale)
+        return out
+
+    new, old = grids(add_standard_normal_f32), grids(former)
+    for a, b in zip(new, old, strict=True):
+        assert a.shape == (8, 10, 384) and a.dtype == np.float32
+        assert np.array_equal(a.view(np.uint32), b.view(np.uint32))
+    assert not np.array_equal(new[0], new[1])  # each frame its own draws
+    np.testing.assert_allclose(np.linalg.norm(new[0], axis=-1), 1.0, atol=1e-5)
