@@ -90,6 +90,18 @@ def test_thin_points_and_spheres_around_voxels() -> None:
     assert sphere_cost([], 1.5, 0.4) is None
 
 
+def test_a_tracks_centroid_follows_its_voxels() -> None:
+    from dfm2.agent.hazard_map import InstanceTrack
+
+    tr = InstanceTrack(0, 0, np.array([[0.0, 0.0, 0.0], [2.0, 4.0, 1.0]]), 1.0, 0.0, 0.0)
+    c = tr.centroid_m
+    np.testing.assert_array_equal(c, [1.0, 2.0, 0.5])
+    c += 10.0  # the caller's copy
+    np.testing.assert_array_equal(tr.centroid_m, [1.0, 2.0, 0.5])
+    tr.centers_m = np.array([[4.0, 0.0, 2.0]])  # a refresh gives the track new voxels
+    np.testing.assert_array_equal(tr.centroid_m, [4.0, 0.0, 2.0])
+
+
 def test_hazard_map_finds_tracks_and_keeps_their_id_while_they_grow(encoder) -> None:
     cfg = PerceptionConfig(voxel_size_m=0.2, match_threshold=0.6)
     hmap = HazardVoxelMap(encoder.embedding_dim, cfg)

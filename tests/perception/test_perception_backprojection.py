@@ -85,6 +85,25 @@ def test_mask_and_stride_select_pixels() -> None:
     assert len(backproject(depth, K, _pose(), mask=np.zeros((H, W), bool))) == 0
 
 
+@pytest.mark.parametrize(("stride", "max_range"), [(1, 20.0), (2, 20.0), (1, np.inf)])
+def test_a_mask_keeps_exactly_its_pixels_of_the_unmasked_projection(stride, max_range) -> None:
+    rng = np.random.default_rng(3)
+    depth = rng.uniform(0.5, 30.0, (H, W)).astype(np.float32)
+    depth[rng.random((H, W)) < 0.2] = np.nan
+    depth[rng.random((H, W)) < 0.1] = np.inf
+    depth[rng.random((H, W)) < 0.1] = 0.0
+    mask = rng.random((H, W)) < 0.3
+    T = _pose(_rot_z(0.4) @ R_EAST)
+    full = backproject(depth, K, T, max_range_m=max_range, pixel_stride=stride)
+    masked = backproject(depth, K, T, mask=mask, max_range_m=max_range, pixel_stride=stride)
+    inside = mask[full.pixel_rc[:, 0], full.pixel_rc[:, 1]]
+    assert 0 < len(masked) == int(inside.sum()) < len(full)
+    assert np.array_equal(masked.pixel_rc, full.pixel_rc[inside])  # row-major, as before
+    # (a BLAS may round an (N, 3) @ (3, 3) product by N's blocking: 1e-12 m)
+    np.testing.assert_allclose(masked.points_world, full.points_world[inside], rtol=0, atol=1e-12)
+    assert np.array_equal(masked.depth_m, full.depth_m[inside])
+
+
 def test_backproject_frame_uses_the_frame_fields() -> None:
     from dfm2.monitor.buffer import Frame
 
