@@ -189,6 +189,29 @@ def test_unknown_encodings_and_missing_extrinsics_name_the_topic(tmp_path) -> No
         read_mission_log(_raw_bag(tmp_path / "b", no_tf))
 
 
+@pytest.mark.parametrize(
+    ("encoding", "channels"),
+    [("rgb8", [0, 1, 2]), ("bgr8", [2, 1, 0]), ("rgba8", [0, 1, 2, 1]), ("bgra8", [2, 1, 0, 1])],
+)
+def test_every_colour_encoding_decodes_to_rgb_as_a_copy(encoding, channels) -> None:
+    from types import SimpleNamespace
+
+    from dfm2.eval.rosbag.read import decode_image
+
+    rgb = np.random.default_rng(4).integers(0, 256, (H, W, 3), dtype=np.uint8)
+    rows = rgb[:, :, channels].reshape(H, -1)  # the channels in the encoding's order
+    padded = np.zeros((H, rows.shape[1] + 5), np.uint8)  # a driver may pad each row
+    padded[:, : rows.shape[1]] = rows
+    msg = SimpleNamespace(encoding=encoding, height=H, width=W, step=padded.shape[1])
+    msg.data = padded.reshape(-1)
+    got = decode_image(msg, "/camera/color/image_raw", depth=False)
+    assert got.dtype == np.uint8 and got.flags.c_contiguous and got.flags.owndata
+    assert np.array_equal(got, rgb)
+    mono = SimpleNamespace(encoding="mono8", height=H, width=W, step=W, data=rgb[:, :, 1].ravel())
+    grey = decode_image(mono, "/camera/color/image_raw", depth=False)
+    assert grey.shape == (H, W, 3) and np.array_equal(grey, np.repeat(rgb[:, :, 1:2], 3, 2))
+
+
 def test_millimetre_depth_bgr_and_compressed_images_decode(tmp_path) -> None:
     m, obs = RosMessages(), _observations()
     c = RosConventions()

@@ -36,12 +36,12 @@ from dfm2.monitor.buffer import Frame
 
 REQUIRED = ("odometry", "image", "depth", "camera_info")
 # colour encoding → (channels, the channels that make R, G, B)
-_COLOUR = {
-    "rgb8": (3, [0, 1, 2]),
-    "bgr8": (3, [2, 1, 0]),
-    "rgba8": (4, [0, 1, 2]),
-    "bgra8": (4, [2, 1, 0]),
-    "mono8": (1, [0, 0, 0]),
+_COLOUR = {  # channels, and which of them (in order) are R, G, B
+    "rgb8": (3, slice(0, 3)),
+    "bgr8": (3, slice(2, None, -1)),
+    "rgba8": (4, slice(0, 3)),
+    "bgra8": (4, slice(2, None, -1)),
+    "mono8": (1, slice(0, 1)),
 }
 _OPTIONAL = (
     "setpoint",
@@ -159,12 +159,14 @@ def decode_image(msg: Any, topic: str, depth: bool) -> NDArray[Any]:
             dtype = np.dtype(np.float32 if enc == "32FC1" else np.uint16)
             dtype = dtype.newbyteorder(">" if msg.is_bigendian else "<")
             rows = data.reshape(H, int(msg.step))[:, : W * dtype.itemsize]
-            img = rows.copy().view(dtype).reshape(H, W).astype(np.float32)
+            # one copy (astype), not two: a fresh image costs its page faults
+            img = np.ascontiguousarray(rows).view(dtype).reshape(H, W).astype(np.float32)
             return img if enc == "32FC1" else _millimetres(img)
         if not depth and enc in _COLOUR:
-            ch, order = _COLOUR[enc]
-            img = data.reshape(H, int(msg.step))[:, : W * ch].reshape(H, W, ch)
-            return np.ascontiguousarray(img[:, :, order])
+            ch, rgb = _COLOUR[enc]
+            img = data.reshape(H, int(msg.step))[:, : W * ch].reshape(H, W, ch)[:, :, rgb]
+            # a copy, never a view of the message; by slices (a fancy index is slower)
+            return np.repeat(img, 3, axis=2) if ch == 1 else np.array(img, order="C")
         kind = "depth (32FC1, 16UC1)" if depth else f"colour ({', '.join(_COLOUR)})"
         raise BagError(f"{topic}: image encoding {enc!r} is not a {kind} encoding dfm2 reads")
     from PIL import Image, UnidentifiedImageError
