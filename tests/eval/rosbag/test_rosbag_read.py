@@ -268,6 +268,8 @@ def test_replay_needs_a_calibration_and_the_simulators_truth_for_its_model(tmp_p
     geometry = replay_log(log, method_config("droan-gl"), log_calibration(log, theta_m=0.01))
     assert geometry.theta_m == 0.01 and len(geometry.nu_m) == len(log.t_s)
     np.testing.assert_allclose(geometry.nu_m[1:], 0.05, atol=1e-9)  # the 5 cm setpoint offset
+    # as a flown mission's agent, it acts on every sample but the one that ends the log
+    assert geometry.summary["timings"]["steps"] == len(log.t_s) - 1
 
 
 def test_a_mavros_realsense_log_reads_through_the_preset_and_a_static_tf_chain(tmp_path):

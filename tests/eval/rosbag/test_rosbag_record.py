@@ -37,10 +37,11 @@ def _t(header) -> float:
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory) -> tuple[Path, dict, dict]:
-    """The demo mission at 80 x 60, recorded; (bag, report, messages by topic)."""
+    """The demo mission at 120 x 90 (the smallest camera with which it learns the fan:
+    an accepted fit to compare), recorded; (bag, report, messages by topic)."""
     out = tmp_path_factory.mktemp("demo")
     bag = out / "mission_bag"
-    args = ["demo", "--resolution", "80x60", "--no-figures", "--json"]
+    args = ["demo", "--resolution", "120x90", "--no-figures", "--json"]
     assert main([*args, "--out", str(out / "run"), "--record", str(bag)]) == 0
     report = json.loads((out / "run" / "summary.json").read_text())["report"]
     by_topic: dict[str, list] = {}
@@ -97,18 +98,18 @@ def test_images_and_camera_info_decode_as_the_camera_saw(recorded) -> None:
     rgb, depth, info, labels = (
         msgs[t][5][1] for t in (C.image, C.depth, C.camera_info, C.truth_labels)
     )
-    assert (rgb.encoding, rgb.height, rgb.width, rgb.step) == ("rgb8", 60, 80, 240)
-    assert (depth.encoding, depth.step) == ("32FC1", 320)
+    assert (rgb.encoding, rgb.height, rgb.width, rgb.step) == ("rgb8", 90, 120, 360)
+    assert (depth.encoding, depth.step) == ("32FC1", 480)
     assert labels.encoding == "32SC1"
-    d = depth.data.view(np.float32).reshape(60, 80)
+    d = depth.data.view(np.float32).reshape(90, 120)
     hit = np.isfinite(d)
     assert hit.mean() > 0.5 and d[hit].min() > 0 and d[hit].max() < 200  # metres
     assert np.all(np.isnan(d[~hit]) | (d[~hit] == np.inf))  # REP-117: +inf = no return
-    ids = labels.data.view(np.int32).reshape(60, 80)
+    ids = labels.data.view(np.int32).reshape(90, 120)
     assert ids.min() >= 0 and len(np.unique(ids)) > 2
     assert rgb.header.frame_id == depth.header.frame_id == info.header.frame_id == C.camera_frame
     K = info.k.reshape(3, 3)
-    assert K[0, 0] > 0 and K[0, 2] == pytest.approx(39.5, abs=1.0) and K[2, 2] == 1.0
+    assert K[0, 0] > 0 and K[0, 2] == pytest.approx(59.5, abs=1.0) and K[2, 2] == 1.0
     assert _t(rgb.header) == _t(depth.header) == _t(info.header)
 
 
@@ -227,7 +228,8 @@ def test_replaying_the_bag_gives_the_online_runs_events_causes_and_fits(recorded
     replayed = json.loads(capsys.readouterr().out)
     online, again = report["event_list"], replayed["event_list"]
     assert online and len(again) == len(online)
-    assert any(ev["cause"] == "industrial floor fan" for ev in online)
+    fitted = [ev for ev in online if ev["cause"] == "industrial floor fan" and ev["A"]]
+    assert fitted and report["library_entries"] >= 1  # an accepted fit, written
     for a, b in zip(online, again, strict=True):
         assert abs(a["onset_s"] - b["onset_s"]) <= 0.05 + 1e-9  # one control step
         assert abs(a["offset_s"] - b["offset_s"]) <= 0.05 + 1e-9
@@ -236,13 +238,7 @@ def test_replaying_the_bag_gives_the_online_runs_events_causes_and_fits(recorded
             if a[key] is None:
                 assert b[key] is None
             else:
-                # A field that barely rises above its floor is a fit to noise: the
-                # ray-cast depth is exact, so back-projected points can lie on voxel
-                # boundaries, where the replayed camera pose (odometry × extrinsics,
-                # last-bit rounding apart from the online pose) moves some to the
-                # neighbour. Amplitudes agree to 5 % or to 1 cm of tracking error.
-                tol = 0.01 if key == "A" else 0.0
-                assert b[key] == pytest.approx(a[key], rel=0.05, abs=tol), key
+                assert b[key] == pytest.approx(a[key], rel=0.05, abs=0.0), key
     assert replayed["theta_m"] == pytest.approx(report["theta_m"])
     assert replayed["library_entries"] == report["library_entries"]
     assert (out / "library.db").stat().st_size > 0 and (out / "config.json").exists()

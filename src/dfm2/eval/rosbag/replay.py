@@ -63,6 +63,11 @@ class LogReplayAgent(ExperienceAgent):
         """No command: the log's robot has already flown."""
         return VelocityCommand()
 
+    def look(self, obs: Observation) -> None:
+        """ν and the setpoint of a sample the agent does not act on (the log's last),
+        for what plots and recordings show; the detector and the maps never see it."""
+        self._signal(obs)
+
 
 def log_observations(log: MissionLog) -> Iterator[Observation]:
     """One observation per odometry sample; a camera frame joins the first sample at
@@ -135,7 +140,12 @@ def replay_log(
     """Run the experience pipeline of ``config`` over ``log`` (module docstring), with
     a given ``library`` (and the ``encoder`` it was made for) or the config's own;
     ``on_step(obs, agent)`` sees every observation right after the agent acted on it
-    (as a flown mission's, :func:`dfm2.eval.warehouse.mission.fly_mission`)."""
+    (as a flown mission's, :func:`dfm2.eval.warehouse.mission.fly_mission`).
+
+    The agent acts on every sample but the log's last, which ends the mission: a
+    flown mission's agent never acts on the observation that ends it (the recorder
+    writes it), so a recorded mission replays with the online run's samples — the
+    same events, peaks and fits, not one sample more."""
     if len(log.setpoint_t_s) == 0:
         raise BagError("the log has no setpoints: the tracking error ν needs them")
     agent = LogReplayAgent(config, log, library=library, encoder=encoder)
@@ -153,7 +163,10 @@ def replay_log(
     for k, obs in enumerate(log_observations(log)):
         if k == 0:
             agent.start_mission(obs)
-        agent.act(obs)
+        if obs.done:  # as in a flight: the observation that ends it is the world's last
+            agent.look(obs)  # word, recorded but never acted on (fly_mission)
+        else:
+            agent.act(obs)
         if on_step is not None:
             on_step(obs, agent)
         nu = agent.tracking_error_m
