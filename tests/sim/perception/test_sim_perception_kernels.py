@@ -17,6 +17,7 @@ from dfm2.sim.perception import perception_preset
 from dfm2.sim.perception.kernels import (
     blur_grid,
     id_stats,
+    index_boxes,
     jitter_labels,
     visible_fractions,
 )
@@ -46,6 +47,17 @@ def _blobs(seed: int, n: int = 9, floor_rows: int = 12) -> np.ndarray:
         h, w = rng.integers(1, 20), rng.integers(1, 24)
         labels[max(r0, 0) : max(r0 + h, 0), max(c0, 0) : max(c0 + w, 0)] = i
     return labels
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_index_boxes_are_find_objects_of_each_index(seed: int) -> None:
+    inv = label_index(_blobs(seed)).inv
+    n = int(inv.max()) + 2  # the last index has no pixels
+    boxes = index_boxes(inv, n)
+    for k, sl in enumerate(ndimage.find_objects(inv + 1, max_label=n)):
+        want = (0, 0, 0, 0) if sl is None else (sl[0].start, sl[0].stop, sl[1].start, sl[1].stop)
+        assert tuple(boxes[k]) == want, k
+    assert tuple(boxes[-1]) == (0, 0, 0, 0)
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3, 4])

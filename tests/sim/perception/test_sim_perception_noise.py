@@ -1,6 +1,6 @@
 """The simulated encoder's feature noise: the compiled draws are NumPy's float32
-``standard_normal`` to the last bit, and the encoder's features are those of the
-former NumPy formulation, bit for bit."""
+``standard_normal`` to the last bit, and the encoder's features and detection masks
+are those of the former formulation, bit for bit."""
 
 from __future__ import annotations
 
@@ -8,13 +8,15 @@ import zlib
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from dfm2.monitor.buffer import Frame
 from dfm2.sim.core.geometry import BoxSet
 from dfm2.sim.core.truth import SceneTruth
-from dfm2.sim.perception import SimulatedPerception, model, perception_preset
+from dfm2.sim.perception import SimulatedPerception, appearance_class, model, perception_preset
 from dfm2.sim.perception.noise import add_standard_normal_f32
 
+FAN = "industrial floor fan"
 ZIGGURAT_R = 3.6541528853610087963519472518  # |z| beyond it only from the tail branch
 
 
@@ -78,15 +80,16 @@ class _TextStub:
         return v / np.linalg.norm(v, axis=1, keepdims=True)
 
 
-def _frames(truth: SceneTruth) -> list[Frame]:
-    """Three views of a fan and a shelf, 4 m ahead (camera at the origin, RDF)."""
+def _frames(truth: SceneTruth, n: int) -> list[Frame]:
+    """``n`` views of a fan and a shelf on the floor, 4 m ahead (camera at the origin,
+    RDF); no pixel shows nothing (id 0)."""
     H, W = 60, 80
     K = np.array([[60.0, 0.0, W / 2], [0.0, 60.0, H / 2], [0.0, 0.0, 1.0]])
     frames = []
-    for k in range(3):
+    for k in range(n):
         labels = np.full((H, W), 1, np.int32)
-        labels[10 + k : 40, 5:30] = 2
-        labels[20:55, 45 - k : 75] = 3
+        labels[10 + k % 3 : 40, 5:30] = 2
+        labels[20:55, 45 - k % 4 : 75] = 3
         depth = np.full((H, W), 4.0, np.float32)
         f = Frame(0.1 * k, np.zeros((H, W, 3), np.uint8), depth, K, np.eye(4))
         truth.record(f.t_s, labels, f.T_world_cam)
@@ -94,25 +97,49 @@ def _frames(truth: SceneTruth) -> list[Frame]:
     return frames
 
 
-def test_the_encoders_features_are_the_numpy_formulations_bit_for_bit(monkeypatch) -> None:
+def test_the_encoders_features_and_detections_are_the_former_ones_bit_for_bit(monkeypatch):
     truth = SceneTruth()
     boxes = [((-1.0, 0.0, 4.0), (1.0, 1.0, 1.0), 0.0), ((1.5, 0.0, 4.0), (1.0, 2.0, 1.0), 0.0)]
-    truth.reset({1: "floor", 2: "industrial floor fan", 3: "metal shelf"}, BoxSet.from_boxes(boxes))
-    frames = _frames(truth)
+    truth.reset({1: "floor", 2: FAN, 3: "metal shelf"}, BoxSet.from_boxes(boxes))
+    frames = _frames(truth, 12)
     embedder = _TextStub()
 
-    def grids(fresh_draws) -> list[np.ndarray]:
+    def views(fresh_draws, boxes_of) -> list[tuple[np.ndarray, list]]:
         monkeypatch.setattr(model, "add_standard_normal_f32", fresh_draws)
-        enc = SimulatedPerception(perception_preset("realistic"), embedder, truth)
-        return [enc.encode_frame(f).features.copy() for f in frames]
+        monkeypatch.setattr(model, "index_boxes", boxes_of)
+        enc = SimulatedPerception(perception_preset("realistic", detect_max=0.6), embedder, truth)
+        return [
+            (
+                enc.encode_frame(f).features.copy(),
+                [(d.name, d.mask, d.confidence) for d in enc.detect(f)],
+            )
+            for f in frames
+        ]
 
-    def former(out, scale, rng):  # the former NumPy line of SimulatedPerception._features
+    def former_draws(out, scale, rng):  # the former NumPy line of the features
         out += rng.standard_normal(out.shape, dtype=np.float32) * np.float32(scale)
         return out
 
-    new, old = grids(add_standard_normal_f32), grids(former)
-    for a, b in zip(new, old, strict=True):
+    def whole_image(inv, n):  # the former masks: effective == id over the whole image
+        return np.tile([0, inv.shape[0], 0, inv.shape[1]], (n, 1))
+
+    new = views(add_standard_normal_f32, model.index_boxes)
+    old = views(former_draws, whole_image)
+    for (a, dets_a), (b, dets_b) in zip(new, old, strict=True):
         assert a.shape == (8, 10, 384) and a.dtype == np.float32
         assert np.array_equal(a.view(np.uint32), b.view(np.uint32))
-    assert not np.array_equal(new[0], new[1])  # each frame its own draws
-    np.testing.assert_allclose(np.linalg.norm(new[0], axis=-1), 1.0, atol=1e-5)
+        assert [(n, c) for n, _, c in dets_a] == [(n, c) for n, _, c in dets_b]
+        pairs = zip(dets_a, dets_b, strict=True)
+        assert all(np.array_equal(m, mm) for (_, m, _), (_, mm, _) in pairs)
+    assert not np.array_equal(new[0][0], new[1][0])  # each frame its own draws
+    np.testing.assert_allclose(np.linalg.norm(new[0][0], axis=-1), 1.0, atol=1e-5)
+    # a missed fan's pixels are blanked to nothing: the floor's mask may grow over
+    # their edge (its jitter, ≤ 3 px), never over the rest
+    checked, fan_names = 0, {FAN, *appearance_class(FAN).look_alikes}
+    for f, (_, dets) in zip(frames, new, strict=True):
+        masks = {name: m for name, m, _ in dets}
+        if "floor" in masks and not masks.keys() & fan_names:
+            fan_core = ndimage.binary_erosion(truth.labels_at(f.t_s) == 2, iterations=3)
+            assert fan_core.any() and not (masks["floor"] & fan_core).any()
+            checked += 1
+    assert checked  # some view missed the fan and saw the floor

@@ -85,6 +85,26 @@ def id_stats(
 
 
 @numba.njit(cache=True, nogil=True)
+def index_boxes(inv: IntArray, n_ids: int) -> IntArray:
+    """(n_ids, 4) int64 ``row0, row1, col0, col1`` (half-open) of the pixels of each
+    index of ``inv`` (H, W) (an index without pixels: 0, 0, 0, 0), in one pass."""
+    H, W = inv.shape
+    box = np.zeros((n_ids, 4), np.int64)
+    box[:, 0], box[:, 2] = H, W
+    for r in range(H):
+        for c in range(W):
+            k = inv[r, c]
+            box[k, 0] = min(box[k, 0], r)
+            box[k, 1] = r + 1  # rows come in order
+            box[k, 2] = min(box[k, 2], c)
+            box[k, 3] = max(box[k, 3], c + 1)
+    for k in range(n_ids):
+        if box[k, 1] == 0:
+            box[k, 0] = box[k, 2] = 0
+    return box
+
+
+@numba.njit(cache=True, nogil=True)
 def visible_fractions(
     ids: IntArray,
     counts: IntArray,

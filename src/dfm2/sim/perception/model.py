@@ -55,6 +55,7 @@ from dfm2.sim.perception.catalogue import (
     classes_of,
 )
 from dfm2.sim.perception.config import PRESETS, PerceptionModelConfig
+from dfm2.sim.perception.kernels import index_boxes
 from dfm2.sim.perception.noise import add_standard_normal_f32
 from dfm2.sim.perception.views import (
     LabelIndex,
@@ -168,6 +169,7 @@ class SimulatedPerception(DenseLanguageEncoder, ObjectDetector):
         self._views: OrderedDict[tuple[int, float], _View] = OrderedDict()
         self._episode: _Episode | None = None
         self._prototypes: dict[str, NDArray[np.float32]] = {}  # class name → (D,)
+        self._nothing: dict[str, NDArray[np.float32]] = {}  # nothing_text → (D,)
 
     def bind(self, truth: SceneTruth) -> None:
         """Read the truth of this world's frames from now on."""
@@ -250,7 +252,7 @@ class SimulatedPerception(DenseLanguageEncoder, ObjectDetector):
                 f"frame.rgb: shape {frame.rgb.shape[:2]} differs from the truth's {(H, W)}"
             )
         ep = self._current_episode()
-        crc = zlib.crc32(np.ascontiguousarray(labels, dtype=np.int64).tobytes())
+        crc = zlib.crc32(np.ascontiguousarray(labels, dtype=np.int64))  # its bytes, uncopied
         t_bits = int(np.float64(frame.t_s).view(np.uint64))
         rng = np.random.default_rng([int(cfg.seed), crc, t_bits, 1])
         index = label_index(labels)
@@ -279,10 +281,15 @@ class SimulatedPerception(DenseLanguageEncoder, ObjectDetector):
         features = self._features(inv, index, names, shown, seen, rng, crc, t_bits)
         detections = []
         seen_list, conf_list = seen.tolist(), conf.tolist()
+        # every pixel of id i ≠ 0 in ``effective`` has index k in ``inv`` (blanked ones
+        # have ``effective`` 0), so the box of k's pixels holds all of them
+        boxes = index_boxes(inv, U).tolist()
         for k, i in enumerate(ids.tolist()):
+            r0, r1, c0, c1 = boxes[k]
             if i == 0 or not seen_list[k] or not names[k]:
                 continue
-            mask = effective == i
+            mask = np.zeros((H, W), dtype=bool)  # effective == i, compared in that box
+            mask[r0:r1, c0:c1] = effective[r0:r1, c0:c1] == i
             if mask.any():
                 detections.append(DetectedObject(shown[k], mask, conf_list[k]))
         return _View(features, tuple(detections))
@@ -340,7 +347,9 @@ class SimulatedPerception(DenseLanguageEncoder, ObjectDetector):
                 for k, (i, n) in enumerate(zip(ids_list, names, strict=True))
             ]
             return self.encode_text(texts)
-        empty = self.encode_text([nothing])[0]
+        empty = self._nothing.get(nothing)
+        if empty is None:  # asked of the embedder once, not every frame
+            empty = self._nothing[nothing] = self.encode_text([nothing])[0]
         known = self._current_episode().appearance
         rows = []
         for k, i in enumerate(ids_list):
