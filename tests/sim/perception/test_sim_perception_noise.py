@@ -14,7 +14,7 @@ from dfm2.monitor.buffer import Frame
 from dfm2.sim.core.geometry import BoxSet
 from dfm2.sim.core.truth import SceneTruth
 from dfm2.sim.perception import SimulatedPerception, appearance_class, model, perception_preset
-from dfm2.sim.perception.noise import add_standard_normal_f32
+from dfm2.sim.perception.noise import add_standard_normal_f32, noisy_unit_rows
 
 FAN = "industrial floor fan"
 ZIGGURAT_R = 3.6541528853610087963519472518  # |z| beyond it only from the tail branch
@@ -48,6 +48,33 @@ def test_every_branch_of_the_ziggurat_matches_over_millions_of_draws() -> None:
         assert np.array_equal(np.signbit(out), np.signbit(want) & (want != 0)), seed
         tail += int(np.count_nonzero(np.abs(want) > ZIGGURAT_R))
     assert tail > 100  # the tail branch ran (≈ 2.6e-4 of the draws)
+
+
+def _former_unit_rows(out: np.ndarray, scale: float, rng) -> np.ndarray:
+    """The former last lines of the simulated encoder: noise, then unit rows."""
+    if rng is not None:
+        out += rng.standard_normal(out.shape, dtype=np.float32) * np.float32(scale)
+    out /= np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
+    return out
+
+
+@pytest.mark.parametrize("d", [1, 7, 8, 9, 100, 128, 129, 257, 384, 1000])
+def test_noisy_unit_rows_are_numpys_noise_and_norm_to_the_last_bit(d: int) -> None:
+    # lengths on each side of NumPy's pairwise-summation thresholds (8, 128)
+    rng = np.random.default_rng(d)
+    for s in range(4):
+        x = (rng.standard_normal((30, d)) * rng.uniform(0.01, 100.0)).astype(np.float32)
+        x[0] = 0.0  # a row of nothing: divided by the 1e-12 floor
+        for draws in (None, [9, s]):
+            got = noisy_unit_rows(
+                x.copy(), 0.01, None if draws is None else np.random.default_rng(draws)
+            )
+            want = _former_unit_rows(
+                x.copy(), 0.01, None if draws is None else np.random.default_rng(draws)
+            )
+            assert np.array_equal(got.view(np.uint32), want.view(np.uint32)), (d, s, draws)
+    with pytest.raises(ValueError, match=r"out: an \(N, D\) array"):
+        noisy_unit_rows(np.zeros(4, np.float32), 1.0, None)
 
 
 def test_a_two_dimensional_block_takes_the_draws_in_row_major_order() -> None:
@@ -104,8 +131,8 @@ def test_the_encoders_features_and_detections_are_the_former_ones_bit_for_bit(mo
     frames = _frames(truth, 12)
     embedder = _TextStub()
 
-    def views(fresh_draws, boxes_of) -> list[tuple[np.ndarray, list]]:
-        monkeypatch.setattr(model, "add_standard_normal_f32", fresh_draws)
+    def views(unit_rows, boxes_of) -> list[tuple[np.ndarray, list]]:
+        monkeypatch.setattr(model, "noisy_unit_rows", unit_rows)
         monkeypatch.setattr(model, "index_boxes", boxes_of)
         enc = SimulatedPerception(perception_preset("realistic", detect_max=0.6), embedder, truth)
         return [
@@ -116,15 +143,11 @@ def test_the_encoders_features_and_detections_are_the_former_ones_bit_for_bit(mo
             for f in frames
         ]
 
-    def former_draws(out, scale, rng):  # the former NumPy line of the features
-        out += rng.standard_normal(out.shape, dtype=np.float32) * np.float32(scale)
-        return out
-
     def whole_image(inv, n):  # the former masks: effective == id over the whole image
         return np.tile([0, inv.shape[0], 0, inv.shape[1]], (n, 1))
 
-    new = views(add_standard_normal_f32, model.index_boxes)
-    old = views(former_draws, whole_image)
+    new = views(noisy_unit_rows, model.index_boxes)
+    old = views(_former_unit_rows, whole_image)
     for (a, dets_a), (b, dets_b) in zip(new, old, strict=True):
         assert a.shape == (8, 10, 384) and a.dtype == np.float32
         assert np.array_equal(a.view(np.uint32), b.view(np.uint32))

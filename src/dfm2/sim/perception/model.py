@@ -56,7 +56,7 @@ from dfm2.sim.perception.catalogue import (
 )
 from dfm2.sim.perception.config import PRESETS, PerceptionModelConfig
 from dfm2.sim.perception.kernels import index_boxes
-from dfm2.sim.perception.noise import add_standard_normal_f32
+from dfm2.sim.perception.noise import noisy_unit_rows
 from dfm2.sim.perception.views import (
     LabelIndex,
     blur_cells,
@@ -100,10 +100,8 @@ class _DeferredFeatures(DenseFeatures):
         if self._grid is None:
             weights, table, noise_seed, noise_std, (h, w) = self._inputs
             feats = weights @ table
-            if noise_seed is not None:
-                rng = np.random.default_rng(list(noise_seed))
-                add_standard_normal_f32(feats, noise_std / math.sqrt(feats.shape[1]), rng)
-            feats /= np.maximum(np.linalg.norm(feats, axis=1, keepdims=True), 1e-12)
+            rng = None if noise_seed is None else np.random.default_rng(list(noise_seed))
+            noisy_unit_rows(feats, noise_std / math.sqrt(feats.shape[1]), rng)
             object.__setattr__(self, "_grid", feats.reshape(h, w, -1))
             object.__setattr__(self, "_inputs", None)
         return self._grid
