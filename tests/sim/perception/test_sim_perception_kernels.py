@@ -16,6 +16,7 @@ from dfm2.sim.core.geometry import BoxSet
 from dfm2.sim.perception import perception_preset
 from dfm2.sim.perception.kernels import (
     blur_grid,
+    cell_counts,
     id_stats,
     index_boxes,
     jitter_labels,
@@ -47,6 +48,16 @@ def _blobs(seed: int, n: int = 9, floor_rows: int = 12) -> np.ndarray:
         h, w = rng.integers(1, 20), rng.integers(1, 24)
         labels[max(r0, 0) : max(r0 + h, 0), max(c0, 0) : max(c0 + w, 0)] = i
     return labels
+
+
+@pytest.mark.parametrize(("seed", "stride"), [(1, 8), (2, 5), (3, 64)])
+def test_cell_counts_are_bincount_of_cell_and_index(seed: int, stride: int) -> None:
+    inv = label_index(_blobs(seed)).inv
+    n = int(inv.max()) + 2
+    w = -(-W // stride)
+    cell = (np.arange(H) // stride)[:, None] * w + (np.arange(W) // stride)[None, :]
+    want = np.bincount((cell * n + inv).ravel(), minlength=-(-H // stride) * w * n)
+    assert np.array_equal(cell_counts(inv, stride, n), want.reshape(-1, n))
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])

@@ -83,6 +83,12 @@ def test_a_two_dimensional_block_takes_the_draws_in_row_major_order() -> None:
     assert np.array_equal(out, _numpy(np.ones((23, 384), np.float32), 0.01, [1, 2, 3]))
 
 
+@pytest.mark.parametrize("shape", [(1, 1), (90, 120), (7, 5000), (33, 17)])
+def test_a_label_images_crc_is_that_of_its_int64_bytes(shape) -> None:
+    labels = np.random.default_rng(1).integers(0, 40, shape).astype(np.int32)
+    assert model._crc_int64(labels) == zlib.crc32(labels.astype(np.int64).tobytes())
+
+
 def test_what_it_cannot_draw_from_or_into_is_refused() -> None:
     with pytest.raises(ValueError, match="out: a C-contiguous float32"):
         add_standard_normal_f32(np.zeros(4), 1.0, np.random.default_rng(1))

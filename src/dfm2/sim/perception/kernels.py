@@ -85,6 +85,21 @@ def id_stats(
 
 
 @numba.njit(cache=True, nogil=True)
+def cell_counts(inv: IntArray, stride: int, n_ids: int) -> IntArray:
+    """(h·w, n_ids) int64: how many pixels of each index of ``inv`` (H, W) fall in each
+    ``stride``-px cell (row-major cells, h = ⌈H/stride⌉, w = ⌈W/stride⌉); the counts of
+    ``np.bincount(cell · n_ids + inv)``, without its two image-sized temporaries."""
+    H, W = inv.shape
+    w = (W + stride - 1) // stride
+    out = np.zeros((((H + stride - 1) // stride) * w, n_ids), np.int64)
+    for r in range(H):
+        base = (r // stride) * w
+        for c in range(W):
+            out[base + c // stride, inv[r, c]] += 1
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
 def index_boxes(inv: IntArray, n_ids: int) -> IntArray:
     """(n_ids, 4) int64 ``row0, row1, col0, col1`` (half-open) of the pixels of each
     index of ``inv`` (H, W) (an index without pixels: 0, 0, 0, 0), in one pass."""

@@ -28,7 +28,6 @@ objects, is in :mod:`dfm2.sim.perception.views`.
 
 from __future__ import annotations
 
-import functools
 import math
 import zlib
 from collections import OrderedDict
@@ -55,7 +54,7 @@ from dfm2.sim.perception.catalogue import (
     classes_of,
 )
 from dfm2.sim.perception.config import PRESETS, PerceptionModelConfig
-from dfm2.sim.perception.kernels import index_boxes
+from dfm2.sim.perception.kernels import cell_counts, index_boxes
 from dfm2.sim.perception.noise import noisy_unit_rows
 from dfm2.sim.perception.views import (
     LabelIndex,
@@ -132,13 +131,14 @@ class _Episode:
     spurious: tuple[list[AppearanceClass], NDArray[np.float32]] | None = None
 
 
-@functools.lru_cache(maxsize=8)
-def _cell_of_pixel(H: int, W: int, s: int) -> NDArray[np.int64]:
-    """(H, W) row-major index of the stride-``s`` feature cell each pixel falls in."""
-    w = math.ceil(W / s)
-    cell = (np.arange(H) // s)[:, None] * w + (np.arange(W) // s)[None, :]
-    cell.flags.writeable = False
-    return cell
+def _crc_int64(labels: NDArray[np.integer]) -> int:
+    """``zlib.crc32`` of the label image's bytes as C-ordered int64, a block of rows at
+    a time (the same crc as of the whole: crc32 runs on; no image-sized copy)."""
+    rows = max(1, 4096 // max(1, labels.shape[-1]))
+    crc = 0
+    for r in range(0, labels.shape[0], rows):
+        crc = zlib.crc32(np.ascontiguousarray(labels[r : r + rows], dtype=np.int64), crc)
+    return crc
 
 
 class SimulatedPerception(DenseLanguageEncoder, ObjectDetector):
@@ -250,7 +250,7 @@ class SimulatedPerception(DenseLanguageEncoder, ObjectDetector):
                 f"frame.rgb: shape {frame.rgb.shape[:2]} differs from the truth's {(H, W)}"
             )
         ep = self._current_episode()
-        crc = zlib.crc32(np.ascontiguousarray(labels, dtype=np.int64))  # its bytes, uncopied
+        crc = _crc_int64(labels)
         t_bits = int(np.float64(frame.t_s).view(np.uint64))
         rng = np.random.default_rng([int(cfg.seed), crc, t_bits, 1])
         index = label_index(labels)
@@ -311,8 +311,7 @@ class SimulatedPerception(DenseLanguageEncoder, ObjectDetector):
         H, W = inv.shape
         h, w = math.ceil(H / s), math.ceil(W / s)
         U = len(index.ids)
-        cell = _cell_of_pixel(H, W, s)
-        counts = np.bincount((cell * U + inv).ravel(), minlength=h * w * U).reshape(h * w, U)
+        counts = cell_counts(inv, s, U)  # (h·w, U) pixels of each id in each cell
         share = counts / counts.sum(axis=1, keepdims=True)
         if cfg.spurious_rate > 0:  # spurious looks: more columns of the weights
             hit, pick, protos = self._spurious(h * w, rng)
