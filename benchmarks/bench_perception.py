@@ -289,6 +289,13 @@ def warehouse_flight_frames(n_frames: int, seed: int = 1) -> tuple[list[Frame], 
     return frames, truth
 
 
+def _perceive(model, frame) -> None:  # type: ignore[no-untyped-def]
+    """Features (read: the grid is computed when first read) and detections."""
+    feats = model.encode_frame(frame)
+    assert feats.features.ndim == 3
+    model.detect(frame, feats)
+
+
 def bench_sim_model(n_frames: int, repeats: int) -> dict:
     """Per-frame cost of the simulated perception model at each preset (module doc)."""
     from dfm2.perception import minilm_text_embedder
@@ -299,7 +306,7 @@ def bench_sim_model(n_frames: int, repeats: int) -> dict:
     models = {p: SimulatedPerception(perception_preset(p), embedder, truth) for p in SIM_PRESETS}
     for model in models.values():  # warm: text embeddings, per-episode caches
         for fr in frames:
-            model.detect(fr, model.encode_frame(fr))
+            _perceive(model, fr)
     times: dict[str, list[float]] = {p: [] for p in SIM_PRESETS}
     for r in range(repeats):
         for model in models.values():
@@ -309,7 +316,7 @@ def bench_sim_model(n_frames: int, repeats: int) -> dict:
             for p in SIM_PRESETS[shift:] + SIM_PRESETS[:shift]:
                 model = models[p]
                 t0 = time.perf_counter()
-                model.detect(fr, model.encode_frame(fr))
+                _perceive(model, fr)
                 times[p].append(time.perf_counter() - t0)
     out: dict = {"frames": len(frames), "repeats": repeats,
                  "shape": list(frames[0].rgb.shape[:2])}  # fmt: skip

@@ -267,7 +267,9 @@ def jitter_labels(
                 if inv[r, c] == k:
                     out[r, c] = 0
                     out_inv[r, c] = zero_index
-    scratch = np.empty((3, H * W), np.uint8)  # the mask and two grow buffers
+    # the mask and two grow buffers, each below malloc's mmap threshold (one block of
+    # all three was above it: fresh pages, and their faults, every frame)
+    scratch = [np.empty(H * W, np.uint8) for _ in range(3)]
     for k in order:
         i, rad = ids[k], radii[k]
         if i == 0 or not seen[k]:
@@ -280,15 +282,15 @@ def jitter_labels(
         r0, c0 = max(extents[k, 0] - a, 0), max(extents[k, 2] - a, 0)
         r1, c1 = min(extents[k, 1] + a, H), min(extents[k, 3] + a, W)
         h, w = r1 - r0, c1 - c0
-        mask = scratch[0, : h * w].reshape(h, w)
+        mask = scratch[0][: h * w].reshape(h, w)
         for y in range(h):
             row, m = out[r0 + y, c0:c1], mask[y]
             for x in range(w):
                 m[x] = row[x] == i
-        src, dst = mask, scratch[1, : h * w].reshape(h, w)
+        src, dst = mask, scratch[1][: h * w].reshape(h, w)
         for step in range(a):
             _grow(src, dst, rad < 0)
-            src, dst = dst, scratch[1 + (step + 1) % 2, : h * w].reshape(h, w)
+            src, dst = dst, scratch[1 + (step + 1) % 2][: h * w].reshape(h, w)
         grown = src
         for y in range(h):  # only the ring where the grown mask differs is written
             row, row_inv, g, m = out[r0 + y, c0:c1], out_inv[r0 + y, c0:c1], grown[y], mask[y]

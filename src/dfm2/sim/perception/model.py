@@ -167,7 +167,7 @@ class SimulatedPerception(DenseLanguageEncoder, ObjectDetector):
         self._views: OrderedDict[tuple[int, float], _View] = OrderedDict()
         self._episode: _Episode | None = None
         self._prototypes: dict[str, NDArray[np.float32]] = {}  # class name → (D,)
-        self._nothing: dict[str, NDArray[np.float32]] = {}  # nothing_text → (D,)
+        self._text_rows: dict[str, NDArray[np.float32]] = {}  # text → its (D,) embedding
 
     def bind(self, truth: SceneTruth) -> None:
         """Read the truth of this world's frames from now on."""
@@ -344,9 +344,7 @@ class SimulatedPerception(DenseLanguageEncoder, ObjectDetector):
                 for k, (i, n) in enumerate(zip(ids_list, names, strict=True))
             ]
             return self.encode_text(texts)
-        empty = self._nothing.get(nothing)
-        if empty is None:  # asked of the embedder once, not every frame
-            empty = self._nothing[nothing] = self.encode_text([nothing])[0]
+        empty = self._text_row(nothing)
         known = self._current_episode().appearance
         rows = []
         for k, i in enumerate(ids_list):
@@ -357,10 +355,18 @@ class SimulatedPerception(DenseLanguageEncoder, ObjectDetector):
             if v is None:
                 v = self._appearance(i, names[k])
             if shown[k] != names[k] and cfg.confusion_pull > 0:
-                v = v + cfg.confusion_pull * self.encode_text([shown[k]])[0]
+                v = v + cfg.confusion_pull * self._text_row(shown[k])
                 v = v / max(float(np.linalg.norm(v)), 1e-12)
             rows.append(v)
         return np.stack(rows) if rows else np.zeros((0, MINILM_DIM), np.float32)
+
+    def _text_row(self, text: str) -> NDArray[np.float32]:
+        """``encode_text([text])[0]``, asked of the embedder once per text (the
+        "nothing" look and a confused object's look-alike come up every frame)."""
+        v = self._text_rows.get(text)
+        if v is None:
+            v = self._text_rows[text] = self.encode_text([text])[0]
+        return v
 
     def _prototype(self, c: AppearanceClass) -> NDArray[np.float32]:
         """Unit prototype (D,) of an appearance class (kept per class name)."""
