@@ -11,6 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from dfm2._checks import (
+    all_close,
     check_count_fields,
     check_finite_tuple_fields,
     check_number_fields,
@@ -94,6 +95,19 @@ def test_check_rgb_names_the_argument() -> None:
     assert str(info.value) == "frame.rgb: expected (H, W, 3) uint8, got (2, 3) uint8"
     with pytest.raises(ValueError, match=r"^rgb: expected \(H, W, 3\) uint8, got \(0, 3, 3\)"):
         check_rgb(np.zeros((0, 3, 3), np.uint8), "rgb")
+
+
+@given(
+    st.lists(st.floats(-10, 10), min_size=1, max_size=9),
+    st.floats(-1e-3, 1e-3),
+    st.sampled_from([0.0, 1e-9, 1e-6, 1e-4]),
+)
+def test_all_close_answers_as_np_allclose(b: list[float], shift: float, atol: float) -> None:
+    b_arr = np.asarray(b)
+    a = b_arr + shift  # shifts on both sides of atol + 1e-5·|b|
+    assert all_close(a, b_arr, atol) == np.allclose(a, b_arr, atol=atol)
+    a[0] = np.nan
+    assert not all_close(a, b_arr, atol) and not np.allclose(a, b_arr, atol=atol)
 
 
 def test_check_rigid_transform() -> None:
