@@ -304,18 +304,50 @@ def test_a_mavros_realsense_log_reads_through_the_preset_and_a_static_tf_chain(t
         load_topic_map("px5")
 
 
-def test_a_bad_bag_leaves_the_library_it_was_to_write_untouched(tmp_path, capsys) -> None:
-    from dfm2.cli import main
+def _bad_bag(kind: str, path: Path) -> Path:
+    """A bag spoiled one way: truncated, stamps back in time, an unknown image
+    encoding, or a required topic (the camera extrinsics on /tf) missing."""
+    m, obs = RosMessages(), _observations()
+    if kind == "truncated":
+        bag = _record(path, obs)
+        mcap = next(bag.glob("*.mcap"))
+        mcap.write_bytes(mcap.read_bytes()[:-200])
+        return bag
+    msgs = _base_messages(m, obs)
+    if kind == "stamps back in time":
+        odom = [x for x in msgs if x[0] == "/odom"]
+        old = m.odometry(obs[1].t_s, obs[1].state, "odom", "base_link")
+        msgs[msgs.index(odom[3])] = (odom[3][0], old, odom[3][2])
+    elif kind == "unknown encoding":
+        for i, (topic, msg, t) in enumerate(msgs):
+            if topic == RosConventions().image:
+                msg.encoding = "yuv422"
+                msgs[i] = (topic, msg, t)
+    else:
+        msgs = [x for x in msgs if x[0] != "/tf"]
+    return _raw_bag(path, msgs)
 
-    bag = _record(tmp_path / "bag", _observations())
-    mcap = next(bag.glob("*.mcap"))
-    mcap.write_bytes(mcap.read_bytes()[:-200])  # truncated
+
+@pytest.mark.parametrize(
+    ("kind", "said"),
+    [
+        ("truncated", "unreadable"),
+        ("stamps back in time", "/odom: header stamps go back in time"),
+        ("unknown encoding", "image encoding 'yuv422'"),
+        ("missing topic", "no transform base_link"),
+    ],
+)
+def test_a_bad_bag_leaves_the_library_it_was_to_write_untouched(
+    tmp_path, capsys, kind: str, said: str
+) -> None:
+    from dfm2.cli import main
     from dfm2.library import DangerLibrary, SqliteLibraryStore
     from dfm2.perception.text import MINILM_DIM, MINILM_MODEL_NAME
 
+    bag = _bad_bag(kind, tmp_path / "bag")
     lib, space = tmp_path / "lib.db", (f"sim-appearance/{MINILM_MODEL_NAME}", MINILM_DIM)
     DangerLibrary(*space, SqliteLibraryStore(lib, *space)).close()
     before = lib.read_bytes()
     code = main(["replay", str(bag), "--library", str(lib), "--out", str(tmp_path / "run")])
-    assert code == 2 and "unreadable" in capsys.readouterr().err
+    assert code == 2 and said in capsys.readouterr().err
     assert lib.read_bytes() == before
